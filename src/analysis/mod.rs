@@ -1,0 +1,1 @@
+//! Signal figures: slices in, figures out. Imports nothing of ours.

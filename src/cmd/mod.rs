@@ -1,0 +1,1 @@
+//! Subcommand implementations: parse arguments into library calls, print tables or JSON.

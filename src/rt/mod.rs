@@ -1,0 +1,1 @@
+//! The control loop: a law meets a plant at the control rate.
