@@ -1,0 +1,465 @@
+//! The compiler (ISA and flags built once), the compiled-law handle and its code-memory owner.
+//! A module's code is unmapped with `free_memory` exactly once, when the last handle into it is
+//! dropped; nothing here may hand out a pointer that outlives that handle without saying so.
+
+use std::fmt;
+use std::sync::{Arc, Mutex, PoisonError};
+use std::time::{Duration, Instant};
+
+use cranelift_codegen::ir::{self, types};
+use cranelift_codegen::isa::OwnedTargetIsa;
+use cranelift_codegen::settings::{self, Configurable};
+use cranelift_frontend::FunctionBuilderContext;
+use cranelift_jit::{JITBuilder, JITModule};
+use cranelift_module::{FuncId, Module, ModuleError, default_libcall_names};
+use thiserror::Error;
+
+use crate::gp::expr::Expr;
+use crate::gp::interp::LayoutError;
+use crate::gp::ops::{LIBM, Lowering};
+use crate::law::{InputKind, InputLayout, Law};
+
+use super::lower::{LawSource, LibmImports, build_function};
+
+/// The native signature of a compiled law: reads `n_inputs` doubles from `inputs`, writes
+/// `n_outputs` doubles to `outputs`. Calling it is `unsafe`: the pointers must be valid for those
+/// lengths, must not overlap, and the code must still be mapped (see [`CompiledLaw::raw`]).
+pub type LawFn = unsafe extern "C" fn(inputs: *const f64, outputs: *mut f64);
+
+/// Register allocator, the main compile-time/code-quality trade-off.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum RegAlloc {
+    /// regalloc2's backtracking allocator: better code, slower to compile.
+    Backtracking,
+    /// regalloc2's single-pass allocator: ~2x faster compiles, a few more spills.
+    SinglePass,
+}
+
+impl RegAlloc {
+    fn setting(self) -> &'static str {
+        match self {
+            RegAlloc::Backtracking => "backtracking",
+            RegAlloc::SinglePass => "single_pass",
+        }
+    }
+}
+
+/// How the compiler is configured. `Default` is what campaigns use.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct CompilerOptions {
+    pub regalloc: RegAlloc,
+    /// Run Cranelift's IR verifier (costs ~20 % of compile time). Default: on in debug builds.
+    pub verifier: bool,
+    /// Fold constant-only subtrees at compile time through the operator table (bit-exact: it is
+    /// the interpreter's own computation). Off only to test the lowering of every operator.
+    pub fold_constants: bool,
+}
+
+impl Default for CompilerOptions {
+    fn default() -> Self {
+        CompilerOptions {
+            regalloc: RegAlloc::SinglePass,
+            verifier: cfg!(debug_assertions),
+            fold_constants: true,
+        }
+    }
+}
+
+/// Why a law could not be compiled.
+#[derive(Debug, Error)]
+pub enum JitError {
+    #[error("law {law}: {source}")]
+    Layout {
+        /// Index of the law in the batch (0 for [`Compiler::compile`]).
+        law: usize,
+        #[source]
+        source: LayoutError,
+    },
+    #[error("the host is not supported by Cranelift: {0}")]
+    Host(String),
+    #[error("invalid Cranelift setting: {0}")]
+    Setting(#[from] settings::SetError),
+    #[error("cranelift: {0}")]
+    Module(#[from] Box<ModuleError>),
+    #[error("lowering {lowering:?} met the wrong number of operands")]
+    ArityMismatch { lowering: Lowering },
+    #[error("law {law}: malformed expression tree")]
+    Malformed { law: usize },
+    #[error("slot {slot} is beyond the 32-bit offset range")]
+    TooLarge { slot: usize },
+}
+
+impl JitError {
+    pub(crate) fn module(e: ModuleError) -> JitError {
+        JitError::Module(Box::new(e))
+    }
+
+    pub(crate) fn layout(law: usize, kind: InputKind, index: u16, layout: &InputLayout) -> Self {
+        JitError::Layout {
+            law,
+            source: LayoutError::new(kind, index, layout),
+        }
+    }
+}
+
+/// What compiling a law cost.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct CompileStats {
+    /// Wall time of the whole compile call: for a batch, the batch's time (shared by its laws).
+    pub compile_time: Duration,
+    /// Time spent generating this law's function (IR build + Cranelift codegen), excluding the
+    /// module's setup and finalisation.
+    pub function_time: Duration,
+    /// Bytes of machine code of this law's function.
+    pub code_bytes: usize,
+    /// Number of laws in the module this law lives in (1 for [`Compiler::compile`]).
+    pub module_laws: usize,
+}
+
+/// Owns a finalised module and unmaps its code when dropped.
+///
+/// `JITModule` is `Send` but not `Sync`; the `Mutex` makes the owner `Sync` so it can sit in an
+/// `Arc`. It is never locked: after finalisation nothing touches the module until `Drop`, which
+/// has exclusive access anyway.
+struct CodeMemory(Mutex<Option<JITModule>>);
+
+impl CodeMemory {
+    fn module_mut(&mut self) -> &mut JITModule {
+        self.0
+            .get_mut()
+            .unwrap_or_else(PoisonError::into_inner)
+            .as_mut()
+            .expect("the module lives until drop")
+    }
+}
+
+impl Drop for CodeMemory {
+    fn drop(&mut self) {
+        if let Some(module) = self
+            .0
+            .get_mut()
+            .unwrap_or_else(PoisonError::into_inner)
+            .take()
+        {
+            // SAFETY: every pointer into this module is held by a `CompiledLaw` that also holds
+            // this owner (via `Arc`); the last of them is being dropped, so no code of the module
+            // can run or be called again. `raw()` documents that its pointer dies with the handle.
+            unsafe { module.free_memory() };
+        }
+    }
+}
+
+/// A compiled law: an owned, cheaply clonable handle to native code implementing [`Law`].
+/// The code is freed when the last handle into its module (clones and batch siblings) is dropped.
+#[derive(Clone)]
+pub struct CompiledLaw {
+    func: LawFn,
+    n_inputs: usize,
+    n_outputs: usize,
+    stats: CompileStats,
+    _code: Arc<CodeMemory>,
+}
+
+impl CompiledLaw {
+    /// The native function, for callers that cannot afford [`Law::eval`]'s slice checks.
+    ///
+    /// Lifetime rule: the pointer is valid only while this `CompiledLaw` (or a clone of it, or
+    /// another law compiled in the same batch) is alive — keep the handle next to the pointer and
+    /// drop it only once no thread can call the pointer any more. Calling it requires `inputs`
+    /// to point at [`Law::n_inputs`] readable doubles and `outputs` at [`Law::n_outputs`]
+    /// writable doubles, not overlapping. It allocates nothing, takes no lock and is callable
+    /// from any thread.
+    pub fn raw(&self) -> LawFn {
+        self.func
+    }
+
+    pub fn stats(&self) -> &CompileStats {
+        &self.stats
+    }
+
+    /// Whether `self` and `other` live in the same module (and so free their code together).
+    pub fn same_module(&self, other: &CompiledLaw) -> bool {
+        Arc::ptr_eq(&self._code, &other._code)
+    }
+}
+
+impl fmt::Debug for CompiledLaw {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.debug_struct("CompiledLaw")
+            .field("func", &(self.func as *const u8))
+            .field("n_inputs", &self.n_inputs)
+            .field("n_outputs", &self.n_outputs)
+            .field("stats", &self.stats)
+            .finish()
+    }
+}
+
+impl Law for CompiledLaw {
+    fn n_inputs(&self) -> usize {
+        self.n_inputs
+    }
+
+    fn n_outputs(&self) -> usize {
+        self.n_outputs
+    }
+
+    #[inline]
+    fn eval(&self, inputs: &[f64], outputs: &mut [f64]) {
+        assert!(
+            inputs.len() >= self.n_inputs && outputs.len() >= self.n_outputs,
+            "law needs {} inputs and {} outputs, got {} and {}",
+            self.n_inputs,
+            self.n_outputs,
+            inputs.len(),
+            outputs.len()
+        );
+        // SAFETY: lengths checked above; `&[f64]` and `&mut [f64]` cannot overlap; `self._code`
+        // keeps the code mapped for the duration of the call.
+        unsafe { (self.func)(inputs.as_ptr(), outputs.as_mut_ptr()) }
+    }
+}
+
+/// Compiles expressions to native code. Build it once (ISA detection and flag parsing happen
+/// here) and share it: it is `Send + Sync`, and compiles on several threads at once.
+pub struct Compiler {
+    isa: OwnedTargetIsa,
+    options: CompilerOptions,
+}
+
+impl fmt::Debug for Compiler {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.debug_struct("Compiler")
+            .field("isa", &self.isa.name())
+            .field("options", &self.options)
+            .finish()
+    }
+}
+
+impl Compiler {
+    /// A compiler with the default options (opt_level speed, single-pass register allocation).
+    pub fn new() -> Result<Compiler, JitError> {
+        Compiler::with_options(CompilerOptions::default())
+    }
+
+    pub fn with_options(options: CompilerOptions) -> Result<Compiler, JitError> {
+        let mut flags = settings::builder();
+        flags.set("opt_level", "speed")?;
+        // JITModule requires non-PIC code and absolute calls (libm may be far from the code).
+        flags.set("is_pic", "false")?;
+        flags.set("use_colocated_libcalls", "false")?;
+        flags.set(
+            "enable_verifier",
+            if options.verifier { "true" } else { "false" },
+        )?;
+        flags.set("regalloc_algorithm", options.regalloc.setting())?;
+        // Nothing ever unwinds through a law (libm does not throw), so skip unwind tables.
+        flags.set("unwind_info", "false")?;
+        let isa = cranelift_native::builder()
+            .map_err(|m| JitError::Host(m.to_string()))?
+            .finish(settings::Flags::new(flags))
+            .map_err(|e| JitError::Host(e.to_string()))?;
+        Ok(Compiler { isa, options })
+    }
+
+    pub fn options(&self) -> &CompilerOptions {
+        &self.options
+    }
+
+    /// Compile one law into a module of its own.
+    pub fn compile(&self, expr: &Expr, layout: &InputLayout) -> Result<CompiledLaw, JitError> {
+        let mut laws = self.compile_batch(std::slice::from_ref(expr), layout)?;
+        laws.pop().ok_or(JitError::Malformed { law: 0 })
+    }
+
+    /// Compile several laws into one module (one mapping, one finalisation): faster per law and
+    /// fewer pages. The code is freed when the last of the returned laws is dropped.
+    pub fn compile_batch(
+        &self,
+        exprs: &[Expr],
+        layout: &InputLayout,
+    ) -> Result<Vec<CompiledLaw>, JitError> {
+        let start = Instant::now();
+        if exprs.is_empty() {
+            return Ok(Vec::new());
+        }
+        for (law, e) in exprs.iter().enumerate() {
+            e.check_layout(layout)
+                .map_err(|(kind, i)| JitError::layout(law, kind, i, layout))?;
+        }
+
+        let mut builder = JITBuilder::with_isa(self.isa.clone(), default_libcall_names());
+        for f in LIBM {
+            builder.symbol(f.symbol(), f.function() as *const u8);
+        }
+        // From here on an error drops `code`, which frees whatever was already emitted.
+        let mut code = CodeMemory(Mutex::new(Some(JITModule::new(builder))));
+        let module = code.module_mut();
+
+        let ptr_type = module.target_config().pointer_type();
+        let mut signature = module.make_signature();
+        signature.params.push(ir::AbiParam::new(ptr_type));
+        signature.params.push(ir::AbiParam::new(ptr_type));
+        debug_assert_eq!(ptr_type.bits(), types::I64.bits());
+
+        let mut imports = LibmImports::new(module);
+        let mut ctx = module.make_context();
+        let mut fctx = FunctionBuilderContext::new();
+        let mut defined: Vec<(FuncId, Duration, usize)> = Vec::with_capacity(exprs.len());
+        for (law, expr) in exprs.iter().enumerate() {
+            let t = Instant::now();
+            let id = module
+                .declare_anonymous_function(&signature)
+                .map_err(JitError::module)?;
+            ctx.func.signature = signature.clone();
+            ctx.func.name = ir::UserFuncName::user(0, id.as_u32());
+            build_function(
+                &mut ctx.func,
+                &mut fctx,
+                module,
+                &mut imports,
+                LawSource {
+                    expr,
+                    layout,
+                    fold_constants: self.options.fold_constants,
+                    index: law,
+                },
+            )?;
+            module
+                .define_function(id, &mut ctx)
+                .map_err(JitError::module)?;
+            let bytes = ctx
+                .compiled_code()
+                .map_or(0, |c| c.code_info().total_size as usize);
+            module.clear_context(&mut ctx);
+            defined.push((id, t.elapsed(), bytes));
+        }
+        module.finalize_definitions().map_err(JitError::module)?;
+        let pointers: Vec<*const u8> = defined
+            .iter()
+            .map(|&(id, _, _)| module.get_finalized_function(id))
+            .collect();
+
+        let code = Arc::new(code);
+        let compile_time = start.elapsed();
+        let n_inputs = layout.len();
+        Ok(exprs
+            .iter()
+            .zip(defined)
+            .zip(pointers)
+            .map(
+                |((expr, (_, function_time, code_bytes)), ptr)| CompiledLaw {
+                    // SAFETY: `ptr` is a finalised function of `code` defined with the signature
+                    // `(ptr, ptr) -> ()` in the platform's default C calling convention.
+                    func: unsafe { std::mem::transmute::<*const u8, LawFn>(ptr) },
+                    n_inputs,
+                    n_outputs: expr.n_outputs(),
+                    stats: CompileStats {
+                        compile_time,
+                        function_time,
+                        code_bytes,
+                        module_laws: exprs.len(),
+                    },
+                    _code: Arc::clone(&code),
+                },
+            )
+            .collect())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::gp::interp::Interpreter;
+
+    fn both(s: &str, inputs: &[f64]) -> (Vec<f64>, Vec<f64>) {
+        let e = Expr::parse(s).unwrap();
+        let layout = e.required_layout();
+        let jit = Compiler::new().unwrap().compile(&e, &layout).unwrap();
+        let interp = Interpreter::new(&e, &layout).unwrap();
+        let mut a = vec![0.0; e.n_outputs()];
+        let mut b = vec![0.0; e.n_outputs()];
+        jit.eval(inputs, &mut a);
+        interp.eval(inputs, &mut b);
+        (a, b)
+    }
+
+    #[test]
+    fn compiles_protected_operators_like_the_interpreter() {
+        let (j, i) = both(
+            "(root (/ S0 S1) (log S1) (exp S0) (heaviside S1) (sqrt S1) (abs S1) (tanh S0))",
+            &[800.0, -0.0],
+        );
+        assert_eq!(j.len(), 7);
+        for (a, b) in j.iter().zip(&i) {
+            assert_eq!(a.to_bits(), b.to_bits());
+        }
+        assert_eq!(j[0], -800_000.0); // 800 / copysign(1e-3, -0)
+        assert_eq!(j[1], 1e-3f64.ln());
+    }
+
+    #[test]
+    fn batch_laws_share_one_module_and_report_stats() {
+        let c = Compiler::new().unwrap();
+        let exprs: Vec<Expr> = ["(+ S0 1)", "(sin S0)", "(* S0 S0)"]
+            .iter()
+            .map(|s| Expr::parse(s).unwrap())
+            .collect();
+        let laws = c.compile_batch(&exprs, &InputLayout::sensors(1)).unwrap();
+        assert_eq!(laws.len(), 3);
+        assert!(laws[0].same_module(&laws[2]));
+        assert!(laws.iter().all(|l| l.stats().code_bytes > 0));
+        assert!(laws.iter().all(|l| l.stats().module_laws == 3));
+        let mut out = [0.0];
+        laws[2].eval(&[3.0], &mut out);
+        assert_eq!(out[0], 9.0);
+        // A clone outlives its siblings and keeps the code mapped.
+        let keep = laws[1].clone();
+        drop(laws);
+        keep.eval(&[0.5], &mut out);
+        assert_eq!(out[0], 0.5f64.sin());
+    }
+
+    #[test]
+    fn layout_errors_name_the_law_and_input() {
+        let c = Compiler::new().unwrap();
+        let exprs = vec![Expr::parse("S0").unwrap(), Expr::parse("H1").unwrap()];
+        let err = c
+            .compile_batch(&exprs, &InputLayout::sensors(1))
+            .unwrap_err();
+        match err {
+            JitError::Layout { law, source } => {
+                assert_eq!(law, 1);
+                assert_eq!(source.letter, 'H');
+                assert_eq!(source.index, 1);
+            }
+            other => panic!("unexpected {other}"),
+        }
+        assert!(
+            c.compile_batch(&[], &InputLayout::sensors(1))
+                .unwrap()
+                .is_empty()
+        );
+    }
+
+    #[test]
+    fn compiled_laws_are_send_sync_and_callable_from_threads() {
+        fn assert_send_sync<T: Send + Sync + Clone>() {}
+        assert_send_sync::<CompiledLaw>();
+        let c = Compiler::new().unwrap();
+        let law = c
+            .compile(&Expr::parse("(- S1 S0)").unwrap(), &InputLayout::sensors(2))
+            .unwrap();
+        let handles: Vec<_> = (0..2)
+            .map(|k| {
+                let l = law.clone();
+                std::thread::spawn(move || {
+                    let mut out = [0.0];
+                    l.eval(&[k as f64, 10.0], &mut out);
+                    out[0]
+                })
+            })
+            .collect();
+        let r: Vec<f64> = handles.into_iter().map(|h| h.join().unwrap()).collect();
+        assert_eq!(r, vec![10.0, 9.0]);
+    }
+}
