@@ -17,7 +17,12 @@ struct Cli {
 }
 
 #[derive(Subcommand)]
-enum Command {}
+enum Command {
+    /// Evaluate one LISP law with the JIT and the interpreter side by side.
+    Eval(cmd::eval::EvalArgs),
+    /// Measure JIT vs interpreter call time and compile time.
+    Bench(cmd::bench::BenchArgs),
+}
 
 fn main() -> Result<()> {
     tracing_subscriber::fmt()
@@ -25,5 +30,8 @@ fn main() -> Result<()> {
         .with_writer(std::io::stderr)
         .init();
     let cli = Cli::parse();
-    match cli.command {}
+    match cli.command {
+        Command::Eval(args) => cmd::eval::run(args),
+        Command::Bench(args) => cmd::bench::run(args),
+    }
 }

@@ -1,1 +1,4 @@
 //! Subcommand implementations: parse arguments into library calls, print tables or JSON.
+
+pub mod bench;
+pub mod eval;

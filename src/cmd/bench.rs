@@ -1,0 +1,273 @@
+//! `mlc bench`: JIT vs reference interpreter on the same laws, measured side by side in one run
+//! (call time, their ratio, compile time per law and per law in a batch). Laws come from a file
+//! or from the seeded sampler per size class and operator set. Prints figures; asserts nothing.
+
+use std::hint::black_box;
+use std::path::PathBuf;
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, Result, bail};
+use clap::{Args, ValueEnum};
+use rand::{RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::Serialize;
+
+use mlc::gp::expr::Expr;
+use mlc::gp::interp::Interpreter;
+use mlc::gp::ops::{ARITH_OPS, Op, PAPER_OPS};
+use mlc::jit::sample::LawSampler;
+use mlc::jit::{CompiledLaw, Compiler, CompilerOptions, RegAlloc};
+use mlc::law::{InputLayout, Law};
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum RegAllocArg {
+    SinglePass,
+    Backtracking,
+}
+
+#[derive(Args, Debug)]
+pub struct BenchArgs {
+    /// Laws to measure, one LISP law per line (blank lines and lines starting with '#' skipped).
+    /// Without it: seeded random laws of ~10, ~30 and ~100 nodes for the arithmetic and the
+    /// paper operator sets.
+    #[arg(long)]
+    pub laws: Option<PathBuf>,
+    /// Print the rows as a JSON list.
+    #[arg(long)]
+    pub json: bool,
+    /// Seed of the random laws and inputs.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Random laws per row.
+    #[arg(long, default_value_t = 200, value_parser = clap::value_parser!(u64).range(1..=100_000))]
+    pub per_row: u64,
+    /// Law calls per timed pass (each side, each of the interleaved passes).
+    #[arg(long, default_value_t = 400_000, value_parser = clap::value_parser!(u64).range(1..=1_000_000_000))]
+    pub calls: u64,
+    /// Register allocator of the JIT.
+    #[arg(long, value_enum, default_value_t = RegAllocArg::SinglePass)]
+    pub regalloc: RegAllocArg,
+}
+
+/// One line of the table.
+#[derive(Debug, Serialize)]
+pub struct Row {
+    pub set: String,
+    /// Mean nodes per law.
+    pub nodes: f64,
+    pub laws: usize,
+    pub jit_ns: f64,
+    pub interp_ns: f64,
+    /// interp_ns / jit_ns.
+    pub ratio: f64,
+    /// One module per law ([`Compiler::compile`]).
+    pub compile_p50_us: f64,
+    pub compile_p99_us: f64,
+    /// The same laws in one module ([`Compiler::compile_batch`]), per law.
+    pub batch_compile_us: f64,
+    pub code_bytes: f64,
+}
+
+/// Interleaved timed passes per side; the best pass counts (noise only ever adds time).
+const PASSES: usize = 5;
+/// Input vectors each law is called on, cycled.
+const INPUT_VECTORS: usize = 64;
+const SENSORS: usize = 3;
+
+fn percentile(sorted: &[Duration], p: f64) -> Duration {
+    if sorted.is_empty() {
+        return Duration::ZERO;
+    }
+    let i = ((sorted.len() - 1) as f64 * p).round() as usize;
+    sorted[i.min(sorted.len() - 1)]
+}
+
+fn time_pass<L: Law>(laws: &[L], inputs: &[Vec<f64>], rounds: usize, out: &mut [f64]) -> Duration {
+    let start = Instant::now();
+    for law in laws {
+        for _ in 0..rounds {
+            for x in inputs {
+                law.eval(black_box(x), out);
+                black_box(&out);
+            }
+        }
+    }
+    start.elapsed()
+}
+
+fn measure(
+    set: &str,
+    exprs: &[Expr],
+    layout: &InputLayout,
+    compiler: &Compiler,
+    seed: u64,
+    calls: u64,
+) -> Result<Row> {
+    if exprs.is_empty() {
+        bail!("no laws to measure for {set}");
+    }
+    // Compile time, one module per law; the handles are dropped outside the timed region.
+    let mut times = Vec::with_capacity(exprs.len());
+    let mut jits: Vec<CompiledLaw> = Vec::with_capacity(exprs.len());
+    for e in exprs {
+        let t = Instant::now();
+        let law = compiler.compile(e, layout)?;
+        times.push(t.elapsed());
+        jits.push(law);
+    }
+    times.sort();
+    let code_bytes =
+        jits.iter().map(|l| l.stats().code_bytes).sum::<usize>() as f64 / jits.len() as f64;
+    drop(jits);
+    let t = Instant::now();
+    let jits = compiler.compile_batch(exprs, layout)?;
+    let batch = t.elapsed();
+
+    let interps = exprs
+        .iter()
+        .map(|e| Interpreter::new(e, layout))
+        .collect::<Result<Vec<_>, _>>()?;
+    let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x1b0b);
+    let inputs: Vec<Vec<f64>> = (0..INPUT_VECTORS)
+        .map(|_| {
+            (0..layout.len())
+                .map(|_| rng.random_range(-1.0..1.0))
+                .collect()
+        })
+        .collect();
+    let per_round = (exprs.len() * inputs.len()) as u64;
+    let rounds = calls.div_ceil(per_round).max(1) as usize;
+    let n_calls = (per_round as usize * rounds) as f64;
+    let mut out = vec![0.0; exprs.iter().map(Expr::n_outputs).max().unwrap_or(1)];
+    let (mut jit_best, mut interp_best) = (Duration::MAX, Duration::MAX);
+    for _ in 0..PASSES {
+        jit_best = jit_best.min(time_pass(&jits, &inputs, rounds, &mut out));
+        interp_best = interp_best.min(time_pass(&interps, &inputs, rounds, &mut out));
+    }
+    let jit_ns = jit_best.as_nanos() as f64 / n_calls;
+    let interp_ns = interp_best.as_nanos() as f64 / n_calls;
+    let us = |d: Duration| d.as_nanos() as f64 / 1e3;
+    Ok(Row {
+        set: set.to_string(),
+        nodes: exprs.iter().map(Expr::size).sum::<usize>() as f64 / exprs.len() as f64,
+        laws: exprs.len(),
+        jit_ns,
+        interp_ns,
+        ratio: interp_ns / jit_ns,
+        compile_p50_us: us(percentile(&times, 0.50)),
+        compile_p99_us: us(percentile(&times, 0.99)),
+        batch_compile_us: us(batch) / exprs.len() as f64,
+        code_bytes,
+    })
+}
+
+fn read_laws(path: &PathBuf) -> Result<Vec<Expr>> {
+    let text =
+        std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+    let mut laws = Vec::new();
+    for (i, line) in text.lines().enumerate() {
+        let line = line.trim();
+        if line.is_empty() || line.starts_with('#') {
+            continue;
+        }
+        let e = Expr::parse(line).map_err(|err| {
+            anyhow::anyhow!(
+                "{}:{}: {}",
+                path.display(),
+                i + 1,
+                super::eval::describe_parse_error(line, &err)
+            )
+        })?;
+        laws.push(e);
+    }
+    Ok(laws)
+}
+
+fn union_layout(exprs: &[Expr]) -> InputLayout {
+    exprs.iter().fold(InputLayout::default(), |acc, e| {
+        let l = e.required_layout();
+        InputLayout {
+            sensors: acc.sensors.max(l.sensors),
+            harmonics: acc.harmonics.max(l.harmonics),
+            last_actuation: acc.last_actuation.max(l.last_actuation),
+            filtered: acc.filtered.max(l.filtered),
+        }
+    })
+}
+
+pub fn run(args: BenchArgs) -> Result<()> {
+    let compiler = Compiler::with_options(CompilerOptions {
+        regalloc: match args.regalloc {
+            RegAllocArg::SinglePass => RegAlloc::SinglePass,
+            RegAllocArg::Backtracking => RegAlloc::Backtracking,
+        },
+        ..CompilerOptions::default()
+    })?;
+    let mut rows = Vec::new();
+    if let Some(path) = &args.laws {
+        let exprs = read_laws(path)?;
+        let layout = union_layout(&exprs);
+        let name = path
+            .file_name()
+            .map_or_else(|| "file".to_string(), |n| n.to_string_lossy().into_owned());
+        rows.push(measure(
+            &name, &exprs, &layout, &compiler, args.seed, args.calls,
+        )?);
+    } else {
+        let sets: [(&str, &[Op]); 2] = [("arith", &ARITH_OPS), ("paper", &PAPER_OPS)];
+        for (set, ops) in sets {
+            for nodes in [10usize, 30, 100] {
+                let sampler = LawSampler::new(ops, SENSORS);
+                let mut rng = ChaCha8Rng::seed_from_u64(args.seed.wrapping_add(nodes as u64));
+                let exprs: Vec<Expr> = (0..args.per_row)
+                    .map(|_| sampler.expr(&mut rng, nodes, 1))
+                    .collect();
+                rows.push(measure(
+                    set,
+                    &exprs,
+                    &sampler.layout,
+                    &compiler,
+                    args.seed,
+                    args.calls,
+                )?);
+            }
+        }
+    }
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&rows)?);
+    } else {
+        println!(
+            "{:<8} {:>6} {:>9} {:>11} {:>7} {:>12} {:>12} {:>12} {:>8}",
+            "set",
+            "nodes",
+            "jit_ns",
+            "interp_ns",
+            "ratio",
+            "compile_p50",
+            "compile_p99",
+            "batch/law",
+            "code_B"
+        );
+        for r in &rows {
+            println!(
+                "{:<8} {:>6.1} {:>9.2} {:>11.2} {:>6.1}x {:>10.1}us {:>10.1}us {:>10.1}us {:>8.0}",
+                r.set,
+                r.nodes,
+                r.jit_ns,
+                r.interp_ns,
+                r.ratio,
+                r.compile_p50_us,
+                r.compile_p99_us,
+                r.batch_compile_us,
+                r.code_bytes
+            );
+        }
+        println!(
+            "({} laws per row, best of {PASSES} interleaved passes of {} calls per side, regalloc {:?}, inputs uniform in [-1, 1])",
+            rows.first().map_or(0, |r| r.laws),
+            args.calls,
+            args.regalloc
+        );
+    }
+    Ok(())
+}
