@@ -4,8 +4,8 @@
 
 mod common;
 
-use common::same;
-use mlc::gp::expr::{Expr, NodeKind};
+use common::{identical, same};
+use mlc::gp::expr::Expr;
 use mlc::gp::interp::Interpreter;
 use mlc::jit::Compiler;
 use mlc::jit::sample::EDGE_VALUES;
@@ -17,19 +17,6 @@ const CORPUS: &str = include_str!("data/openmlc-laws.txt");
 const CORPUS_LAWS: usize = 21_252;
 /// Laws per module: the corpus compiles as a few large batches.
 const BATCH: usize = 1_000;
-
-/// Structurally equal with bit-identical constants (`==` would accept `0.0` for `-0.0`).
-fn identical(a: &Expr, b: &Expr) -> bool {
-    a == b
-        && a.outputs()
-            .iter()
-            .zip(b.outputs())
-            .flat_map(|(x, y)| x.nodes().iter().zip(y.nodes()))
-            .all(|(m, n)| match (m.kind, n.kind) {
-                (NodeKind::Const(c), NodeKind::Const(d)) => c.to_bits() == d.to_bits(),
-                _ => true,
-            })
-}
 
 fn inputs() -> Vec<f64> {
     let mut rng = ChaCha8Rng::seed_from_u64(2026);
@@ -62,16 +49,8 @@ fn every_corpus_law_parses_prints_compiles_and_agrees() {
     }
     assert_eq!(laws.len(), CORPUS_LAWS);
 
-    // One sensor in the corpus; compile against the union layout so any law fits.
-    let layout = laws.iter().fold(InputLayout::default(), |acc, e| {
-        let l = e.required_layout();
-        InputLayout {
-            sensors: acc.sensors.max(l.sensors),
-            harmonics: acc.harmonics.max(l.harmonics),
-            last_actuation: acc.last_actuation.max(l.last_actuation),
-            filtered: acc.filtered.max(l.filtered),
-        }
-    });
+    // The corpus is single-sensor (see its README); a law needing more fails to compile here.
+    let layout = InputLayout::sensors(1);
     let values = inputs();
     let compiler = Compiler::new().unwrap();
     let mut pairs = 0usize;

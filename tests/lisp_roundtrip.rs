@@ -5,23 +5,11 @@
 
 mod common;
 
-use common::{expr_strategy, layout_strategy};
+use common::{expr_strategy, identical, layout_strategy};
 use mlc::gp::expr::{Expr, NodeKind, Tree};
 use mlc::law::InputKind;
 use proptest::prelude::*;
 use proptest::test_runner::RngSeed;
-
-fn identical(a: &Expr, b: &Expr) -> bool {
-    a == b
-        && a.outputs()
-            .iter()
-            .zip(b.outputs())
-            .flat_map(|(x, y)| x.nodes().iter().zip(y.nodes()))
-            .all(|(m, n)| match (m.kind, n.kind) {
-                (NodeKind::Const(c), NodeKind::Const(d)) => c.to_bits() == d.to_bits(),
-                _ => true,
-            })
-}
 
 /// Noise choices consumed in turn while writing a text.
 struct Noise<'a> {

@@ -6,6 +6,7 @@ use std::fmt;
 use std::sync::{Arc, Mutex, PoisonError};
 use std::time::{Duration, Instant};
 
+use cranelift_codegen::Context;
 use cranelift_codegen::ir::{self, types};
 use cranelift_codegen::isa::OwnedTargetIsa;
 use cranelift_codegen::settings::{self, Configurable};
@@ -224,6 +225,14 @@ impl Law for CompiledLaw {
 pub struct Compiler {
     isa: OwnedTargetIsa,
     options: CompilerOptions,
+    /// Cranelift contexts kept warm between compiles (their buffers stay allocated); one per
+    /// concurrently compiling thread at most.
+    scratch: Mutex<Vec<Scratch>>,
+}
+
+struct Scratch {
+    ctx: Context,
+    fctx: FunctionBuilderContext,
 }
 
 impl fmt::Debug for Compiler {
@@ -258,7 +267,11 @@ impl Compiler {
             .map_err(|m| JitError::Host(m.to_string()))?
             .finish(settings::Flags::new(flags))
             .map_err(|e| JitError::Host(e.to_string()))?;
-        Ok(Compiler { isa, options })
+        Ok(Compiler {
+            isa,
+            options,
+            scratch: Mutex::new(Vec::new()),
+        })
     }
 
     pub fn options(&self) -> &CompilerOptions {
@@ -302,8 +315,17 @@ impl Compiler {
         debug_assert_eq!(ptr_type.bits(), types::I64.bits());
 
         let mut imports = LibmImports::new(module);
-        let mut ctx = module.make_context();
-        let mut fctx = FunctionBuilderContext::new();
+        let mut scratch = self
+            .scratch
+            .lock()
+            .unwrap_or_else(PoisonError::into_inner)
+            .pop()
+            .unwrap_or_else(|| Scratch {
+                ctx: module.make_context(),
+                fctx: FunctionBuilderContext::new(),
+            });
+        module.clear_context(&mut scratch.ctx);
+        let Scratch { ctx, fctx } = &mut scratch;
         let mut defined: Vec<(FuncId, Duration, usize)> = Vec::with_capacity(exprs.len());
         for (law, expr) in exprs.iter().enumerate() {
             let t = Instant::now();
@@ -314,7 +336,7 @@ impl Compiler {
             ctx.func.name = ir::UserFuncName::user(0, id.as_u32());
             build_function(
                 &mut ctx.func,
-                &mut fctx,
+                fctx,
                 module,
                 &mut imports,
                 LawSource {
@@ -324,15 +346,17 @@ impl Compiler {
                     index: law,
                 },
             )?;
-            module
-                .define_function(id, &mut ctx)
-                .map_err(JitError::module)?;
+            module.define_function(id, ctx).map_err(JitError::module)?;
             let bytes = ctx
                 .compiled_code()
                 .map_or(0, |c| c.code_info().total_size as usize);
-            module.clear_context(&mut ctx);
+            module.clear_context(ctx);
             defined.push((id, t.elapsed(), bytes));
         }
+        self.scratch
+            .lock()
+            .unwrap_or_else(PoisonError::into_inner)
+            .push(scratch);
         module.finalize_definitions().map_err(JitError::module)?;
         let pointers: Vec<*const u8> = defined
             .iter()
@@ -439,6 +463,44 @@ mod tests {
                 .unwrap()
                 .is_empty()
         );
+    }
+
+    #[test]
+    fn generated_ir_passes_the_verifier() {
+        use crate::gp::ops::ALL_OPS;
+        use crate::jit::sample::LawSampler;
+        use rand::SeedableRng;
+        // Release builds skip the verifier; run it here over every operator, unfolded, MIMO.
+        let c = Compiler::with_options(CompilerOptions {
+            verifier: true,
+            fold_constants: false,
+            ..CompilerOptions::default()
+        })
+        .unwrap();
+        let mut sampler = LawSampler::new(&ALL_OPS, 2);
+        sampler.layout.harmonics = 1;
+        sampler.layout.last_actuation = 2;
+        sampler.layout.filtered = 2;
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        let exprs: Vec<Expr> = (0..60)
+            .map(|i| sampler.expr(&mut rng, 5 + i, 1 + i % 3))
+            .collect();
+        let laws = c.compile_batch(&exprs, &sampler.layout).unwrap();
+        let x = [0.5, -0.25, 1e-4, 0.0, -0.0, 710.0, -1e300];
+        for (e, law) in exprs.iter().zip(&laws) {
+            let mut a = vec![0.0; e.n_outputs()];
+            let mut b = vec![0.0; e.n_outputs()];
+            law.eval(&x, &mut a);
+            Interpreter::new(e, &sampler.layout)
+                .unwrap()
+                .eval(&x, &mut b);
+            for (p, q) in a.iter().zip(&b) {
+                assert!(
+                    p.to_bits() == q.to_bits() || (p.is_nan() && q.is_nan()),
+                    "{e}"
+                );
+            }
+        }
     }
 
     #[test]

@@ -15,6 +15,19 @@ pub fn same(a: f64, b: f64) -> bool {
     a.to_bits() == b.to_bits() || (a.is_nan() && b.is_nan())
 }
 
+/// Structurally equal with bit-identical constants (`==` would accept `0.0` for `-0.0`).
+pub fn identical(a: &Expr, b: &Expr) -> bool {
+    a == b
+        && a.outputs()
+            .iter()
+            .zip(b.outputs())
+            .flat_map(|(x, y)| x.nodes().iter().zip(y.nodes()))
+            .all(|(m, n)| match (m.kind, n.kind) {
+                (NodeKind::Const(c), NodeKind::Const(d)) => c.to_bits() == d.to_bits(),
+                _ => true,
+            })
+}
+
 /// A layout with every input kind present.
 pub fn layout_strategy() -> impl Strategy<Value = InputLayout> {
     (1usize..=3, 1usize..=2, 1usize..=2, 1usize..=2).prop_map(|(s, h, b, f)| InputLayout {
