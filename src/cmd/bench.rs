@@ -78,8 +78,9 @@ fn percentile(sorted: &[Duration], p: f64) -> Duration {
     if sorted.is_empty() {
         return Duration::ZERO;
     }
-    let i = ((sorted.len() - 1) as f64 * p).round() as usize;
-    sorted[i.min(sorted.len() - 1)]
+    // Nearest rank: the smallest value with at least p of the sample at or below it.
+    let rank = (p * sorted.len() as f64).ceil() as usize;
+    sorted[rank.clamp(1, sorted.len()) - 1]
 }
 
 fn time_pass<L: Law>(laws: &[L], inputs: &[Vec<f64>], rounds: usize, out: &mut [f64]) -> Duration {
@@ -106,6 +107,8 @@ fn measure(
     if exprs.is_empty() {
         bail!("no laws to measure for {set}");
     }
+    // Warm up (page faults, the compiler's scratch contexts) so the first law is not an outlier.
+    drop(compiler.compile(&exprs[0], layout)?);
     // Compile time, one module per law; the handles are dropped outside the timed region.
     let mut times = Vec::with_capacity(exprs.len());
     let mut jits: Vec<CompiledLaw> = Vec::with_capacity(exprs.len());
@@ -263,10 +266,14 @@ pub fn run(args: BenchArgs) -> Result<()> {
             );
         }
         println!(
-            "({} laws per row, best of {PASSES} interleaved passes of {} calls per side, regalloc {:?}, inputs uniform in [-1, 1])",
+            "({} laws per row, best of {PASSES} interleaved passes of {} calls per side, regalloc {:?}, inputs uniform in [-1, 1]; load average {})",
             rows.first().map_or(0, |r| r.laws),
             args.calls,
-            args.regalloc
+            args.regalloc,
+            std::fs::read_to_string("/proc/loadavg")
+                .ok()
+                .and_then(|l| l.split_whitespace().next().map(str::to_string))
+                .unwrap_or_else(|| "unknown".to_string())
         );
     }
     Ok(())

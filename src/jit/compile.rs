@@ -466,6 +466,20 @@ mod tests {
     }
 
     #[test]
+    fn flags_are_the_documented_ones() {
+        let c = Compiler::new().unwrap();
+        let f = c.isa.flags();
+        assert!(!f.is_pic());
+        assert!(!f.use_colocated_libcalls());
+        assert_eq!(f.opt_level(), settings::OptLevel::Speed);
+        assert_eq!(f.enable_verifier(), cfg!(debug_assertions));
+        assert_eq!(
+            f.regalloc_algorithm(),
+            settings::RegallocAlgorithm::SinglePass
+        );
+    }
+
+    #[test]
     fn generated_ir_passes_the_verifier() {
         use crate::gp::ops::ALL_OPS;
         use crate::jit::sample::LawSampler;
