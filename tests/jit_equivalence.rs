@@ -12,7 +12,7 @@ use common::{expr_strategy, input_strategy, layout_strategy, same};
 use mlc::gp::expr::{Expr, NodeKind};
 use mlc::gp::interp::Interpreter;
 use mlc::gp::ops::ALL_OPS;
-use mlc::jit::{Compiler, CompilerOptions};
+use mlc::jit::{Compiler, CompilerOptions, RegAlloc};
 use mlc::law::{InputLayout, Law};
 use proptest::prelude::*;
 use proptest::test_runner::{Config, RngAlgorithm, TestCaseError, TestRng, TestRunner};
@@ -34,7 +34,8 @@ struct Case {
     layout: InputLayout,
     laws: Vec<Expr>,
     inputs: Vec<Vec<f64>>,
-    fold_constants: bool,
+    /// Which compiler: 0, 1 default; 2 without constant folding; 3 backtracking allocator.
+    variant: usize,
 }
 
 fn case_strategy() -> impl Strategy<Value = Case> {
@@ -45,26 +46,34 @@ fn case_strategy() -> impl Strategy<Value = Case> {
                 prop::collection::vec(input_strategy(), layout.len()),
                 INPUTS_PER_CASE,
             ),
-            // Folding off makes every operator meet constant operands in machine code too.
-            prop::bool::weighted(0.75),
+            0..4usize,
         )
-            .prop_map(move |(laws, inputs, fold_constants)| Case {
+            .prop_map(move |(laws, inputs, variant)| Case {
                 layout,
                 laws,
                 inputs,
-                fold_constants,
+                variant,
             })
     })
 }
 
 #[test]
 fn jit_matches_interpreter_bit_for_bit() {
-    let folding = Compiler::new().unwrap();
-    let literal = Compiler::with_options(CompilerOptions {
-        fold_constants: false,
-        ..CompilerOptions::default()
-    })
-    .unwrap();
+    let compilers = [
+        Compiler::new().unwrap(),
+        Compiler::new().unwrap(),
+        // Folding off makes every operator meet constant operands in machine code too.
+        Compiler::with_options(CompilerOptions {
+            fold_constants: false,
+            ..CompilerOptions::default()
+        })
+        .unwrap(),
+        Compiler::with_options(CompilerOptions {
+            regalloc: RegAlloc::Backtracking,
+            ..CompilerOptions::default()
+        })
+        .unwrap(),
+    ];
 
     let pairs = Cell::new(0usize);
     let mimo = Cell::new(0usize);
@@ -84,7 +93,7 @@ fn jit_matches_interpreter_bit_for_bit() {
         TestRunner::new_with_rng(config, TestRng::from_seed(RngAlgorithm::ChaCha, &bytes));
 
     let result = runner.run(&case_strategy(), |case| {
-        let compiler = if case.fold_constants { &folding } else { &literal };
+        let compiler = &compilers[case.variant];
         let jits = compiler
             .compile_batch(&case.laws, &case.layout)
             .map_err(|e| TestCaseError::fail(e.to_string()))?;
@@ -101,8 +110,8 @@ fn jit_matches_interpreter_bit_for_bit() {
                 for k in 0..a.len() {
                     prop_assert!(
                         same(a[k], b[k]),
-                        "law {} output {}: jit {:e} ({:#x}) vs interpreter {:e} ({:#x}) on inputs {:?} (fold {})",
-                        law, k, a[k], a[k].to_bits(), b[k], b[k].to_bits(), x, case.fold_constants
+                        "law {} output {}: jit {:e} ({:#x}) vs interpreter {:e} ({:#x}) on inputs {:?} (compiler {:?})",
+                        law, k, a[k], a[k].to_bits(), b[k], b[k].to_bits(), x, compiler.options()
                     );
                 }
                 pairs.set(pairs.get() + 1);

@@ -7,7 +7,7 @@ use std::sync::{Arc, Mutex, PoisonError};
 use std::time::{Duration, Instant};
 
 use cranelift_codegen::Context;
-use cranelift_codegen::ir::{self, types};
+use cranelift_codegen::ir;
 use cranelift_codegen::isa::OwnedTargetIsa;
 use cranelift_codegen::settings::{self, Configurable};
 use cranelift_frontend::FunctionBuilderContext;
@@ -312,7 +312,6 @@ impl Compiler {
         let mut signature = module.make_signature();
         signature.params.push(ir::AbiParam::new(ptr_type));
         signature.params.push(ir::AbiParam::new(ptr_type));
-        debug_assert_eq!(ptr_type.bits(), types::I64.bits());
 
         let mut imports = LibmImports::new(module);
         let mut scratch = self
@@ -519,8 +518,11 @@ mod tests {
 
     #[test]
     fn compiled_laws_are_send_sync_and_callable_from_threads() {
-        fn assert_send_sync<T: Send + Sync + Clone>() {}
+        fn assert_send_sync<T: Send + Sync>() {}
+        fn assert_clone<T: Clone>() {}
         assert_send_sync::<CompiledLaw>();
+        assert_clone::<CompiledLaw>();
+        assert_send_sync::<Compiler>();
         let c = Compiler::new().unwrap();
         let law = c
             .compile(&Expr::parse("(- S1 S0)").unwrap(), &InputLayout::sensors(2))
