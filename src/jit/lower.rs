@@ -20,7 +20,7 @@ use super::compile::JitError;
 /// The libm functions of one module: each declared at most once, on first use.
 pub(crate) struct LibmImports {
     signature: ir::Signature,
-    ids: [Option<FuncId>; LIBM.len()],
+    ids: Vec<(LibmFn, FuncId)>,
 }
 
 impl LibmImports {
@@ -30,26 +30,20 @@ impl LibmImports {
         signature.returns.push(ir::AbiParam::new(F64));
         LibmImports {
             signature,
-            ids: [None; LIBM.len()],
+            ids: Vec::with_capacity(LIBM.len()),
         }
     }
 
     fn id(&mut self, module: &mut JITModule, f: LibmFn) -> Result<FuncId, JitError> {
-        let slot = &mut self.ids[libm_index(f)];
-        if let Some(id) = *slot {
+        if let Some(&(_, id)) = self.ids.iter().find(|(g, _)| *g == f) {
             return Ok(id);
         }
         let id = module
             .declare_function(f.symbol(), Linkage::Import, &self.signature)
             .map_err(JitError::module)?;
-        *slot = Some(id);
+        self.ids.push((f, id));
         Ok(id)
     }
-}
-
-fn libm_index(f: LibmFn) -> usize {
-    // LIBM lists every variant; the fallback is unreachable but keeps this total.
-    LIBM.iter().position(|&g| g == f).unwrap_or(0)
 }
 
 /// A pending operand: a compile-time constant (folded) or a Cranelift value.
@@ -63,7 +57,8 @@ struct Emitter<'a, 'b> {
     b: FunctionBuilder<'b>,
     module: &'a mut JITModule,
     imports: &'a mut LibmImports,
-    refs: [Option<FuncRef>; LIBM.len()],
+    /// Functions imported into the current function (at most one reference each).
+    refs: Vec<(LibmFn, FuncRef)>,
 }
 
 impl Emitter<'_, '_> {
@@ -75,13 +70,12 @@ impl Emitter<'_, '_> {
     }
 
     fn call(&mut self, f: LibmFn, x: Value) -> Result<Value, JitError> {
-        let i = libm_index(f);
-        let fref = match self.refs[i] {
-            Some(r) => r,
+        let fref = match self.refs.iter().find(|(g, _)| *g == f) {
+            Some(&(_, r)) => r,
             None => {
                 let id = self.imports.id(self.module, f)?;
                 let r = self.module.declare_func_in_func(id, self.b.func);
-                self.refs[i] = Some(r);
+                self.refs.push((f, r));
                 r
             }
         };
@@ -187,7 +181,7 @@ pub(crate) fn build_function(
         b,
         module,
         imports,
-        refs: [None; LIBM.len()],
+        refs: Vec::with_capacity(LIBM.len()),
     };
     let mut loaded: Vec<Option<Value>> = vec![None; layout.len()];
     let mut stack: Vec<Operand> = Vec::with_capacity(16);
