@@ -42,7 +42,7 @@ pub struct BenchArgs {
     #[arg(long, default_value_t = 200, value_parser = clap::value_parser!(u64).range(1..=100_000))]
     pub per_row: u64,
     /// Law calls per timed pass (each side, each of the interleaved passes).
-    #[arg(long, default_value_t = 400_000, value_parser = clap::value_parser!(u64).range(1..=1_000_000_000))]
+    #[arg(long, default_value_t = 200_000, value_parser = clap::value_parser!(u64).range(1..=1_000_000_000))]
     pub calls: u64,
     /// Register allocator of the JIT.
     #[arg(long, value_enum, default_value_t = RegAllocArg::SinglePass)]
@@ -56,7 +56,10 @@ pub struct Row {
     /// Mean nodes per law.
     pub nodes: f64,
     pub laws: usize,
+    /// Through [`Law::eval`] (slice checks included), like the interpreter.
     pub jit_ns: f64,
+    /// Through the raw function pointer, as the 1 kHz loop calls it.
+    pub jit_raw_ns: f64,
     pub interp_ns: f64,
     /// interp_ns / jit_ns.
     pub ratio: f64,
@@ -69,7 +72,7 @@ pub struct Row {
 }
 
 /// Interleaved timed passes per side; the best pass counts (noise only ever adds time).
-const PASSES: usize = 5;
+const PASSES: usize = 9;
 /// Input vectors each law is called on, cycled.
 const INPUT_VECTORS: usize = 64;
 const SENSORS: usize = 3;
@@ -89,6 +92,28 @@ fn time_pass<L: Law>(laws: &[L], inputs: &[Vec<f64>], rounds: usize, out: &mut [
         for _ in 0..rounds {
             for x in inputs {
                 law.eval(black_box(x), out);
+                black_box(&out);
+            }
+        }
+    }
+    start.elapsed()
+}
+
+fn time_pass_raw(
+    laws: &[CompiledLaw],
+    inputs: &[Vec<f64>],
+    rounds: usize,
+    out: &mut [f64],
+) -> Duration {
+    let start = Instant::now();
+    for law in laws {
+        let f = law.raw();
+        for _ in 0..rounds {
+            for x in inputs {
+                let x = black_box(x);
+                // SAFETY: every input vector has the layout's length, `out` holds the largest
+                // output count, and `laws` keeps the code mapped.
+                unsafe { f(x.as_ptr(), out.as_mut_ptr()) };
                 black_box(&out);
             }
         }
@@ -142,12 +167,15 @@ fn measure(
     let rounds = calls.div_ceil(per_round).max(1) as usize;
     let n_calls = (per_round as usize * rounds) as f64;
     let mut out = vec![0.0; exprs.iter().map(Expr::n_outputs).max().unwrap_or(1)];
-    let (mut jit_best, mut interp_best) = (Duration::MAX, Duration::MAX);
+    let (mut jit_best, mut raw_best, mut interp_best) =
+        (Duration::MAX, Duration::MAX, Duration::MAX);
     for _ in 0..PASSES {
         jit_best = jit_best.min(time_pass(&jits, &inputs, rounds, &mut out));
+        raw_best = raw_best.min(time_pass_raw(&jits, &inputs, rounds, &mut out));
         interp_best = interp_best.min(time_pass(&interps, &inputs, rounds, &mut out));
     }
     let jit_ns = jit_best.as_nanos() as f64 / n_calls;
+    let jit_raw_ns = raw_best.as_nanos() as f64 / n_calls;
     let interp_ns = interp_best.as_nanos() as f64 / n_calls;
     let us = |d: Duration| d.as_nanos() as f64 / 1e3;
     Ok(Row {
@@ -155,6 +183,7 @@ fn measure(
         nodes: exprs.iter().map(Expr::size).sum::<usize>() as f64 / exprs.len() as f64,
         laws: exprs.len(),
         jit_ns,
+        jit_raw_ns,
         interp_ns,
         ratio: interp_ns / jit_ns,
         compile_p50_us: us(percentile(&times, 0.50)),
@@ -240,10 +269,11 @@ pub fn run(args: BenchArgs) -> Result<()> {
         println!("{}", serde_json::to_string_pretty(&rows)?);
     } else {
         println!(
-            "{:<8} {:>6} {:>9} {:>11} {:>7} {:>12} {:>12} {:>12} {:>8}",
+            "{:<8} {:>6} {:>8} {:>8} {:>10} {:>7} {:>12} {:>12} {:>12} {:>7}",
             "set",
             "nodes",
             "jit_ns",
+            "raw_ns",
             "interp_ns",
             "ratio",
             "compile_p50",
@@ -253,10 +283,11 @@ pub fn run(args: BenchArgs) -> Result<()> {
         );
         for r in &rows {
             println!(
-                "{:<8} {:>6.1} {:>9.2} {:>11.2} {:>6.1}x {:>10.1}us {:>10.1}us {:>10.1}us {:>8.0}",
+                "{:<8} {:>6.1} {:>8.2} {:>8.2} {:>10.2} {:>6.1}x {:>10.1}us {:>10.1}us {:>10.1}us {:>7.0}",
                 r.set,
                 r.nodes,
                 r.jit_ns,
+                r.jit_raw_ns,
                 r.interp_ns,
                 r.ratio,
                 r.compile_p50_us,
