@@ -86,39 +86,21 @@ fn percentile(sorted: &[Duration], p: f64) -> Duration {
     sorted[rank.clamp(1, sorted.len()) - 1]
 }
 
-fn time_pass<L: Law>(laws: &[L], inputs: &[Vec<f64>], rounds: usize, out: &mut [f64]) -> Duration {
+/// Time `rounds` sweeps of `call` over the input vectors.
+fn time_sweeps(inputs: &[Vec<f64>], rounds: usize, mut call: impl FnMut(&[f64])) -> Duration {
     let start = Instant::now();
-    for law in laws {
-        for _ in 0..rounds {
-            for x in inputs {
-                law.eval(black_box(x), out);
-                black_box(&out);
-            }
+    for _ in 0..rounds {
+        for x in inputs {
+            call(black_box(x));
         }
     }
     start.elapsed()
 }
 
-fn time_pass_raw(
-    laws: &[CompiledLaw],
-    inputs: &[Vec<f64>],
-    rounds: usize,
-    out: &mut [f64],
-) -> Duration {
-    let start = Instant::now();
-    for law in laws {
-        let f = law.raw();
-        for _ in 0..rounds {
-            for x in inputs {
-                let x = black_box(x);
-                // SAFETY: every input vector has the layout's length, `out` holds the largest
-                // output count, and `laws` keeps the code mapped.
-                unsafe { f(x.as_ptr(), out.as_mut_ptr()) };
-                black_box(&out);
-            }
-        }
-    }
-    start.elapsed()
+/// Sum over laws of each law's best window: a window is short (~1 000 calls), so preemption by
+/// other processes spoils single windows, which another pass then replaces.
+fn total(best: &[Duration]) -> Duration {
+    best.iter().sum()
 }
 
 fn measure(
@@ -167,13 +149,40 @@ fn measure(
     let rounds = calls.div_ceil(per_round).max(1) as usize;
     let n_calls = (per_round as usize * rounds) as f64;
     let mut out = vec![0.0; exprs.iter().map(Expr::n_outputs).max().unwrap_or(1)];
-    let (mut jit_best, mut raw_best, mut interp_best) =
-        (Duration::MAX, Duration::MAX, Duration::MAX);
+    let n = exprs.len();
+    let (mut jit_best, mut raw_best, mut interp_best) = (
+        vec![Duration::MAX; n],
+        vec![Duration::MAX; n],
+        vec![Duration::MAX; n],
+    );
     for _ in 0..PASSES {
-        jit_best = jit_best.min(time_pass(&jits, &inputs, rounds, &mut out));
-        raw_best = raw_best.min(time_pass_raw(&jits, &inputs, rounds, &mut out));
-        interp_best = interp_best.min(time_pass(&interps, &inputs, rounds, &mut out));
+        for (i, law) in jits.iter().enumerate() {
+            let t = time_sweeps(&inputs, rounds, |x| {
+                law.eval(x, &mut out);
+                black_box(&out);
+            });
+            jit_best[i] = jit_best[i].min(t);
+        }
+        for (i, law) in jits.iter().enumerate() {
+            let f = law.raw();
+            let t = time_sweeps(&inputs, rounds, |x| {
+                // SAFETY: every input vector has the layout's length, `out` holds the largest
+                // output count, and `jits` keeps the code mapped.
+                unsafe { f(x.as_ptr(), out.as_mut_ptr()) };
+                black_box(&out);
+            });
+            raw_best[i] = raw_best[i].min(t);
+        }
+        for (i, law) in interps.iter().enumerate() {
+            let t = time_sweeps(&inputs, rounds, |x| {
+                law.eval(x, &mut out);
+                black_box(&out);
+            });
+            interp_best[i] = interp_best[i].min(t);
+        }
     }
+    let (jit_best, raw_best, interp_best) =
+        (total(&jit_best), total(&raw_best), total(&interp_best));
     let jit_ns = jit_best.as_nanos() as f64 / n_calls;
     let jit_raw_ns = raw_best.as_nanos() as f64 / n_calls;
     let interp_ns = interp_best.as_nanos() as f64 / n_calls;
@@ -297,7 +306,7 @@ pub fn run(args: BenchArgs) -> Result<()> {
             );
         }
         println!(
-            "({} laws per row, best of {PASSES} interleaved passes of {} calls per side, regalloc {:?}, inputs uniform in [-1, 1]; load average {})",
+            "({} laws per row, {} calls per side: per law the best of {PASSES} interleaved windows, regalloc {:?}, inputs uniform in [-1, 1]; load average {})",
             rows.first().map_or(0, |r| r.laws),
             args.calls,
             args.regalloc,
