@@ -465,6 +465,35 @@ mod tests {
     }
 
     #[test]
+    fn very_deep_and_wide_laws_compile() {
+        use crate::gp::expr::{NodeKind, Tree};
+        use crate::gp::ops::Op;
+        use crate::law::InputKind;
+        // Right-leaning chains keep every left operand live at once (register pressure, spills);
+        // left-leaning ones are deep. Both far beyond anything GP makes.
+        let s0 = Tree::leaf(NodeKind::Input(InputKind::Sensor, 0));
+        let s1 = Tree::leaf(NodeKind::Input(InputKind::Sensor, 1));
+        let (mut right, mut left) = (s0.clone(), s0.clone());
+        for i in 0..3000 {
+            let op = [Op::Add, Op::Mul, Op::Div, Op::Sub][i % 4];
+            // Distinct left operands, so common-subexpression elimination cannot merge them.
+            let c = Tree::leaf(NodeKind::Const(1.0 + i as f64 * 1e-3));
+            let pending = Tree::apply(Op::Mul, &[&s1, &c]);
+            right = Tree::apply(op, &[&pending, &Tree::apply(Op::Sin, &[&right])]);
+            left = Tree::apply(op, &[&left, &s1]);
+        }
+        let e = Expr::new(vec![right, left]);
+        let layout = InputLayout::sensors(2);
+        let law = Compiler::new().unwrap().compile(&e, &layout).unwrap();
+        let (mut a, mut b) = ([0.0; 2], [0.0; 2]);
+        law.eval(&[0.3, 0.9], &mut a);
+        Interpreter::new(&e, &layout)
+            .unwrap()
+            .eval(&[0.3, 0.9], &mut b);
+        assert_eq!(a.map(f64::to_bits), b.map(f64::to_bits));
+    }
+
+    #[test]
     fn flags_are_the_documented_ones() {
         let c = Compiler::new().unwrap();
         let f = c.isa.flags();
