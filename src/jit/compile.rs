@@ -2,6 +2,7 @@
 //! A module's code is unmapped with `free_memory` exactly once, when the last handle into it is
 //! dropped; nothing here may hand out a pointer that outlives that handle without saying so.
 
+use std::borrow::Borrow;
 use std::fmt;
 use std::sync::{Arc, Mutex, PoisonError};
 use std::time::{Duration, Instant};
@@ -285,10 +286,11 @@ impl Compiler {
     }
 
     /// Compile several laws into one module (one mapping, one finalisation): faster per law and
-    /// fewer pages. The code is freed when the last of the returned laws is dropped.
-    pub fn compile_batch(
+    /// fewer pages. The code is freed when the last of the returned laws is dropped. Takes
+    /// `&[Expr]` or `&[&Expr]`; the result is in the same order.
+    pub fn compile_batch<E: Borrow<Expr>>(
         &self,
-        exprs: &[Expr],
+        exprs: &[E],
         layout: &InputLayout,
     ) -> Result<Vec<CompiledLaw>, JitError> {
         let start = Instant::now();
@@ -296,7 +298,8 @@ impl Compiler {
             return Ok(Vec::new());
         }
         for (law, e) in exprs.iter().enumerate() {
-            e.check_layout(layout)
+            e.borrow()
+                .check_layout(layout)
                 .map_err(|(kind, i)| JitError::layout(law, kind, i, layout))?;
         }
 
@@ -327,6 +330,7 @@ impl Compiler {
         let Scratch { ctx, fctx } = &mut scratch;
         let mut defined: Vec<(FuncId, Duration, usize)> = Vec::with_capacity(exprs.len());
         for (law, expr) in exprs.iter().enumerate() {
+            let expr = expr.borrow();
             let t = Instant::now();
             let id = module
                 .declare_anonymous_function(&signature)
@@ -375,7 +379,7 @@ impl Compiler {
                     // `(ptr, ptr) -> ()` in the platform's default C calling convention.
                     func: unsafe { std::mem::transmute::<*const u8, LawFn>(ptr) },
                     n_inputs,
-                    n_outputs: expr.n_outputs(),
+                    n_outputs: expr.borrow().n_outputs(),
                     stats: CompileStats {
                         compile_time,
                         function_time,
@@ -429,6 +433,9 @@ mod tests {
             .collect();
         let laws = c.compile_batch(&exprs, &InputLayout::sensors(1)).unwrap();
         assert_eq!(laws.len(), 3);
+        let refs: Vec<&Expr> = exprs.iter().rev().collect();
+        let reversed = c.compile_batch(&refs, &InputLayout::sensors(1)).unwrap();
+        assert_eq!(reversed[0].stats().code_bytes, laws[2].stats().code_bytes);
         assert!(laws[0].same_module(&laws[2]));
         assert!(laws.iter().all(|l| l.stats().code_bytes > 0));
         assert!(laws.iter().all(|l| l.stats().module_laws == 3));
@@ -458,7 +465,7 @@ mod tests {
             other => panic!("unexpected {other}"),
         }
         assert!(
-            c.compile_batch(&[], &InputLayout::sensors(1))
+            c.compile_batch::<Expr>(&[], &InputLayout::sensors(1))
                 .unwrap()
                 .is_empty()
         );
