@@ -277,6 +277,37 @@ impl Tree {
         acc
     }
 
+    /// Hash of [`Tree::canonical`] computed in one pass without building the canonical tree
+    /// (GP hashes every bred individual; this keeps breeding allocation-light).
+    /// Equal to `self.canonical(precision).hash()`.
+    pub fn canonical_hash(&self, precision: Option<f64>) -> u64 {
+        let mut stack: Vec<u64> = Vec::with_capacity(32);
+        for n in &self.nodes {
+            let kind = match (n.kind, precision) {
+                (NodeKind::Const(c), Some(p)) => NodeKind::Const(round_to(c, p)),
+                (k, _) => k,
+            };
+            let arity = kind.arity();
+            let mut children = [0u64; 2];
+            for slot in (0..arity).rev() {
+                children[slot] = stack.pop().unwrap_or(0);
+            }
+            if let NodeKind::Op(op) = kind
+                && op.is_commutative()
+                && arity == 2
+                && children[1] < children[0]
+            {
+                children.swap(0, 1);
+            }
+            let mut acc = kind_hash(kind);
+            for h in children.iter().take(arity) {
+                acc = mix(acc ^ h.rotate_left(17));
+            }
+            stack.push(acc);
+        }
+        stack.pop().unwrap_or(0)
+    }
+
     /// Round every constant to a multiple of `precision`.
     pub fn round_constants(&mut self, precision: f64) {
         for n in &mut self.nodes {
@@ -525,7 +556,10 @@ impl Expr {
 
     /// Hash of the canonical form: equal for laws GP must treat as duplicates.
     pub fn canonical_hash(&self, precision: Option<f64>) -> u64 {
-        self.canonical(precision).structural_hash()
+        // Same value as `self.canonical(precision).structural_hash()` (tested), one pass per tree.
+        self.outputs.iter().fold(0x51ed_270b_u64, |acc, t| {
+            mix(acc ^ t.canonical_hash(precision))
+        })
     }
 }
 
@@ -926,6 +960,29 @@ mod tests {
             Tree::from_postfix(t.nodes().iter().map(|x| x.kind)).unwrap(),
             *t
         );
+    }
+
+    #[test]
+    fn one_pass_canonical_hash_equals_the_canonical_tree_hash() {
+        for s in [
+            "(+ S0 (* 0.531 S1))",
+            "(root (* (+ S1 S0) (sin (* S2 -0.333))) (- (/ S0 1.005) (+ 0.5 S2)))",
+            "(* (* S0 S1) (* S1 S0))",
+            "S0",
+            "0.25",
+        ] {
+            let e = p(s);
+            for prec in [None, Some(0.01)] {
+                assert_eq!(
+                    e.canonical_hash(prec),
+                    e.canonical(prec).structural_hash(),
+                    "{s}"
+                );
+                for t in e.outputs() {
+                    assert_eq!(t.canonical_hash(prec), t.canonical(prec).hash(), "{s}");
+                }
+            }
+        }
     }
 
     #[test]
