@@ -206,10 +206,11 @@ pub enum Estimator {
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum DuplicatePolicy {
-    /// Only in the first (random) generation: the paper's rule.
-    #[default]
+    /// Only in the first (random) generation: the rule the paper states.
     FirstGeneration,
-    /// In every generation (bred duplicates are redrawn up to `retries` times, elites excepted).
+    /// In every generation, as OpenMLC's `lookforduplicates` (bred duplicates of an individual
+    /// already in the generation are redrawn). Keeps diversity with a population of 100.
+    #[default]
     EveryGeneration,
 }
 
@@ -238,7 +239,7 @@ pub struct GpConfig {
     pub leaf_probability: f64,
     pub mutation_weights: MutationWeights,
     /// Attempts of a crossover or mutation that meets the limits before falling back to
-    /// replication; also the redraws of a duplicate.
+    /// replication.
     pub retries: usize,
     pub reevaluation: Reevaluation,
     pub estimator: Estimator,
@@ -277,7 +278,7 @@ impl Default for GpConfig {
             retries: 10,
             reevaluation: Reevaluation::default(),
             estimator: Estimator::Mean,
-            duplicates: DuplicatePolicy::FirstGeneration,
+            duplicates: DuplicatePolicy::EveryGeneration,
             behavioural_duplicates: false,
             bad_value_threshold: 1e36,
             seed: 0,
@@ -520,7 +521,7 @@ impl GpConfig {
             } else if (hi - lo) as f64 > 1e12 {
                 c.fail(
                     "gp.constants.precision",
-                    "gives more than 1e12 grid points over the range; use a coarser precision",
+                    "must give at most 1e12 grid points over the range; use a coarser precision",
                 );
             }
         }

@@ -30,6 +30,10 @@ use crate::gp::random::{Fingerprinter, Purpose, derive_seed, stream};
 use crate::gp::select;
 use crate::gp::variation::Variation;
 
+/// Consecutive redraws of a duplicate before it is accepted (only a tiny law space, e.g. depth 1,
+/// gets there; counted in [`BreedStats::duplicates_accepted`]).
+pub const MAX_DUPLICATE_REDRAWS: usize = 1000;
+
 /// One evaluation the campaign must run.
 #[derive(Clone, Debug, PartialEq)]
 pub struct EvalRequest {
@@ -290,7 +294,7 @@ impl Engine {
                 attempts += 1;
                 let fp = self.fingerprinter.as_ref().map(|f| f.fingerprint(&e));
                 let duplicate = seen.contains(&id) || fp.is_some_and(|h| behaviours.contains(&h));
-                if !duplicate || attempts >= 1000 {
+                if !duplicate || attempts >= MAX_DUPLICATE_REDRAWS {
                     if duplicate {
                         stats.duplicates_accepted += 1;
                     }
@@ -454,7 +458,7 @@ impl Engine {
                         .map(|f| f.fingerprint(&child.expr));
                     let duplicate =
                         seen.contains(&child.id) || fp.is_some_and(|h| behaviours.contains(&h));
-                    if duplicate && redraws < self.config.retries {
+                    if duplicate && redraws < MAX_DUPLICATE_REDRAWS {
                         redraws += 1;
                         stats.duplicate_redraws += 1;
                         continue;
@@ -500,7 +504,14 @@ impl Engine {
         } else if x < p.replication + p.crossover {
             stats.crossover_draws += 1;
             let a = select::tournament(rng, positions, t);
-            let b = select::tournament(rng, positions, t);
+            // Two different slots, as OpenMLC (a few tries: a population of one has no second).
+            let mut b = select::tournament(rng, positions, t);
+            for _ in 0..self.config.retries {
+                if b != a {
+                    break;
+                }
+                b = select::tournament(rng, positions, t);
+            }
             let (pa, pb) = (&self.slots[a], &self.slots[b]);
             match self.variation.crossover(rng, &pa.expr, &pb.expr) {
                 Some((ca, cb)) => {
