@@ -66,6 +66,15 @@ pub enum Progress {
     GenerationComplete { generation: usize, last: bool },
 }
 
+/// A request of the current batch; the law is taken from its slot when asked.
+#[derive(Clone, Copy, Debug)]
+struct Pending {
+    id: RequestId,
+    individual: IndividualId,
+    seed: u64,
+    phase: Phase,
+}
+
 #[derive(Clone, Debug)]
 struct Slot {
     id: IndividualId,
@@ -86,8 +95,8 @@ pub struct Engine {
     slots: Vec<Slot>,
     /// Slot indices best first (valid once the generation's evaluations are in).
     ranking: Vec<usize>,
-    /// The current batch of requests and their results.
-    batch: Vec<EvalRequest>,
+    /// The current batch of requests (without their laws, which stay in `slots`) and results.
+    batch: Vec<Pending>,
     results: BTreeMap<RequestId, Option<f64>>,
     breeding: BreedStats,
 }
@@ -161,7 +170,13 @@ impl Engine {
         self.batch
             .iter()
             .filter(|r| matches!(self.results.get(&r.id), Some(None)))
-            .cloned()
+            .map(|r| EvalRequest {
+                id: r.id,
+                individual: r.individual,
+                expr: self.slots[r.id.slot as usize].expr.clone(),
+                seed: r.seed,
+                phase: r.phase,
+            })
             .collect()
     }
 
@@ -326,16 +341,15 @@ impl Engine {
         self.ranking.clear();
     }
 
-    fn request(&self, slot: usize, repetition: u32, phase: Phase) -> EvalRequest {
+    fn request(&self, slot: usize, repetition: u32, phase: Phase) -> Pending {
         let id = RequestId {
             generation: self.generation as u32,
             slot: slot as u32,
             repetition,
         };
-        EvalRequest {
+        Pending {
             id,
             individual: self.slots[slot].id,
-            expr: self.slots[slot].expr.clone(),
             seed: derive_seed(
                 self.config.seed,
                 Purpose::Evaluation,
@@ -345,7 +359,7 @@ impl Engine {
         }
     }
 
-    fn start_batch(&mut self, batch: Vec<EvalRequest>, phase: Phase) {
+    fn start_batch(&mut self, batch: Vec<Pending>, phase: Phase) {
         self.results = batch.iter().map(|r| (r.id, None)).collect();
         self.batch = batch;
         self.phase = phase;
@@ -382,7 +396,7 @@ impl Engine {
             return 0;
         }
         chosen.sort_unstable();
-        let batch: Vec<EvalRequest> = chosen
+        let batch: Vec<Pending> = chosen
             .iter()
             .flat_map(|&s| (1..=r.times as u32).map(move |k| (s, k)))
             .map(|(s, k)| self.request(s, k, Phase::Reevaluation))

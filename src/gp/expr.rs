@@ -157,7 +157,7 @@ impl Tree {
                 level[i] = 1;
             }
             let l = level[i] + 1;
-            for c in self.children(i).collect::<Vec<_>>() {
+            for c in self.children(i) {
                 level[c] = l;
             }
         }
@@ -166,6 +166,24 @@ impl Tree {
 
     /// Depth of the tree (a single leaf has depth 1).
     pub fn depth(&self) -> u32 {
+        // GP asks for depths after every operation: a machine-stack buffer covers every tree
+        // whose pending operands fit (all GP trees); deeper ones take the heap path.
+        let mut buf = [0u32; 64];
+        let mut sp = 0usize;
+        for n in &self.nodes {
+            let arity = n.kind.arity();
+            if sp < arity || sp - arity >= buf.len() {
+                return self.depth_heap();
+            }
+            let d = buf[sp - arity..sp].iter().copied().max().unwrap_or(0);
+            sp -= arity;
+            buf[sp] = d + 1;
+            sp += 1;
+        }
+        if sp == 0 { 0 } else { buf[sp - 1] }
+    }
+
+    fn depth_heap(&self) -> u32 {
         let mut stack: Vec<u32> = Vec::with_capacity(16);
         for n in &self.nodes {
             let arity = n.kind.arity();
@@ -281,16 +299,22 @@ impl Tree {
     /// (GP hashes every bred individual; this keeps breeding allocation-light).
     /// Equal to `self.canonical(precision).hash()`.
     pub fn canonical_hash(&self, precision: Option<f64>) -> u64 {
-        let mut stack: Vec<u64> = Vec::with_capacity(32);
+        let mut stack = [0u64; 64];
+        let mut sp = 0usize;
         for n in &self.nodes {
             let kind = match (n.kind, precision) {
                 (NodeKind::Const(c), Some(p)) => NodeKind::Const(round_to(c, p)),
                 (k, _) => k,
             };
             let arity = kind.arity();
+            if sp < arity || sp - arity >= stack.len() {
+                // Deeper than the buffer: the slow path gives the same value.
+                return self.canonical(precision).hash();
+            }
             let mut children = [0u64; 2];
             for slot in (0..arity).rev() {
-                children[slot] = stack.pop().unwrap_or(0);
+                sp -= 1;
+                children[slot] = stack[sp];
             }
             if let NodeKind::Op(op) = kind
                 && op.is_commutative()
@@ -303,9 +327,10 @@ impl Tree {
             for h in children.iter().take(arity) {
                 acc = mix(acc ^ h.rotate_left(17));
             }
-            stack.push(acc);
+            stack[sp] = acc;
+            sp += 1;
         }
-        stack.pop().unwrap_or(0)
+        if sp == 0 { 0 } else { stack[sp - 1] }
     }
 
     /// Round every constant to a multiple of `precision`.
@@ -983,6 +1008,22 @@ mod tests {
                 }
             }
         }
+    }
+
+    #[test]
+    fn buffered_depth_and_hash_agree_with_the_heap_paths_on_deep_trees() {
+        // A right-leaning chain keeps every left operand pending: beyond the 64-slot buffer.
+        let mut s = String::from("S0");
+        for i in 0..100 {
+            s = format!("(+ {}.5 {s})", i % 3);
+        }
+        let e = p(&s);
+        let t = &e.outputs()[0];
+        assert_eq!(t.depth(), 101);
+        assert_eq!(t.depth(), t.depth_heap());
+        assert_eq!(t.canonical_hash(Some(0.1)), t.canonical(Some(0.1)).hash());
+        let shallow = &p("(* (sin S0) (+ S1 0.5))").outputs()[0].clone();
+        assert_eq!(shallow.depth(), shallow.depth_heap());
     }
 
     #[test]

@@ -226,8 +226,20 @@ fn pick_point(rng: &mut ChaCha8Rng, t: &Tree) -> usize {
 }
 
 fn with_output(e: &Expr, k: usize, tree: Tree) -> Expr {
-    let mut outputs = e.outputs().to_vec();
-    outputs[k] = tree;
+    // Clone only the trees that stay.
+    let mut tree = Some(tree);
+    let outputs: Vec<Tree> = e
+        .outputs()
+        .iter()
+        .enumerate()
+        .map(|(j, t)| {
+            if j == k {
+                tree.take().unwrap_or_else(|| t.clone())
+            } else {
+                t.clone()
+            }
+        })
+        .collect();
     if e.is_rooted() {
         Expr::new_rooted(outputs)
     } else {
