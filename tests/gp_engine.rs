@@ -585,3 +585,65 @@ fn snapshot_carries_genealogy_and_statistics() {
     }
     assert!(ind["id"].as_str().unwrap().len() == 16);
 }
+
+#[test]
+fn a_restarted_engine_replaying_stored_results_continues_identically() {
+    // What a campaign does after a crash: a fresh engine with the same config is fed the stored
+    // results of the requests it asks for again, then carries on.
+    let mut store = std::collections::HashMap::new();
+    let mut first = Engine::new(small(13)).unwrap();
+    for _ in 0..7 {
+        let requests = first.ask();
+        let results: Vec<_> = requests.iter().map(|r| (r.id, noisy_cost(r))).collect();
+        for &(id, c) in &results {
+            store.insert(id, c);
+        }
+        first.tell(results).unwrap();
+    }
+    // Only half of the next batch was committed before the "crash".
+    let partial = first.ask();
+    for r in &partial[..partial.len() / 2] {
+        store.insert(r.id, noisy_cost(r));
+    }
+
+    let mut resumed = Engine::new(small(13)).unwrap();
+    loop {
+        let requests = resumed.ask();
+        let known: Vec<_> = requests
+            .iter()
+            .filter_map(|r| store.get(&r.id).map(|&c| (r.id, c)))
+            .collect();
+        if known.is_empty() {
+            break;
+        }
+        resumed.tell(known).unwrap();
+    }
+    assert_eq!(resumed.generation(), first.generation());
+    let outstanding: Vec<_> = resumed.outstanding().iter().map(|r| r.id).collect();
+    assert_eq!(outstanding.len(), partial.len() - partial.len() / 2);
+    // Finish both the same way: identical from here on.
+    let finish = |mut e: Engine| {
+        while !e.is_finished() {
+            let requests = e.ask();
+            e.tell(requests.iter().map(|r| (r.id, noisy_cost(r))))
+                .unwrap();
+        }
+        serde_json::to_string(&e.snapshot()).unwrap()
+    };
+    let mut first = first;
+    first
+        .tell(
+            partial[..partial.len() / 2]
+                .iter()
+                .map(|r| (r.id, noisy_cost(r))),
+        )
+        .unwrap();
+    assert_eq!(finish(first), finish(resumed));
+}
+
+#[test]
+fn engine_is_send() {
+    fn send<T: Send + 'static>() {}
+    send::<Engine>();
+    send::<EvalRequest>();
+}

@@ -146,7 +146,19 @@ pub fn estimate(estimator: Estimator, costs: &[f64], threshold: f64) -> Option<f
     };
     let last = *costs.last()?;
     Some(match estimator {
-        Estimator::Mean => costs.iter().map(|&c| eff(c)).sum::<f64>() / costs.len() as f64,
+        Estimator::Mean => {
+            if costs.iter().any(|&c| is_bad(c, threshold)) {
+                f64::INFINITY
+            } else {
+                // Running mean: repeated equal costs give exactly that cost (sum / n can be one
+                // ulp off, which would make an unchanged elite look worse).
+                let mut m = 0.0;
+                for (k, &c) in costs.iter().enumerate() {
+                    m += (c - m) / (k + 1) as f64;
+                }
+                m
+            }
+        }
         Estimator::Last => eff(last),
         Estimator::Worst => costs
             .iter()
@@ -433,6 +445,15 @@ mod tests {
         assert_eq!(estimate(Estimator::Last, &c, t), Some(10.0));
         assert_eq!(estimate(Estimator::Worst, &c, t), Some(10.0));
         assert_eq!(estimate(Estimator::Mean, &[], t), None);
+        for x in [0.1, 0.12039074528363429, 1.0 / 3.0, 7e-9] {
+            for n in 1..40 {
+                assert_eq!(
+                    estimate(Estimator::Mean, &vec![x; n], t),
+                    Some(x),
+                    "{x} x {n}"
+                );
+            }
+        }
         let with_bad = [1.0, f64::NAN, 2.0];
         assert_eq!(estimate(Estimator::Mean, &with_bad, t), Some(f64::INFINITY));
         assert_eq!(estimate(Estimator::Median, &with_bad, t), Some(2.0));
