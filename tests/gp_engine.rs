@@ -630,7 +630,6 @@ fn a_restarted_engine_replaying_stored_results_continues_identically() {
         }
         serde_json::to_string(&e.snapshot()).unwrap()
     };
-    let mut first = first;
     first
         .tell(
             partial[..partial.len() / 2]
