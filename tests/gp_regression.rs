@@ -2,10 +2,11 @@
 //! mean squared error over 100 fixed points in [-1, 1]^3, driven through the ask/tell engine and
 //! evaluated with the reference interpreter.
 //!
-//! Measured on this code (2-core VM, release): with the paper's budget (1000 + 24 x 100) the law
-//! is recovered exactly (MSE < 1e-6) for 6 of 100 seeds: a population of 100 with tournament 7
-//! converges onto one structure (typically a fit of `-S2` or `S0*S1 - S2`) within ~10
-//! generations. With 1000 individuals for 50 generations it is recovered for 12 of 20 seeds.
+//! Measured on this code with these points (seeds 0..100, release): with the paper's budget
+//! (1000 + 24 x 100) the law is recovered exactly (MSE < 1e-6) for 5 of 100 seeds (final best MSE:
+//! quartiles 4.7e-3 / 9.8e-2 / 1.1e-1): a population of 100 with tournament 7 converges onto one
+//! structure (typically a fit of `-S2`, or `S0*S1 - S2`) within ~10 generations. With 1000
+//! individuals for 50 generations it is recovered for 13 of seeds 0..20 (4 of the 5 used below).
 //! So the default-budget test checks what the paper's rules guarantee (elitism: the best never
 //! gets worse; the search improves on the random generation), and exact recovery is checked with
 //! the larger budget.
