@@ -639,7 +639,7 @@ pub enum ParseErrorKind {
     MissingOperator,
     #[error("operator '{name}' used as an operand; write ({name} ...)")]
     OperatorAsOperand { name: String },
-    #[error("input {letter}{index} out of range: the layout has {count} {letter} input(s) ({letter}0..{letter}{last})", last = count.saturating_sub(1))]
+    #[error("input {letter}{index} out of range: {}", layout_range(*letter, *count))]
     InputOutOfRange {
         letter: char,
         index: usize,
@@ -659,6 +659,17 @@ pub enum ParseErrorKind {
     TrailingText,
     #[error("nesting deeper than {MAX_PARSE_NESTING} levels")]
     TooDeep,
+}
+
+fn layout_range(letter: char, count: usize) -> String {
+    match count {
+        0 => format!("the layout has no {letter} inputs"),
+        1 => format!("the layout has 1 {letter} input ({letter}0)"),
+        n => format!(
+            "the layout has {n} {letter} inputs ({letter}0..{letter}{})",
+            n - 1
+        ),
+    }
 }
 
 fn operator_names() -> String {
@@ -1104,6 +1115,8 @@ mod tests {
             }
         );
         assert!(e.to_string().contains("S0..S1"));
+        let e = Expr::parse_with_layout("(+ S0 H0)", &layout).unwrap_err();
+        assert!(e.to_string().contains("no H inputs"), "{e}");
     }
 
     #[test]
