@@ -62,4 +62,9 @@ pub trait Plant: Send {
     fn own_cost(&self) -> Option<f64> {
         None
     }
+    /// For a plant with its own cost: the number of `step`s after `reset` its cost is defined
+    /// over (the evaluation length the loop should run). `None` for probe-scored plants.
+    fn own_cost_steps(&self) -> Option<usize> {
+        None
+    }
 }

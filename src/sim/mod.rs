@@ -1,1 +1,10 @@
-//! Simulated plants.
+//! Simulated plants: the mixing-layer surrogate and the verification problems (generalized
+//! mean-field model, forced Lorenz system), plus open-loop forcing. Plants implement
+//! [`crate::plant::Plant`] and may use [`crate::analysis`] for their own costs; they never know
+//! about GP, laws, the JIT or the control loop.
+
+pub mod gmfm;
+pub mod lorenz;
+
+pub use gmfm::Gmfm;
+pub use lorenz::Lorenz;

@@ -1,0 +1,161 @@
+//! Small statistics and actuator figures: mean, rms, standard deviation, duty cycle, the momentum
+//! coefficient C_mu from a mass-flow record, and the actuation spectrum (rustfft) with its
+//! dominant frequency. Slices in, numbers out; allocation is fine here (figures, once per run),
+//! but nothing in this file is meant for the per-tick path.
+
+use rustfft::{FftPlanner, num_complex::Complex};
+use serde::{Deserialize, Serialize};
+
+/// Arithmetic mean (NaN for an empty slice).
+pub fn mean(x: &[f64]) -> f64 {
+    if x.is_empty() {
+        return f64::NAN;
+    }
+    x.iter().sum::<f64>() / x.len() as f64
+}
+
+/// Root mean square `sqrt(<x^2>)` (NaN for an empty slice).
+pub fn rms(x: &[f64]) -> f64 {
+    if x.is_empty() {
+        return f64::NAN;
+    }
+    (x.iter().map(|v| v * v).sum::<f64>() / x.len() as f64).sqrt()
+}
+
+/// Population standard deviation `sqrt(<(x - <x>)^2>)` (NaN for an empty slice).
+pub fn std_dev(x: &[f64]) -> f64 {
+    let m = mean(x);
+    if x.is_empty() {
+        return f64::NAN;
+    }
+    (x.iter().map(|v| (v - m) * (v - m)).sum::<f64>() / x.len() as f64).sqrt()
+}
+
+/// Share of time on: fraction of commands `> 0.5` (on/off commands are 0 or 1). NaN if empty.
+pub fn duty_cycle(commands: &[f64]) -> f64 {
+    if commands.is_empty() {
+        return f64::NAN;
+    }
+    commands.iter().filter(|&&c| c > 0.5).count() as f64 / commands.len() as f64
+}
+
+/// Momentum coefficient as PLANT.md defines it for the rig, `C_mu = <mdot> / (rho theta l_z U1)`,
+/// from a record of the jets' total mass flow (kg/s), the density (kg/m^3), the trailing-edge
+/// momentum thickness theta (m), the span l_z (m) and the high-speed velocity U1 (m/s).
+pub fn c_mu(mass_flow: &[f64], rho: f64, theta: f64, span: f64, u1: f64) -> f64 {
+    mean(mass_flow) / (rho * theta * span * u1)
+}
+
+/// One-sided power spectrum of a signal.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Spectrum {
+    /// Bin frequencies (Hz), `k / (n dt)` for `k = 0..=n/2`.
+    pub freq: Vec<f64>,
+    /// Power per bin (mean removed, Hann window; arbitrary but consistent units).
+    pub power: Vec<f64>,
+}
+
+/// Power spectrum of `signal` sampled every `dt` seconds (mean removed, Hann-windowed FFT).
+pub fn spectrum(signal: &[f64], dt: f64) -> Spectrum {
+    let n = signal.len();
+    if n < 2 {
+        return Spectrum {
+            freq: vec![0.0; n],
+            power: vec![0.0; n],
+        };
+    }
+    let m = mean(signal);
+    let mut buf: Vec<Complex<f64>> = signal
+        .iter()
+        .enumerate()
+        .map(|(i, &v)| {
+            let w = 0.5 - 0.5 * (2.0 * std::f64::consts::PI * i as f64 / (n - 1) as f64).cos();
+            Complex::new((v - m) * w, 0.0)
+        })
+        .collect();
+    FftPlanner::new().plan_fft_forward(n).process(&mut buf);
+    let half = n / 2 + 1;
+    let norm = 1.0 / n as f64;
+    let freq = (0..half).map(|k| k as f64 / (n as f64 * dt)).collect();
+    let power = buf[..half]
+        .iter()
+        .enumerate()
+        .map(|(k, c)| {
+            let p = c.norm_sqr() * norm;
+            // Fold the negative frequencies into the one-sided spectrum.
+            if k == 0 || (n.is_multiple_of(2) && k == n / 2) {
+                p
+            } else {
+                2.0 * p
+            }
+        })
+        .collect();
+    Spectrum { freq, power }
+}
+
+/// Frequency (Hz) of the strongest non-zero bin of `signal`'s spectrum, refined by a parabola
+/// through the peak and its neighbours; `None` for a constant or too-short signal.
+pub fn dominant_frequency(signal: &[f64], dt: f64) -> Option<f64> {
+    let s = spectrum(signal, dt);
+    let (k, &p) = s
+        .power
+        .iter()
+        .enumerate()
+        .skip(1)
+        .max_by(|a, b| a.1.total_cmp(b.1))?;
+    if p.is_nan() || p <= 0.0 {
+        return None;
+    }
+    let df = s.freq.get(1).copied()?;
+    let mut f = s.freq[k];
+    if k + 1 < s.power.len() {
+        let (a, c) = (s.power[k - 1], s.power[k + 1]);
+        let den = a - 2.0 * p + c;
+        if den < 0.0 {
+            f += 0.5 * (a - c) / den * df;
+        }
+    }
+    Some(f)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn moments() {
+        assert_eq!(mean(&[1.0, 2.0, 3.0]), 2.0);
+        assert!((rms(&[3.0, -4.0]) - (12.5f64).sqrt()).abs() < 1e-15);
+        assert!((std_dev(&[1.0, 3.0]) - 1.0).abs() < 1e-15);
+        assert!(mean(&[]).is_nan());
+        assert_eq!(duty_cycle(&[1.0, 0.0, 0.0, 1.0, 1.0]), 0.6);
+    }
+
+    #[test]
+    fn c_mu_definition() {
+        // 1.2 kg/m^3, theta 1 mm, span 0.5 m, U1 5 m/s: reference flux 3e-3 kg/s.
+        let c = c_mu(&[3e-3, 0.0, 6e-3], 1.2, 1e-3, 0.5, 5.0);
+        assert!((c - 1.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn dominant_frequency_of_square_wave() {
+        // 1 kHz sampling, 37 Hz on/off at 30 %: the fundamental dominates.
+        let dt = 1e-3;
+        let x: Vec<f64> = (0..4000)
+            .map(|i| {
+                if (i as f64 * dt * 37.0).fract() < 0.3 {
+                    1.0
+                } else {
+                    0.0
+                }
+            })
+            .collect();
+        let f = dominant_frequency(&x, dt).unwrap();
+        assert!((f - 37.0).abs() < 0.3, "{f}");
+        assert_eq!(dominant_frequency(&[2.0; 100], dt), None);
+        let s = spectrum(&x, dt);
+        assert_eq!(s.freq.len(), 2001);
+        assert!((s.freq[2000] - 500.0).abs() < 1e-9);
+    }
+}
