@@ -1,0 +1,603 @@
+//! One control tick and the episode runner. [`Loop`] owns every buffer a tick touches (sensors,
+//! inputs, outputs, command) and maps law outputs to actuation; [`EpisodeRunner`] runs one law on
+//! one plant for settle + T with one seed and hands back costs, the actuation record and the
+//! safety counters. After construction nothing here allocates per tick. A tick never stops on a
+//! bad law (non-finite output -> safe command) or a failing plant (fault -> safe command, the
+//! episode marked invalid, the loop keeps ticking).
+
+use serde::Serialize;
+
+use crate::analysis::{CostAccumulator, CostSpec, Costs, duty_cycle};
+use crate::law::Law;
+use crate::plant::{ActuatorKind, Plant, PlantFault};
+
+use super::RtError;
+use super::inputs::{InputBuilder, InputConfig};
+use super::timing::{Pacer, Pacing, TimingReport, TimingStats, now_ns};
+
+/// Safety and bookkeeping counters of a run.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize)]
+pub struct Counters {
+    /// Ticks run (law calls).
+    pub ticks: u64,
+    /// Ticks where the law returned a non-finite output; the safe command was sent instead.
+    pub nonfinite: u64,
+    /// Ticks where the safe command was sent for any reason (non-finite output or faulted plant).
+    pub safe_ticks: u64,
+    /// Plant steps that failed because the plant did not answer in time (the rig watchdog).
+    pub timeouts: u64,
+    /// Plant steps that failed because the connection was gone.
+    pub disconnects: u64,
+    /// Plant steps that failed on a malformed reply.
+    pub malformed: u64,
+}
+
+impl Counters {
+    pub fn faults(&self) -> u64 {
+        self.timeouts + self.disconnects + self.malformed
+    }
+
+    fn fault(&mut self, f: PlantFault) {
+        match f {
+            PlantFault::Timeout => self.timeouts += 1,
+            PlantFault::Disconnected => self.disconnects += 1,
+            PlantFault::Malformed => self.malformed += 1,
+        }
+    }
+}
+
+/// What happened in one tick.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct TickOutcome {
+    pub nonfinite: bool,
+    pub fault: Option<PlantFault>,
+}
+
+/// The per-tick machinery between a law and a plant; all buffers preallocated.
+#[derive(Clone, Debug)]
+pub struct Loop {
+    dt: f64,
+    kind: ActuatorKind,
+    feedback: Vec<usize>,
+    builder: InputBuilder,
+    sensors: Vec<f64>,
+    inputs: Vec<f64>,
+    outputs: Vec<f64>,
+    command: Vec<f64>,
+    safe: Vec<f64>,
+    tick: u64,
+    /// The last plant step failed: send the safe command until a step succeeds again.
+    faulted: bool,
+    counters: Counters,
+}
+
+impl Loop {
+    /// A loop shaped for `plant` with the inputs of `cfg`.
+    pub fn new<P: Plant + ?Sized>(plant: &P, cfg: &InputConfig) -> Result<Loop, RtError> {
+        let dt = plant.dt();
+        if !(dt.is_finite() && dt > 0.0) {
+            return Err(RtError::config("plant.dt", dt, "finite and > 0 s"));
+        }
+        let n_s = plant.n_sensors();
+        let feedback = plant.feedback_sensors().to_vec();
+        if let Some(&bad) = feedback.iter().find(|&&i| i >= n_s) {
+            return Err(RtError::config(
+                "plant.feedback_sensors",
+                bad,
+                "indices below n_sensors",
+            ));
+        }
+        let n_a = plant.n_actuators();
+        let builder = InputBuilder::new(cfg, feedback.len(), n_a, dt)?;
+        let mut safe = vec![0.0; n_a];
+        plant.safe_command(&mut safe);
+        Ok(Loop {
+            dt,
+            kind: plant.actuator_kind(),
+            inputs: vec![0.0; builder.layout().len()],
+            feedback,
+            builder,
+            sensors: vec![0.0; n_s],
+            outputs: vec![0.0; n_a],
+            command: safe.clone(),
+            safe,
+            tick: 0,
+            faulted: false,
+            counters: Counters::default(),
+        })
+    }
+
+    /// Check that `law` fits this loop's input layout and the plant's actuators.
+    pub fn check_law<L: Law + ?Sized>(&self, law: &L) -> Result<(), RtError> {
+        if law.n_inputs() > self.inputs.len() {
+            return Err(RtError::Inputs {
+                law: law.n_inputs(),
+                provided: self.inputs.len(),
+                layout: format!("{:?}", self.builder.layout()),
+            });
+        }
+        if law.n_outputs() != self.outputs.len() {
+            return Err(RtError::Outputs {
+                law: law.n_outputs(),
+                plant: self.outputs.len(),
+            });
+        }
+        Ok(())
+    }
+
+    /// Restart the plant with `seed` and forget all history (counters included).
+    pub fn reset<P: Plant + ?Sized>(&mut self, plant: &mut P, seed: u64) -> Result<(), RtError> {
+        self.builder.reset();
+        self.command.copy_from_slice(&self.safe);
+        self.outputs.iter_mut().for_each(|o| *o = 0.0);
+        self.tick = 0;
+        self.faulted = false;
+        self.counters = Counters::default();
+        plant.reset(seed, &mut self.sensors).map_err(RtError::Reset)
+    }
+
+    /// One tick: inputs from the current sensors, law, actuation mapping, plant step.
+    #[inline]
+    pub fn tick<L, P>(&mut self, law: &L, plant: &mut P, timing: &mut TimingStats) -> TickOutcome
+    where
+        L: Law + ?Sized,
+        P: Plant + ?Sized,
+    {
+        self.builder.build(
+            self.tick,
+            &self.sensors,
+            &self.feedback,
+            &self.command,
+            &mut self.inputs,
+        );
+        let t0 = now_ns();
+        law.eval(&self.inputs, &mut self.outputs);
+        timing.law_called(now_ns().saturating_sub(t0));
+
+        let nonfinite = self.outputs.iter().any(|b| !b.is_finite());
+        if nonfinite {
+            self.counters.nonfinite += 1;
+        }
+        if nonfinite || self.faulted {
+            self.counters.safe_ticks += 1;
+            self.command.copy_from_slice(&self.safe);
+        } else {
+            map_actuation(self.kind, &self.outputs, &self.safe, &mut self.command);
+        }
+
+        let fault = match plant.step(&self.command, &mut self.sensors) {
+            Ok(()) => {
+                self.faulted = false;
+                None
+            }
+            Err(f) => {
+                // sensors keep their last values; the next tick sends the safe command
+                self.faulted = true;
+                self.counters.fault(f);
+                Some(f)
+            }
+        };
+        self.tick += 1;
+        self.counters.ticks += 1;
+        TickOutcome { nonfinite, fault }
+    }
+
+    pub fn dt(&self) -> f64 {
+        self.dt
+    }
+    pub fn ticks(&self) -> u64 {
+        self.tick
+    }
+    pub fn counters(&self) -> &Counters {
+        &self.counters
+    }
+    /// Sensor values after the last step (or the reset).
+    pub fn sensors(&self) -> &[f64] {
+        &self.sensors
+    }
+    /// The input vector of the last tick.
+    pub fn inputs(&self) -> &[f64] {
+        &self.inputs
+    }
+    /// The law's raw outputs of the last tick.
+    pub fn outputs(&self) -> &[f64] {
+        &self.outputs
+    }
+    /// The actuation command sent at the last tick.
+    pub fn command(&self) -> &[f64] {
+        &self.command
+    }
+    pub fn safe_command(&self) -> &[f64] {
+        &self.safe
+    }
+    pub fn layout(&self) -> &crate::law::InputLayout {
+        self.builder.layout()
+    }
+}
+
+/// Map finite law outputs to actuation: Heaviside `b > 0 -> 1` for on/off jets, clamp for a
+/// continuous actuator (a NaN that slips through is the safe command of that actuator).
+#[inline]
+pub fn map_actuation(kind: ActuatorKind, outputs: &[f64], safe: &[f64], command: &mut [f64]) {
+    match kind {
+        ActuatorKind::OnOff => {
+            for (c, &b) in command.iter_mut().zip(outputs) {
+                *c = if b > 0.0 { 1.0 } else { 0.0 };
+            }
+        }
+        ActuatorKind::Continuous { min, max } => {
+            for ((c, &b), &s) in command.iter_mut().zip(outputs).zip(safe) {
+                *c = if b.is_nan() { s } else { b.clamp(min, max) };
+            }
+        }
+    }
+}
+
+/// Timing and recording of one episode.
+#[derive(Clone, Debug, PartialEq)]
+pub struct EpisodeConfig {
+    /// Time before scoring starts (s): the moving mean fills and the plant forgets the past.
+    pub settle: f64,
+    /// Scoring time T (s).
+    pub duration: f64,
+    pub inputs: InputConfig,
+    pub pacing: Pacing,
+    /// Accumulate K and W over the plant's cost probes (the analysis cost accumulator).
+    pub probe_costs: bool,
+    /// Keep full sensor and actuation traces (for tests and figures; costs memory, not time).
+    pub traces: bool,
+}
+
+impl Default for EpisodeConfig {
+    /// The paper's evaluation: 2 s settle (one moving-mean window), T = 10 s, as fast as possible.
+    fn default() -> Self {
+        EpisodeConfig {
+            settle: 2.0,
+            duration: 10.0,
+            inputs: InputConfig::default(),
+            pacing: Pacing::AsFastAsPossible,
+            probe_costs: true,
+            traces: false,
+        }
+    }
+}
+
+impl EpisodeConfig {
+    fn cost_spec(&self, dt: f64) -> CostSpec {
+        CostSpec {
+            dt,
+            tau: self.inputs.tau,
+            settle: self.settle,
+            t_eval: self.duration,
+        }
+    }
+
+    fn validate(&self) -> Result<(), RtError> {
+        if !(self.settle.is_finite() && self.settle >= 0.0) {
+            return Err(RtError::config("settle", self.settle, "finite and >= 0 s"));
+        }
+        if !(self.duration.is_finite() && self.duration > 0.0) {
+            return Err(RtError::config(
+                "duration",
+                self.duration,
+                "finite and > 0 s",
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// Full traces of an episode, tick-major.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Traces {
+    pub n_sensors: usize,
+    pub n_actuators: usize,
+    /// Sensor vectors from the reset and after every step: `(ticks + 1) * n_sensors`.
+    pub sensors: Vec<f64>,
+    /// The command sent at every tick: `ticks * n_actuators`.
+    pub commands: Vec<f64>,
+}
+
+/// The result of one episode.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Episode {
+    pub seed: u64,
+    pub ticks: u64,
+    pub settle_ticks: u64,
+    pub counters: Counters,
+    /// False when the plant failed at least once (rig timeout, disconnect, malformed frame):
+    /// the costs are then not a measurement of the law.
+    pub valid: bool,
+    /// A sentence saying what happened when not valid.
+    pub status: String,
+    /// K, W and the variance profile over T, when probe costs were asked for.
+    pub costs: Option<Costs>,
+    /// The plant's own cost (verification plants).
+    pub own_cost: Option<f64>,
+    /// Share of the scoring window each actuator was on (command > 0.5).
+    pub duty_cycle: Vec<f64>,
+    /// Mean of each auxiliary signal over the scoring window, by name.
+    pub aux_mean: Vec<(String, f64)>,
+    pub timing: TimingReport,
+    /// The command sent at every tick of the scoring window, tick-major (for spectra, C_mu).
+    #[serde(skip)]
+    pub actuation: Vec<f64>,
+    /// Each aux signal over the scoring window, tick-major.
+    #[serde(skip)]
+    pub aux: Vec<f64>,
+    #[serde(skip)]
+    pub traces: Option<Traces>,
+}
+
+/// Runs episodes of one plant shape; reuse it across laws and seeds (buffers are kept).
+pub struct EpisodeRunner {
+    cfg: EpisodeConfig,
+    lp: Loop,
+    acc: Option<CostAccumulator>,
+    probes: Vec<usize>,
+    probe_buf: Vec<f64>,
+    aux_buf: Vec<f64>,
+    aux_names: Vec<String>,
+    timing: TimingStats,
+    settle_ticks: u64,
+    eval_ticks: u64,
+}
+
+impl EpisodeRunner {
+    pub fn new<P: Plant + ?Sized>(plant: &P, cfg: EpisodeConfig) -> Result<EpisodeRunner, RtError> {
+        cfg.validate()?;
+        let lp = Loop::new(plant, &cfg.inputs)?;
+        let dt = lp.dt();
+        let spec = cfg.cost_spec(dt);
+        let probes = plant.cost_probes().to_vec();
+        if let Some(&bad) = probes.iter().find(|&&i| i >= plant.n_sensors()) {
+            return Err(RtError::config(
+                "plant.cost_probes",
+                bad,
+                "indices below n_sensors",
+            ));
+        }
+        let acc = if cfg.probe_costs {
+            Some(CostAccumulator::new(probes.len(), spec)?)
+        } else {
+            None
+        };
+        let period_ns = match cfg.pacing {
+            Pacing::WallClock { period_ns, .. } => period_ns,
+            Pacing::AsFastAsPossible => (dt * 1e9).round() as u64,
+        };
+        let aux_names: Vec<String> = plant.aux_names().iter().map(|s| s.to_string()).collect();
+        Ok(EpisodeRunner {
+            settle_ticks: spec.settle_ticks() as u64,
+            eval_ticks: spec.eval_ticks() as u64,
+            probe_buf: vec![0.0; probes.len()],
+            aux_buf: vec![0.0; aux_names.len()],
+            aux_names,
+            probes,
+            acc,
+            lp,
+            timing: TimingStats::new(period_ns),
+            cfg,
+        })
+    }
+
+    /// The input layout laws must be built for.
+    pub fn layout(&self) -> crate::law::InputLayout {
+        *self.lp.layout()
+    }
+
+    pub fn config(&self) -> &EpisodeConfig {
+        &self.cfg
+    }
+
+    /// Run `law` on `plant` (reset with `seed`) for settle + T.
+    pub fn run<L, P>(&mut self, law: &L, plant: &mut P, seed: u64) -> Result<Episode, RtError>
+    where
+        L: Law + ?Sized,
+        P: Plant + ?Sized,
+    {
+        self.lp.check_law(law)?;
+        self.lp.reset(plant, seed)?;
+        if let Some(acc) = &mut self.acc {
+            acc.clear();
+        }
+        self.timing.clear();
+        let total = self.settle_ticks + self.eval_ticks;
+        let n_s = plant.n_sensors();
+        let n_a = plant.n_actuators();
+        let n_aux = self.aux_names.len();
+        let mut actuation = Vec::with_capacity(self.eval_ticks as usize * n_a);
+        let mut aux = Vec::with_capacity(self.eval_ticks as usize * n_aux);
+        let mut traces = self.cfg.traces.then(|| {
+            let mut t = Traces {
+                n_sensors: n_s,
+                n_actuators: n_a,
+                sensors: Vec::with_capacity((total as usize + 1) * n_s),
+                commands: Vec::with_capacity(total as usize * n_a),
+            };
+            t.sensors.extend_from_slice(self.lp.sensors());
+            t
+        });
+        let mut first_fault: Option<(u64, PlantFault)> = None;
+        let mut pacer = Pacer::new(self.cfg.pacing);
+        for k in 0..total {
+            let (start, late) = pacer.wait();
+            self.timing.tick_started(start, late);
+            let out = self.lp.tick(law, plant, &mut self.timing);
+            if let (Some(f), None) = (out.fault, first_fault) {
+                first_fault = Some((k, f));
+            }
+            if let Some(acc) = &mut self.acc {
+                for (b, &i) in self.probe_buf.iter_mut().zip(&self.probes) {
+                    *b = self.lp.sensors()[i];
+                }
+                acc.feed(&self.probe_buf);
+            }
+            if k >= self.settle_ticks {
+                actuation.extend_from_slice(self.lp.command());
+                if n_aux > 0 {
+                    plant.read_aux(&mut self.aux_buf);
+                    aux.extend_from_slice(&self.aux_buf);
+                }
+            }
+            if let Some(t) = &mut traces {
+                t.sensors.extend_from_slice(self.lp.sensors());
+                t.commands.extend_from_slice(self.lp.command());
+            }
+        }
+        let counters = *self.lp.counters();
+        let (valid, status) = match first_fault {
+            None => (true, "ok".to_string()),
+            Some((k, f)) => (
+                false,
+                format!(
+                    "invalid: plant fault at tick {k} ({f}); {} timeouts, {} disconnects, \
+                     {} malformed; safe command sent for {} ticks",
+                    counters.timeouts,
+                    counters.disconnects,
+                    counters.malformed,
+                    counters.safe_ticks
+                ),
+            ),
+        };
+        let duty = (0..n_a)
+            .map(|j| {
+                let col: Vec<f64> = actuation.iter().skip(j).step_by(n_a).copied().collect();
+                duty_cycle(&col)
+            })
+            .collect();
+        let ticks_scored = (actuation.len() / n_a.max(1)).max(1) as f64;
+        let aux_mean = self
+            .aux_names
+            .iter()
+            .enumerate()
+            .map(|(j, name)| {
+                let s: f64 = aux.iter().skip(j).step_by(n_aux).sum();
+                (name.clone(), s / ticks_scored)
+            })
+            .collect();
+        Ok(Episode {
+            seed,
+            ticks: total,
+            settle_ticks: self.settle_ticks,
+            counters,
+            valid,
+            status,
+            costs: self.acc.as_ref().map(|a| a.costs()),
+            own_cost: plant.own_cost(),
+            duty_cycle: duty,
+            aux_mean,
+            timing: self.timing.report(pacer.overruns()),
+            actuation,
+            aux,
+            traces,
+        })
+    }
+}
+
+/// Evaluate one law on one plant with one seed (builds a runner; campaigns should keep one
+/// [`EpisodeRunner`] per thread instead).
+pub fn run_episode<L, P>(
+    law: &L,
+    plant: &mut P,
+    cfg: &EpisodeConfig,
+    seed: u64,
+) -> Result<Episode, RtError>
+where
+    L: Law + ?Sized,
+    P: Plant + ?Sized,
+{
+    EpisodeRunner::new(plant, cfg.clone())?.run(law, plant, seed)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::rt::test_plant::Oscillator;
+
+    struct Const(Vec<f64>);
+    impl Law for Const {
+        fn n_inputs(&self) -> usize {
+            0
+        }
+        fn n_outputs(&self) -> usize {
+            self.0.len()
+        }
+        fn eval(&self, _: &[f64], out: &mut [f64]) {
+            out.copy_from_slice(&self.0);
+        }
+    }
+
+    #[test]
+    fn heaviside_and_clamp() {
+        let mut c = [9.0; 4];
+        map_actuation(
+            ActuatorKind::OnOff,
+            &[0.5, 0.0, -1.0, 1e-300],
+            &[0.0; 4],
+            &mut c,
+        );
+        assert_eq!(c, [1.0, 0.0, 0.0, 1.0]);
+        map_actuation(
+            ActuatorKind::Continuous {
+                min: -1.0,
+                max: 2.0,
+            },
+            &[5.0, -5.0, 0.25, f64::NAN],
+            &[0.0, 0.0, 0.0, 0.5],
+            &mut c,
+        );
+        assert_eq!(c, [2.0, -1.0, 0.25, 0.5]);
+    }
+
+    #[test]
+    fn nonfinite_output_sends_the_safe_command_and_is_counted() {
+        let mut plant = Oscillator::new(ActuatorKind::Continuous {
+            min: -1.0,
+            max: 1.0,
+        });
+        let cfg = EpisodeConfig {
+            settle: 0.0,
+            duration: 0.05,
+            probe_costs: false,
+            traces: true,
+            ..Default::default()
+        };
+        for bad in [f64::NAN, f64::INFINITY, f64::NEG_INFINITY] {
+            let ep = run_episode(&Const(vec![bad]), &mut plant, &cfg, 1).unwrap();
+            assert_eq!(ep.counters.nonfinite, ep.ticks);
+            assert_eq!(ep.counters.safe_ticks, ep.ticks);
+            assert!(ep.valid, "a bad law is not a bad measurement");
+            let t = ep.traces.unwrap();
+            assert!(t.commands.iter().all(|&c| c == 0.0));
+        }
+        let ep = run_episode(&Const(vec![0.3]), &mut plant, &cfg, 1).unwrap();
+        assert_eq!(ep.counters.nonfinite, 0);
+        assert!(ep.traces.unwrap().commands.iter().all(|&c| c == 0.3));
+    }
+
+    #[test]
+    fn duty_cycle_of_an_always_on_law() {
+        let mut plant = Oscillator::new(ActuatorKind::OnOff);
+        let cfg = EpisodeConfig {
+            settle: 0.1,
+            duration: 0.2,
+            ..Default::default()
+        };
+        let ep = run_episode(&Const(vec![1.0]), &mut plant, &cfg, 3).unwrap();
+        assert_eq!(ep.duty_cycle, vec![1.0]);
+        assert_eq!(ep.ticks, 300);
+        assert_eq!(ep.actuation.len(), 200);
+        let ep = run_episode(&Const(vec![-1.0]), &mut plant, &cfg, 3).unwrap();
+        assert_eq!(ep.duty_cycle, vec![0.0]);
+        assert!(ep.costs.unwrap().k > 0.0);
+    }
+
+    #[test]
+    fn a_law_of_the_wrong_shape_is_an_error() {
+        let plant = Oscillator::new(ActuatorKind::OnOff);
+        let lp = Loop::new(&plant, &InputConfig::default()).unwrap();
+        let e = lp.check_law(&Const(vec![1.0, 2.0])).unwrap_err();
+        assert!(e.to_string().contains("2 outputs"), "{e}");
+    }
+}
