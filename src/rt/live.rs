@@ -6,6 +6,7 @@
 //! return channel is full it keeps the old law and accepts no new one until it has handed it back.
 //! Each law is scored after a configurable settle time, with the analysis cost accumulator.
 
+use std::collections::VecDeque;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::mpsc::{Receiver, RecvTimeoutError, SyncSender, TrySendError, sync_channel};
@@ -146,6 +147,8 @@ pub struct LiveLoop {
     ticks: Arc<AtomicU64>,
     swaps: Arc<AtomicU64>,
     next_id: u64,
+    /// Old laws collected while `swap` waited.
+    collected: VecDeque<Retired>,
     n_inputs: usize,
     n_outputs: usize,
     handle: Option<JoinHandle<LiveReport>>,
@@ -195,7 +198,32 @@ impl LiveLoop {
                 let mut pending: Option<Retired> = None;
                 let mut base = *lp.counters();
                 while !stop2.load(Ordering::Relaxed) {
-                    // hand back an old law first; only then take a new one
+                    let (start, late) = pacer.wait();
+                    timing.tick_started(start, late);
+                    lp.tick(current.as_ref(), &mut plant, &mut timing);
+                    for (b, &i) in probe_buf.iter_mut().zip(&probes) {
+                        *b = lp.sensors()[i];
+                    }
+                    let was_complete = acc.is_complete();
+                    acc.feed(&probe_buf);
+                    let c = lp.counters();
+                    seg.ticks += 1;
+                    seg.nonfinite = c.nonfinite - base.nonfinite;
+                    seg.safe_ticks = c.safe_ticks - base.safe_ticks;
+                    seg.faults = c.faults() - base.faults();
+                    if seg.ticks > settle_ticks && seg.scored_ticks < eval_ticks {
+                        seg.scored_ticks += 1;
+                        if lp.command().first().is_some_and(|&u| u > 0.5) {
+                            seg.on_ticks += 1;
+                        }
+                    }
+                    if !was_complete && acc.is_complete() {
+                        seg.k = Some(acc.k());
+                        seg.w = Some(acc.w());
+                    }
+                    ticks2.store(lp.ticks(), Ordering::Release);
+                    // between ticks: hand back an old law first; only then take a new one,
+                    // so every law runs at least one tick
                     if let Some(r) = pending.take() {
                         match ret_tx.try_send(r) {
                             Ok(()) => {}
@@ -221,30 +249,6 @@ impl LiveLoop {
                         acc.clear();
                         swaps2.fetch_add(1, Ordering::Relaxed);
                     }
-                    let (start, late) = pacer.wait();
-                    timing.tick_started(start, late);
-                    lp.tick(current.as_ref(), &mut plant, &mut timing);
-                    for (b, &i) in probe_buf.iter_mut().zip(&probes) {
-                        *b = lp.sensors()[i];
-                    }
-                    let was_complete = acc.is_complete();
-                    acc.feed(&probe_buf);
-                    let c = lp.counters();
-                    seg.ticks += 1;
-                    seg.nonfinite = c.nonfinite - base.nonfinite;
-                    seg.safe_ticks = c.safe_ticks - base.safe_ticks;
-                    seg.faults = c.faults() - base.faults();
-                    if seg.ticks > settle_ticks && seg.scored_ticks < eval_ticks {
-                        seg.scored_ticks += 1;
-                        if lp.command().first().is_some_and(|&u| u > 0.5) {
-                            seg.on_ticks += 1;
-                        }
-                    }
-                    if !was_complete && acc.is_complete() {
-                        seg.k = Some(acc.k());
-                        seg.w = Some(acc.w());
-                    }
-                    ticks2.store(lp.ticks(), Ordering::Release);
                 }
                 let mut laws = Vec::with_capacity(2);
                 laws.push(Retired {
@@ -268,6 +272,7 @@ impl LiveLoop {
             ticks,
             swaps,
             next_id: 1,
+            collected: VecDeque::new(),
             n_inputs,
             n_outputs,
             handle: Some(handle),
@@ -308,28 +313,33 @@ impl LiveLoop {
         }
     }
 
-    /// Offer a new law, waiting until the loop can take it.
+    /// Offer a new law, waiting until the loop can take it. Old laws that come back meanwhile
+    /// are kept for [`try_retired`](Self::try_retired), so waiting here cannot deadlock on a
+    /// full return channel.
     pub fn swap(&mut self, law: Box<dyn Law>) -> Result<u64, SwapError> {
-        if let Err(e) = self.check(law.as_ref()) {
-            return Err(SwapError::Shape(e));
-        }
-        let id = self.next_id;
-        match self.swap_tx.send(Swap { law, id }) {
-            Ok(()) => {
-                self.next_id += 1;
-                Ok(id)
+        let mut law = law;
+        loop {
+            match self.try_swap(law) {
+                Err(SwapError::Busy(l)) => law = l,
+                other => return other,
             }
-            Err(e) => Err(SwapError::Stopped(e.0.law)),
+            self.collected.extend(self.retired_rx.try_iter());
+            std::thread::sleep(Duration::from_micros(50));
         }
     }
 
     /// An old law the loop has let go of, if one is waiting.
-    pub fn try_retired(&self) -> Option<Retired> {
-        self.retired_rx.try_recv().ok()
+    pub fn try_retired(&mut self) -> Option<Retired> {
+        self.collected
+            .pop_front()
+            .or_else(|| self.retired_rx.try_recv().ok())
     }
 
     /// Wait up to `timeout` for an old law.
-    pub fn recv_retired(&self, timeout: Duration) -> Option<Retired> {
+    pub fn recv_retired(&mut self, timeout: Duration) -> Option<Retired> {
+        if let Some(r) = self.collected.pop_front() {
+            return Some(r);
+        }
         match self.retired_rx.recv_timeout(timeout) {
             Ok(r) => Some(r),
             Err(RecvTimeoutError::Timeout) | Err(RecvTimeoutError::Disconnected) => None,
@@ -356,6 +366,7 @@ impl LiveLoop {
             Some(Err(p)) => std::panic::resume_unwind(p),
             None => unreachable!("stop consumes the handle once"),
         };
+        report.laws.extend(self.collected.drain(..));
         report.laws.extend(self.retired_rx.try_iter());
         report
     }
