@@ -1,8 +1,9 @@
 //! The law's input vector, built each tick from raw sensor values: `S` = u' of the plant's feedback
 //! sensors (raw value minus the causal moving mean over `tau`, the same [`MovingMean`] the costs
-//! use), `H` = `sin(2 pi f_k t)`, `B` = the previous actuation command actually sent, `F` = a
-//! first-order low-pass of the `S` signals. Preallocated at construction; `build` never allocates.
-//! It must never look ahead in time: every input at tick `k` uses samples up to tick `k` only.
+//! use; or the raw values, for plants whose laws read states), `H` = `sin(2 pi f_k t)`, `B` = the
+//! previous actuation command actually sent, `F` = a first-order low-pass of the `S` signals.
+//! Preallocated at construction; `build` never allocates. It must never look ahead in time:
+//! every input at tick `k` uses samples up to tick `k` only.
 
 use serde::{Deserialize, Serialize};
 
@@ -18,6 +19,9 @@ pub struct InputConfig {
     /// Moving-mean window for `u'` (s); the paper's 2 s.
     #[serde(default = "default_tau")]
     pub tau: f64,
+    /// `S` = the raw sensor values instead of u' (the verification plants' laws read states).
+    #[serde(default)]
+    pub raw_sensors: bool,
     /// Frequencies (Hz) of the harmonic inputs `H0..`.
     #[serde(default)]
     pub harmonics_hz: Vec<f64>,
@@ -38,6 +42,7 @@ impl Default for InputConfig {
     fn default() -> Self {
         InputConfig {
             tau: default_tau(),
+            raw_sensors: false,
             harmonics_hz: Vec::new(),
             last_actuation: false,
             filtered_cutoff_hz: None,
@@ -93,6 +98,7 @@ impl InputConfig {
 pub struct InputBuilder {
     layout: InputLayout,
     dt: f64,
+    raw_sensors: bool,
     mean: MovingMean,
     /// Raw feedback values of this tick (gathered from the sensor vector).
     raw: Vec<f64>,
@@ -115,6 +121,7 @@ impl InputBuilder {
         Ok(InputBuilder {
             layout: cfg.layout(n_feedback, n_actuators),
             dt,
+            raw_sensors: cfg.raw_sensors,
             mean: MovingMean::new(n_feedback, window),
             raw: vec![0.0; n_feedback],
             omega: cfg
@@ -156,10 +163,14 @@ impl InputBuilder {
             *r = sensors[i];
         }
         let n = self.raw.len();
-        let means = self.mean.push(&self.raw);
         let (s, rest) = out.split_at_mut(n);
-        for ((o, &r), &m) in s.iter_mut().zip(&self.raw).zip(means) {
-            *o = r - m;
+        if self.raw_sensors {
+            s.copy_from_slice(&self.raw);
+        } else {
+            let means = self.mean.push(&self.raw);
+            for ((o, &r), &m) in s.iter_mut().zip(&self.raw).zip(means) {
+                *o = r - m;
+            }
         }
         let (h, rest) = rest.split_at_mut(self.layout.harmonics);
         // t from the tick count, not a running sum, so phase never drifts
@@ -181,6 +192,18 @@ impl InputBuilder {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn raw_sensors_pass_through() {
+        let cfg = InputConfig {
+            raw_sensors: true,
+            ..Default::default()
+        };
+        let mut b = InputBuilder::new(&cfg, 2, 1, 1e-3).unwrap();
+        let mut out = [0.0; 2];
+        b.build(0, &[1.0, 2.0, 3.0], &[2, 0], &[0.0], &mut out);
+        assert_eq!(out, [3.0, 1.0]);
+    }
 
     #[test]
     fn layout_follows_the_config() {
@@ -217,6 +240,7 @@ mod tests {
     fn builds_s_h_b_f_in_order() {
         let cfg = InputConfig {
             tau: 0.002, // two samples
+            raw_sensors: false,
             harmonics_hz: vec![250.0],
             last_actuation: true,
             filtered_cutoff_hz: Some(100.0),

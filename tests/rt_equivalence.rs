@@ -1,0 +1,119 @@
+//! Closed-loop equivalence: the same law run by the JIT and by the reference interpreter on the
+//! same plant and seed gives identical actuation and sensor traces, bit for bit, over 10 s of
+//! plant time, for many random laws (every input kind, the full operator set, on/off and
+//! continuous actuators, and the verification plant GMFM with its own cost).
+
+use mlc::gp::ops::ALL_OPS;
+use mlc::gp::{Expr, Interpreter};
+use mlc::jit::Compiler;
+use mlc::jit::sample::LawSampler;
+use mlc::law::Law;
+use mlc::plant::{ActuatorKind, Plant};
+use mlc::rt::test_plant::Oscillator;
+use mlc::rt::{EpisodeConfig, EpisodeRunner, InputConfig};
+use mlc::sim::Gmfm;
+use rand::{RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+fn bits(v: &[f64]) -> Vec<u64> {
+    v.iter().map(|x| x.to_bits()).collect()
+}
+
+/// Run `expr` through both paths on fresh plants from `make`; assert identical traces.
+/// Returns whether the law's actuation was non-trivial (not constant).
+fn check<P: Plant>(make: &dyn Fn() -> P, cfg: &EpisodeConfig, expr: &Expr, seed: u64) -> bool {
+    let plant = make();
+    let mut runner = EpisodeRunner::new(&plant, cfg.clone()).unwrap();
+    let layout = runner.layout();
+    let compiler = Compiler::new().unwrap();
+    let jit = compiler.compile(expr, &layout).unwrap();
+    let interp = Interpreter::new(expr, &layout).unwrap();
+    let mut run = |law: &dyn Law| {
+        let mut p = make();
+        runner.run(law, &mut p, seed).unwrap()
+    };
+    let a = run(&jit);
+    let b = run(&interp);
+    let (ta, tb) = (a.traces.as_ref().unwrap(), b.traces.as_ref().unwrap());
+    assert_eq!(
+        bits(&ta.commands),
+        bits(&tb.commands),
+        "actuation differs for {expr}"
+    );
+    assert_eq!(
+        bits(&ta.sensors),
+        bits(&tb.sensors),
+        "sensors differ for {expr}"
+    );
+    assert_eq!(a.counters, b.counters, "{expr}");
+    assert_eq!(
+        a.own_cost.map(f64::to_bits),
+        b.own_cost.map(f64::to_bits),
+        "{expr}"
+    );
+    assert_eq!(
+        a.costs.as_ref().map(|c| c.k.to_bits()),
+        b.costs.as_ref().map(|c| c.k.to_bits())
+    );
+    let first = ta.commands[0];
+    ta.commands.iter().any(|&c| c != first)
+}
+
+#[test]
+fn jit_and_interpreter_close_the_loop_identically() {
+    let inputs = InputConfig {
+        harmonics_hz: vec![7.0, 55.0],
+        last_actuation: true,
+        filtered_cutoff_hz: Some(15.0),
+        ..Default::default()
+    };
+    let cfg = EpisodeConfig {
+        settle: 2.0,
+        duration: 8.0, // 10 s of plant time in all
+        inputs: inputs.clone(),
+        traces: true,
+        ..Default::default()
+    };
+    let mut rng = ChaCha8Rng::seed_from_u64(2026);
+    let mut varied = 0;
+    let mut n = 0;
+    for kind in [
+        ActuatorKind::OnOff,
+        ActuatorKind::Continuous { min: -1.0, max: 1.0 },
+    ] {
+        let layout = inputs.layout(3, 1);
+        let mut sampler = LawSampler::new(&ALL_OPS, 3);
+        sampler.layout = layout;
+        for _ in 0..40 {
+            let size = rng.random_range(3..40);
+            let expr = sampler.expr(&mut rng, size, 1);
+            let seed = rng.random_range(0..1000u64);
+            varied += check(&|| Oscillator::new(kind), &cfg, &expr, seed) as usize;
+            n += 1;
+        }
+    }
+    // the test means something only if many laws actually switch the actuator
+    assert!(varied >= n / 4, "only {varied} of {n} laws varied their actuation");
+
+    // GMFM (4 feedback states, continuous forcing, own cost), 10 s of its time per run too
+    let g = Gmfm::new();
+    let dt = g.dt();
+    let cfg = EpisodeConfig {
+        settle: 0.0,
+        duration: 10.0_f64.max(dt),
+        probe_costs: false,
+        traces: true,
+        inputs: InputConfig {
+            raw_sensors: true,
+            ..Default::default()
+        },
+        ..Default::default()
+    };
+    let mut sampler = LawSampler::new(&ALL_OPS, g.feedback_sensors().len());
+    sampler.layout = cfg.inputs.layout(g.feedback_sensors().len(), 1);
+    for _ in 0..20 {
+        let size = rng.random_range(3..30);
+        let expr = sampler.expr(&mut rng, size, 1);
+        check(&Gmfm::new, &cfg, &expr, 1);
+    }
+}
