@@ -76,7 +76,8 @@ pub struct RigStats {
     pub lost: u64,
     /// Frames accepted and then superseded by a newer one already waiting (controller behind).
     pub superseded: u64,
-    /// Steps that ended in the watchdog timeout.
+    /// Steps that ended in the watchdog timeout (after the first, each following step of a
+    /// silent rig waits only two periods and counts again).
     pub timeouts: u64,
     /// Sends or receives refused by the network (rig port closed).
     pub refused: u64,
@@ -96,6 +97,10 @@ pub struct RigPlant {
     epoch: u32,
     last_seq: u64,
     last_time_ns: u64,
+    /// The watchdog tripped and no frame has arrived since.
+    dead: bool,
+    /// A sensor frame of the current epoch has been accepted.
+    have_frame: bool,
     buf: Box<[u8]>,
     out: Box<[u8]>,
     stats: RigStats,
@@ -144,6 +149,8 @@ impl RigPlant {
             epoch: 0,
             last_seq: 0,
             last_time_ns: 0,
+            dead: false,
+            have_frame: false,
             buf: vec![0u8; MAX_FRAME].into_boxed_slice(),
             out: vec![0u8; MAX_FRAME].into_boxed_slice(),
             stats: RigStats::default(),
@@ -269,7 +276,7 @@ impl RigPlant {
             self.stats.malformed += 1;
             return None;
         }
-        if h.seq <= self.last_seq && self.stats.accepted > 0 {
+        if self.have_frame && h.seq <= self.last_seq {
             self.stats.out_of_order += 1;
             return None;
         }
@@ -312,6 +319,7 @@ impl RigPlant {
             self.stats.rig_held += 1;
         }
         self.last_seq = seq;
+        self.have_frame = true;
         self.last_time_ns = t;
         self.stats.accepted += 1;
     }
@@ -345,7 +353,8 @@ impl Plant for RigPlant {
     fn reset(&mut self, seed: u64, sensors: &mut [f64]) -> Result<(), PlantFault> {
         self.epoch = self.epoch.wrapping_add(1);
         self.last_seq = 0;
-        self.stats.accepted = 0;
+        self.dead = false;
+        self.have_frame = false;
         let end = now_ns() + self.cfg.handshake_timeout.as_nanos() as u64;
         loop {
             self.send_frame(Kind::Reset, seed, now_ns(), &[]);
@@ -362,10 +371,19 @@ impl Plant for RigPlant {
     fn step(&mut self, actuation: &[f64], sensors: &mut [f64]) -> Result<(), PlantFault> {
         let refused_before = self.stats.refused;
         self.send_frame(Kind::Actuation, self.last_seq, now_ns(), actuation);
-        let end = now_ns() + self.cfg.timeout.as_nanos() as u64;
+        // Once the watchdog has tripped, wait only two periods per step, so the loop keeps
+        // ticking (sending the safe command) at about its rate until the rig answers again.
+        let wait = if self.dead {
+            ((2.0 * self.desc.dt * 1e9) as u64).max(1_000_000)
+        } else {
+            self.cfg.timeout.as_nanos() as u64
+        };
+        let end = now_ns() + wait;
         if self.await_sensors(end, false, sensors) {
+            self.dead = false;
             Ok(())
         } else {
+            self.dead = true;
             self.stats.timeouts += 1;
             if self.stats.refused > refused_before {
                 Err(PlantFault::Disconnected)
