@@ -28,7 +28,8 @@ fn server_cfg() -> RigServerConfig {
 }
 
 fn start_server(kind: ActuatorKind) -> (SocketAddr, Arc<AtomicBool>, JoinHandle<RigServerStats>) {
-    let mut server = RigServer::bind(localhost(), Oscillator::new(kind), server_cfg()).unwrap();
+    let mut server =
+        RigServer::bind(localhost(), Box::new(Oscillator::new(kind)), server_cfg()).unwrap();
     let addr = server.local_addr().unwrap();
     let stop = Arc::new(AtomicBool::new(false));
     let stop2 = stop.clone();
@@ -219,7 +220,7 @@ fn controller_rejects_malformed_stale_duplicate_and_out_of_order_frames_and_time
     let script = std::thread::spawn(move || {
         let mut buf = [0u8; MAX_FRAME];
         let mut out = [0u8; MAX_FRAME];
-        let mut recv = |buf: &mut [u8]| {
+        let recv = |buf: &mut [u8]| {
             let (n, from) = rig_sock.recv_from(buf).unwrap();
             let h = protocol::decode(&buf[..n]).unwrap().header;
             (h, from)

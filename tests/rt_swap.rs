@@ -60,7 +60,7 @@ fn run(n_swaps: u64, pacing: Pacing) {
     let make = |k: u64| -> Box<dyn Law> {
         let e = &exprs[k as usize % exprs.len()];
         // alternate JIT code (whose module must be freed) and interpreted laws
-        let inner: Box<dyn Law> = if k % 2 == 0 {
+        let inner: Box<dyn Law> = if k.is_multiple_of(2) {
             Box::new(compiler.compile(e, &layout).unwrap())
         } else {
             Box::new(Interpreter::new(e, &layout).unwrap())

@@ -2,3 +2,6 @@
 
 pub mod bench;
 pub mod eval;
+pub mod loop_cmd;
+pub mod plant_args;
+pub mod rig_sim;

@@ -362,10 +362,7 @@ impl EpisodeRunner {
         } else {
             None
         };
-        let period_ns = match cfg.pacing {
-            Pacing::WallClock { period_ns, .. } => period_ns,
-            Pacing::AsFastAsPossible => (dt * 1e9).round() as u64,
-        };
+        let period_ns = cfg.pacing.period_ns();
         let aux_names: Vec<String> = plant.aux_names().iter().map(|s| s.to_string()).collect();
         Ok(EpisodeRunner {
             settle_ticks: spec.settle_ticks() as u64,
@@ -495,6 +492,41 @@ impl EpisodeRunner {
     }
 }
 
+/// The unforced reference: a law whose outputs map to the plant's safe command every tick (jets
+/// off, zero forcing), for normalising J by an unforced run with the same seed and stepping.
+#[derive(Clone, Debug)]
+pub struct Unforced {
+    n_inputs: usize,
+    values: Vec<f64>,
+}
+
+impl Unforced {
+    /// For `plant`, with `n_inputs` matching the loop's layout.
+    pub fn for_plant<P: Plant + ?Sized>(plant: &P, n_inputs: usize) -> Unforced {
+        let mut values = vec![0.0; plant.n_actuators()];
+        plant.safe_command(&mut values);
+        if plant.actuator_kind() == ActuatorKind::OnOff {
+            // Heaviside: anything <= 0 is off, whatever the safe command is
+            values
+                .iter_mut()
+                .for_each(|v| *v = if *v > 0.5 { 1.0 } else { -1.0 });
+        }
+        Unforced { n_inputs, values }
+    }
+}
+
+impl Law for Unforced {
+    fn n_inputs(&self) -> usize {
+        self.n_inputs
+    }
+    fn n_outputs(&self) -> usize {
+        self.values.len()
+    }
+    fn eval(&self, _inputs: &[f64], outputs: &mut [f64]) {
+        outputs[..self.values.len()].copy_from_slice(&self.values);
+    }
+}
+
 /// Evaluate one law on one plant with one seed (builds a runner; campaigns should keep one
 /// [`EpisodeRunner`] per thread instead).
 pub fn run_episode<L, P>(
@@ -525,6 +557,29 @@ mod tests {
         }
         fn eval(&self, _: &[f64], out: &mut [f64]) {
             out.copy_from_slice(&self.0);
+        }
+    }
+
+    #[test]
+    fn unforced_sends_the_safe_command() {
+        for kind in [
+            ActuatorKind::OnOff,
+            ActuatorKind::Continuous {
+                min: -1.0,
+                max: 1.0,
+            },
+        ] {
+            let mut plant = Oscillator::new(kind);
+            let cfg = EpisodeConfig {
+                settle: 0.0,
+                duration: 0.05,
+                traces: true,
+                ..Default::default()
+            };
+            let u = Unforced::for_plant(&plant, 3);
+            let ep = run_episode(&u, &mut plant, &cfg, 1).unwrap();
+            assert!(ep.traces.unwrap().commands.iter().all(|&c| c == 0.0));
+            assert_eq!(ep.counters.safe_ticks, 0);
         }
     }
 

@@ -182,10 +182,7 @@ impl LiveLoop {
         let n_inputs = lp.inputs().len();
         let n_outputs = plant.n_actuators();
         let (stop2, ticks2, swaps2) = (stop.clone(), ticks.clone(), swaps.clone());
-        let period_ns = match cfg.pacing {
-            Pacing::WallClock { period_ns, .. } => period_ns,
-            Pacing::AsFastAsPossible => (dt * 1e9).round() as u64,
-        };
+        let period_ns = cfg.pacing.period_ns();
         let handle = std::thread::Builder::new()
             .name("mlc-loop".into())
             .spawn(move || {

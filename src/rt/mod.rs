@@ -21,7 +21,9 @@ use thiserror::Error;
 use crate::analysis::CostError;
 use crate::plant::PlantFault;
 
-pub use control::{Counters, Episode, EpisodeConfig, EpisodeRunner, Loop, Traces, run_episode};
+pub use control::{
+    Counters, Episode, EpisodeConfig, EpisodeRunner, Loop, Traces, Unforced, run_episode,
+};
 pub use inputs::{InputBuilder, InputConfig};
 pub use live::{LiveConfig, LiveLoop, LiveReport, Retired, SwapError};
 pub use rig::{RigConfig, RigPlant, RigServer, RigServerStats, RigStats};

@@ -61,7 +61,7 @@ impl Default for RigConfig {
 pub struct RigStats {
     pub sent: u64,
     pub received: u64,
-    /// Sensor frames taken as the plant's answer.
+    /// Steps (and resets) answered by a sensor frame.
     pub accepted: u64,
     /// Datagrams that failed to decode, or had the wrong value count.
     pub malformed: u64,
@@ -298,6 +298,9 @@ impl RigPlant {
                 until = 0; // only what is already waiting
             }
         }
+        if got {
+            self.stats.accepted += 1;
+        }
         got
     }
 
@@ -321,7 +324,6 @@ impl RigPlant {
         self.last_seq = seq;
         self.have_frame = true;
         self.last_time_ns = t;
-        self.stats.accepted += 1;
     }
 }
 
@@ -449,9 +451,9 @@ pub struct RigServerStats {
 }
 
 /// Serves a plant over the rig protocol in real time.
-pub struct RigServer<P: Plant> {
+pub struct RigServer {
     sock: UdpSocket,
-    plant: P,
+    plant: Box<dyn Plant>,
     cfg: RigServerConfig,
     desc_values: Vec<f64>,
     safe: Vec<f64>,
@@ -473,13 +475,13 @@ pub struct RigServer<P: Plant> {
     last_heard_ns: u64,
 }
 
-impl<P: Plant> RigServer<P> {
+impl RigServer {
     /// Bind `listen` (use 127.0.0.1) for `plant`.
     pub fn bind(
         listen: SocketAddr,
-        plant: P,
+        plant: Box<dyn Plant>,
         cfg: RigServerConfig,
-    ) -> Result<RigServer<P>, RtError> {
+    ) -> Result<RigServer, RtError> {
         let sock = UdpSocket::bind(listen)?;
         sock.set_nonblocking(true)?;
         let kind = plant.actuator_kind();
@@ -537,8 +539,8 @@ impl<P: Plant> RigServer<P> {
         &self.stats
     }
 
-    pub fn plant(&self) -> &P {
-        &self.plant
+    pub fn plant(&self) -> &dyn Plant {
+        self.plant.as_ref()
     }
 
     fn send_to(&mut self, kind: Kind, flags: u32, peer: SocketAddr, which: Payload) {

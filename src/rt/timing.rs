@@ -178,7 +178,8 @@ pub struct LawCallNs {
 pub struct TimingReport {
     /// Ticks whose period was measured (all but the first).
     pub periods: u64,
-    /// `|t_k - t_{k-1} - dt|` over consecutive tick starts.
+    /// `|t_k - t_{k-1} - period|` over consecutive tick starts (period 0 when as fast as
+    /// possible, so this is then the tick time).
     pub period_error_us: PeriodErrorUs,
     /// Wall-clock pacing only: how late each tick started after its deadline.
     pub lateness_us: Option<PeriodErrorUs>,
@@ -262,13 +263,25 @@ impl TimingStats {
 /// How the loop is paced.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
 pub enum Pacing {
-    /// Next tick as soon as the last one is done (simulation; or a rig that paces by its frames).
+    /// Next tick as soon as the last one is done (simulation). There is no period: the
+    /// "period error" statistics then measure the tick time itself.
     AsFastAsPossible,
+    /// The plant paces the loop (a rig: `step` blocks until the rig's next frame); period error
+    /// is measured against the plant's period `period_ns`.
+    ByPlant { period_ns: u64 },
     /// Wall clock: one tick per `period_ns`; sleep until `spin_ns` before each deadline, then spin.
     WallClock { period_ns: u64, spin_ns: u64 },
 }
 
 impl Pacing {
+    /// The nominal period the period error is measured against (0 when as fast as possible).
+    pub fn period_ns(&self) -> u64 {
+        match *self {
+            Pacing::AsFastAsPossible => 0,
+            Pacing::ByPlant { period_ns } | Pacing::WallClock { period_ns, .. } => period_ns,
+        }
+    }
+
     /// Wall-clock pacing at `dt` seconds with the default 300 µs spin.
     pub fn wall_clock(dt: f64) -> Pacing {
         Pacing::WallClock {
@@ -310,7 +323,7 @@ impl Pacer {
     #[inline]
     pub fn wait(&mut self) -> (u64, Option<u64>) {
         match self.pacing {
-            Pacing::AsFastAsPossible => (now_ns(), None),
+            Pacing::AsFastAsPossible | Pacing::ByPlant { .. } => (now_ns(), None),
             Pacing::WallClock { period_ns, spin_ns } => {
                 let deadline = match self.next {
                     None => {

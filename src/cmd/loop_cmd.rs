@@ -1,0 +1,275 @@
+//! `mlc loop`: run one law in the control loop against a simulated plant or a rig over UDP, as
+//! fast as possible or paced by the wall clock, and print the timing statistics (period error,
+//! law call time, overruns), the real-time privileges granted and the costs. It reports what it
+//! measured and what it was refused; it never hides an overrun.
+
+use std::net::SocketAddr;
+use std::time::Duration;
+
+use anyhow::{Result, bail};
+use clap::{Args, ValueEnum};
+use serde_json::json;
+
+use mlc::plant::Plant;
+use mlc::rt::timing::{drop_realtime, request_realtime};
+use mlc::rt::{EpisodeConfig, EpisodeRunner, Granted, Pacing, RigConfig, RigPlant, RtRequest};
+
+use super::plant_args::{InputArgs, SimArgs, build_law, num};
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum PlantKind {
+    /// A simulated plant (see --model).
+    Sim,
+    /// A rig over UDP (see --rig); the rig's frames pace the loop.
+    Rig,
+}
+
+#[derive(Args, Debug)]
+pub struct LoopArgs {
+    /// The law in OpenMLC LISP, e.g. '(- S0 (* 0.5 S1))'.
+    pub law: String,
+    #[arg(long, value_enum, default_value = "sim")]
+    pub plant: PlantKind,
+    #[command(flatten)]
+    pub sim: SimArgs,
+    /// Address of the rig (`mlc rig-sim --listen ...`).
+    #[arg(long, default_value = "127.0.0.1:7700")]
+    pub rig: SocketAddr,
+    /// Rig watchdog: how long a step waits for the rig's next frame (ms).
+    #[arg(long, default_value_t = 50)]
+    pub rig_timeout_ms: u64,
+    /// Wall-clock tick rate (Hz) when --paced (the plant's own rate by default).
+    #[arg(long)]
+    pub rate: Option<f64>,
+    /// Run length in plant seconds (settle included).
+    #[arg(long, default_value_t = 10.0)]
+    pub seconds: f64,
+    /// Settle time before scoring (s); default 2 s, or none for runs of 4 s or less.
+    #[arg(long)]
+    pub settle: Option<f64>,
+    /// Pace by the wall clock (sleep to --spin-us before each deadline, then spin).
+    #[arg(long)]
+    pub paced: bool,
+    /// Spin time before each deadline (µs).
+    #[arg(long, default_value_t = 300)]
+    pub spin_us: u64,
+    /// Do not ask for SCHED_FIFO, mlockall and 1 ns timer slack when paced.
+    #[arg(long)]
+    pub no_rt: bool,
+    /// Plant noise seed.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Run the reference interpreter instead of the JIT.
+    #[arg(long)]
+    pub interp: bool,
+    #[command(flatten)]
+    pub inputs: InputArgs,
+    /// Print JSON.
+    #[arg(long)]
+    pub json: bool,
+}
+
+pub fn run(args: LoopArgs) -> Result<()> {
+    if !(args.seconds.is_finite() && args.seconds > 0.0) {
+        bail!("--seconds = {} must be finite and > 0", args.seconds);
+    }
+    let (mut sim, mut rig) = match args.plant {
+        PlantKind::Sim => (Some(args.sim.plant()?), None),
+        PlantKind::Rig => (
+            None,
+            Some(RigPlant::connect(
+                args.rig,
+                RigConfig {
+                    timeout: Duration::from_millis(args.rig_timeout_ms.max(1)),
+                    ..Default::default()
+                },
+            )?),
+        ),
+    };
+    let plant: &mut dyn Plant = match (&mut sim, &mut rig) {
+        (Some(p), _) => p.as_mut(),
+        (_, Some(r)) => r,
+        _ => unreachable!("one plant is built above"),
+    };
+    let dt = plant.dt();
+    let mut notes: Vec<String> = Vec::new();
+    let rate = args.rate.unwrap_or(1.0 / dt);
+    if !(rate.is_finite() && rate > 0.0 && rate <= 100_000.0) {
+        bail!("--rate = {rate} must be in (0, 100000] Hz");
+    }
+    let pacing = match (args.plant, args.paced) {
+        (PlantKind::Rig, paced) => {
+            if paced || args.rate.is_some() {
+                notes.push(format!(
+                    "the rig paces the loop at its own rate ({:.0} Hz); --paced/--rate ignored",
+                    1.0 / dt
+                ));
+            }
+            Pacing::ByPlant {
+                period_ns: (dt * 1e9).round() as u64,
+            }
+        }
+        (PlantKind::Sim, false) => Pacing::AsFastAsPossible,
+        (PlantKind::Sim, true) => {
+            if (rate * dt - 1.0).abs() > 1e-9 {
+                notes.push(format!(
+                    "plant time runs at {:.3}x wall time (plant dt {dt} s, rate {rate} Hz)",
+                    rate * dt
+                ));
+            }
+            Pacing::WallClock {
+                period_ns: (1e9 / rate).round() as u64,
+                spin_ns: args.spin_us * 1000,
+            }
+        }
+    };
+    let settle = args
+        .settle
+        .unwrap_or(if args.seconds > 4.0 { 2.0 } else { 0.0 });
+    if !(settle >= 0.0 && settle < args.seconds) {
+        bail!("--settle = {settle} must be in [0, --seconds)");
+    }
+    let cfg = EpisodeConfig {
+        settle,
+        duration: args.seconds - settle,
+        inputs: args
+            .inputs
+            .config(args.plant == PlantKind::Sim && args.sim.reads_states()),
+        pacing,
+        probe_costs: !plant.cost_probes().is_empty(),
+        traces: false,
+    };
+    let mut runner = EpisodeRunner::new(&*plant, cfg)?;
+    let law = build_law(&args.law, &runner.layout(), args.interp)?;
+
+    let granted = if args.paced && args.plant == PlantKind::Sim && !args.no_rt {
+        request_realtime(&RtRequest::default())
+    } else {
+        Granted {
+            notes: vec![
+                "real-time privileges not requested (not a paced sim run, or --no-rt)".into(),
+            ],
+            ..Default::default()
+        }
+    };
+    let ep = runner.run(law.as_ref(), plant, args.seed);
+    if granted.sched_fifo {
+        drop_realtime();
+    }
+    let rig_stats = rig.as_mut().map(|r| {
+        r.bye();
+        *r.stats()
+    });
+    let ep = ep?;
+    let t = &ep.timing;
+    let costs = json!({
+        "k": ep.costs.as_ref().map(|c| num(c.k)),
+        "w": ep.costs.as_ref().map(|c| num(c.w)),
+        "own_cost": ep.own_cost.map(num),
+        "duty_cycle": ep.duty_cycle.iter().map(|&d| num(d)).collect::<Vec<_>>(),
+    });
+    if args.json {
+        let out = json!({
+            "ticks": ep.ticks,
+            "period_error_us": {
+                "p50": t.period_error_us.p50, "p99": t.period_error_us.p99,
+                "p999": t.period_error_us.p999, "max": t.period_error_us.max,
+            },
+            "lateness_us": t.lateness_us,
+            "law_call_ns": { "p50": t.law_call_ns.p50, "p99": t.law_call_ns.p99, "max": t.law_call_ns.max },
+            "overruns": t.overruns,
+            "wall_s": t.wall_s,
+            "paced": matches!(pacing, Pacing::WallClock { .. }),
+            "granted": {
+                "sched_fifo": granted.sched_fifo,
+                "mlockall": granted.mlockall,
+                "timer_slack": granted.timer_slack,
+                "notes": granted.notes,
+            },
+            "costs": costs,
+            "counters": ep.counters,
+            "valid": ep.valid,
+            "status": ep.status,
+            "rig": rig_stats,
+            "notes": notes,
+        });
+        println!("{}", serde_json::to_string_pretty(&out)?);
+        return Ok(());
+    }
+    let mode = match pacing {
+        Pacing::WallClock { period_ns, spin_ns } => format!(
+            "wall clock, period {:.1} µs, spin {:.0} µs",
+            period_ns as f64 / 1e3,
+            spin_ns as f64 / 1e3
+        ),
+        Pacing::ByPlant { .. } => "paced by the rig".into(),
+        Pacing::AsFastAsPossible => {
+            "as fast as possible; period error = tick time, no period".into()
+        }
+    };
+    println!(
+        "ticks          {} ({mode}; {:.3} s wall)",
+        ep.ticks, t.wall_s
+    );
+    println!(
+        "period error   p50 {:.2} µs  p99 {:.2} µs  p99.9 {:.2} µs  max {:.2} µs",
+        t.period_error_us.p50, t.period_error_us.p99, t.period_error_us.p999, t.period_error_us.max
+    );
+    if let Some(l) = &t.lateness_us {
+        println!(
+            "lateness       p50 {:.2} µs  p99 {:.2} µs  p99.9 {:.2} µs  max {:.2} µs",
+            l.p50, l.p99, l.p999, l.max
+        );
+    }
+    println!(
+        "law call       p50 {} ns  p99 {} ns  max {} ns",
+        t.law_call_ns.p50, t.law_call_ns.p99, t.law_call_ns.max
+    );
+    println!(
+        "overruns       {} (a tick a full period late; counted, schedule re-based, no catch-up)",
+        t.overruns
+    );
+    let yes = |b: bool| if b { "granted" } else { "refused" };
+    println!(
+        "privileges     SCHED_FIFO {}  mlockall {}  timer slack 1 ns {}",
+        yes(granted.sched_fifo),
+        yes(granted.mlockall),
+        yes(granted.timer_slack)
+    );
+    for n in &granted.notes {
+        println!("               {n}");
+    }
+    if let Some(c) = &ep.costs {
+        println!("costs          K {:.6}  W {:.4}", c.k, c.w);
+    }
+    if let Some(j) = ep.own_cost {
+        println!("own cost       {j:.6}");
+    }
+    println!("duty cycle     {:?}", ep.duty_cycle);
+    let c = &ep.counters;
+    println!(
+        "safety         non-finite {}  safe-command ticks {}  timeouts {}  disconnects {}  malformed {}",
+        c.nonfinite, c.safe_ticks, c.timeouts, c.disconnects, c.malformed
+    );
+    if let Some(r) = rig_stats {
+        println!(
+            "rig frames     sent {}  received {}  accepted {}  malformed {}  stale {}  \
+             out-of-order {}  lost {}  superseded {}  rig held {}  rig safe {}",
+            r.sent,
+            r.received,
+            r.accepted,
+            r.malformed,
+            r.stale,
+            r.out_of_order,
+            r.lost,
+            r.superseded,
+            r.rig_held,
+            r.rig_safe
+        );
+    }
+    println!("status         {}", ep.status);
+    for n in notes {
+        println!("note           {n}");
+    }
+    Ok(())
+}

@@ -1,0 +1,100 @@
+//! Arguments shared by the commands that run a law against a plant (`loop`, `law`, `rig-sim`):
+//! which simulated plant, which law inputs, and how a law text becomes a callable law. Only
+//! argument handling lives here; the loop itself is `mlc::rt`.
+
+use anyhow::{Context, Result, anyhow};
+use clap::{Args, ValueEnum};
+
+use mlc::gp::{Expr, Interpreter};
+use mlc::jit::Compiler;
+use mlc::law::{InputLayout, Law};
+use mlc::plant::{ActuatorKind, Plant};
+use mlc::rt::InputConfig;
+use mlc::rt::test_plant::Oscillator;
+use mlc::sim::{Gmfm, Lorenz};
+
+use super::eval::describe_parse_error;
+
+/// The simulated plants a command can run.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum Model {
+    /// The rt test plant: a noise-driven 20 Hz oscillator, 5 probes, on/off actuator.
+    Osc,
+    /// The generalized mean-field model (verification plant; S = states a1..a4).
+    Gmfm,
+    /// The forced Lorenz system (verification plant; S = x, y, z).
+    Lorenz,
+}
+
+#[derive(Args, Debug, Clone)]
+pub struct SimArgs {
+    /// Simulated plant.
+    #[arg(long, value_enum, default_value = "osc")]
+    pub model: Model,
+}
+
+impl SimArgs {
+    pub fn plant(&self) -> Result<Box<dyn Plant>> {
+        Ok(match self.model {
+            Model::Osc => Box::new(Oscillator::new(ActuatorKind::OnOff)),
+            Model::Gmfm => Box::new(Gmfm::new()),
+            Model::Lorenz => Box::new(Lorenz::new()),
+        })
+    }
+
+    /// Plants whose laws read raw states rather than u'.
+    pub fn reads_states(&self) -> bool {
+        matches!(self.model, Model::Gmfm | Model::Lorenz)
+    }
+}
+
+#[derive(Args, Debug, Clone)]
+pub struct InputArgs {
+    /// Frequencies (Hz) of harmonic inputs H0.., comma separated.
+    #[arg(long, value_delimiter = ',')]
+    pub harmonics: Vec<f64>,
+    /// Give the law the previous actuation commands as B0...
+    #[arg(long)]
+    pub last: bool,
+    /// Cut-off (Hz) of low-pass filtered sensor inputs F0...
+    #[arg(long)]
+    pub filtered: Option<f64>,
+    /// Moving-mean window for u' (s).
+    #[arg(long, default_value_t = 2.0)]
+    pub tau: f64,
+    /// S = raw sensor values instead of u' (default for the verification plants).
+    #[arg(long)]
+    pub raw: bool,
+}
+
+impl InputArgs {
+    pub fn config(&self, reads_states: bool) -> InputConfig {
+        InputConfig {
+            tau: self.tau,
+            raw_sensors: self.raw || reads_states,
+            harmonics_hz: self.harmonics.clone(),
+            last_actuation: self.last,
+            filtered_cutoff_hz: self.filtered,
+        }
+    }
+}
+
+/// Parse `text` against `layout` and build it as a JIT law (or the reference interpreter).
+pub fn build_law(text: &str, layout: &InputLayout, interp: bool) -> Result<Box<dyn Law>> {
+    let expr = Expr::parse_with_layout(text, layout)
+        .map_err(|e| anyhow!("{}", describe_parse_error(text, &e)))?;
+    if interp {
+        return Ok(Box::new(Interpreter::new(&expr, layout)?));
+    }
+    let compiler = Compiler::new().context("building the JIT")?;
+    Ok(Box::new(compiler.compile(&expr, layout)?))
+}
+
+/// `null` for non-finite numbers (JSON has no NaN).
+pub fn num(x: f64) -> serde_json::Value {
+    if x.is_finite() {
+        serde_json::json!(x)
+    } else {
+        serde_json::Value::Null
+    }
+}
