@@ -17,7 +17,12 @@ struct Cli {
 }
 
 #[derive(Subcommand)]
-enum Command {}
+enum Command {
+    /// Open-loop map of the simulated mixing layer: J_K, J_W, C_mu over frequency x duty cycle.
+    Map(cmd::map::MapArgs),
+    /// Rerun the calibration search of the mixing-layer constants (LS, x = 200 mm) and report.
+    Calibrate(cmd::calibrate::CalibrateArgs),
+}
 
 fn main() -> Result<()> {
     tracing_subscriber::fmt()
@@ -25,5 +30,8 @@ fn main() -> Result<()> {
         .with_writer(std::io::stderr)
         .init();
     let cli = Cli::parse();
-    match cli.command {}
+    match cli.command {
+        Command::Map(a) => cmd::map::run(a),
+        Command::Calibrate(a) => cmd::calibrate::run(a),
+    }
 }

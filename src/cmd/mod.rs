@@ -1,1 +1,4 @@
 //! Subcommand implementations: parse arguments into library calls, print tables or JSON.
+
+pub mod calibrate;
+pub mod map;

@@ -8,3 +8,8 @@ pub mod lorenz;
 
 pub use gmfm::Gmfm;
 pub use lorenz::Lorenz;
+pub mod calibrate;
+pub mod mixing_layer;
+pub mod openloop;
+pub use mixing_layer::{FlowCondition, MixingLayer, MlConfig};
+pub use openloop::{Forcing, OpenLoopMap, open_loop_map, run_openloop};

@@ -1,0 +1,134 @@
+//! `mlc calibrate`: rerun the search that produced the shipped mixing-layer constants (LS,
+//! x = 200 mm) and print the report against PLANT.md's table.
+
+use anyhow::Result;
+use clap::Args;
+use mlc::sim::calibrate::{CalibrationReport, SHIPPED_SEARCH, evaluate, search};
+use mlc::sim::mixing_layer::MlConstants;
+
+#[derive(Args, Debug)]
+pub struct CalibrateArgs {
+    /// Iterations of the search (default: the shipped run's).
+    #[arg(long)]
+    pub iterations: Option<usize>,
+    /// Seed of the search's own random stream (default: the shipped run's).
+    #[arg(long)]
+    pub search_seed: Option<u64>,
+    /// Noise seed of the plant during the search.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Only score the shipped constants (no search).
+    #[arg(long)]
+    pub check: bool,
+    /// Print the report and constants as JSON.
+    #[arg(long)]
+    pub json: bool,
+}
+
+fn print_report(r: &CalibrationReport) {
+    let ok = |b: bool| if b { "ok" } else { "MISSED" };
+    println!("{:<44} {:>10}   {:<22}", "quantity", "model", "target");
+    let rows: [(&str, String, &str, bool); 9] = [
+        (
+            "unforced u' rms at the centre (m/s)",
+            format!("{:.3}", r.centre_rms),
+            "0.5-0.7",
+            (0.5..=0.7).contains(&r.centre_rms),
+        ),
+        (
+            "J_W max",
+            format!("{:.3}", r.jw_max),
+            "2.1-2.3",
+            (2.1..=2.3).contains(&r.jw_max),
+        ),
+        (
+            "  at f (Hz), dc",
+            format!("{:.1}, {:.0}%", r.jw_max_f, r.jw_max_dc * 100.0),
+            "19-23 Hz, 50 %",
+            (19.0..=23.0).contains(&r.jw_max_f) && r.jw_max_dc == 0.5,
+        ),
+        (
+            "J_K max",
+            format!("{:.3}", r.jk_max),
+            "2.2-2.45",
+            (2.2..=2.45).contains(&r.jk_max),
+        ),
+        (
+            "  at f (Hz), dc",
+            format!("{:.1}, {:.0}%", r.jk_max_f, r.jk_max_dc * 100.0),
+            "10-14 Hz, 70 %",
+            (10.0..=14.0).contains(&r.jk_max_f) && r.jk_max_dc == 0.7,
+        ),
+        (
+            "max J_K for f > 75 Hz",
+            format!("{:.3}", r.jk_above_75_max),
+            "< 1",
+            r.jk_above_75_max < 1.0,
+        ),
+        (
+            "min J_K",
+            format!("{:.3}", r.jk_min),
+            "~0.7",
+            (0.6..=0.8).contains(&r.jk_min),
+        ),
+        ("min J_W", format!("{:.3}", r.jw_min), "> 1", r.jw_min > 1.0),
+        (
+            "C_mu at dc 50 %, f <= 50 Hz",
+            format!("{:.3}", r.c_mu_50),
+            "~0.25",
+            (0.22..=0.28).contains(&r.c_mu_50),
+        ),
+    ];
+    for (q, v, t, good) in rows {
+        println!("{q:<44} {v:>10}   {t:<22} {}", ok(good));
+    }
+    println!("loss {:.4}", r.loss);
+}
+
+pub fn run(a: CalibrateArgs) -> Result<()> {
+    if a.check {
+        let (r, _) = evaluate(MlConstants::default(), a.seed)?;
+        if a.json {
+            println!("{}", serde_json::to_string_pretty(&r)?);
+        } else {
+            print_report(&r);
+        }
+        return Ok(());
+    }
+    let iterations = a.iterations.unwrap_or(SHIPPED_SEARCH.iterations);
+    let search_seed = a.search_seed.unwrap_or(SHIPPED_SEARCH.search_seed);
+    let bar = indicatif::ProgressBar::new(iterations as u64);
+    let (r, c, steps) = search(
+        MlConstants::initial_guess(),
+        iterations,
+        search_seed,
+        a.seed,
+        &mut |_, _, best| {
+            bar.inc(1);
+            bar.set_message(format!("loss {best:.3}"));
+        },
+        &mut |_| {},
+    )?;
+    bar.finish_and_clear();
+    if a.json {
+        println!(
+            "{}",
+            serde_json::to_string_pretty(
+                &serde_json::json!({"report": r, "constants": c, "accepted": steps.len()})
+            )?
+        );
+        return Ok(());
+    }
+    println!(
+        "calibration search: {iterations} iterations, search seed {search_seed}, plant seed {}, {} accepted steps",
+        a.seed,
+        steps.len()
+    );
+    print_report(&r);
+    println!("constants: {}", serde_json::to_string_pretty(&c)?);
+    println!(
+        "shipped constants equal these: {}",
+        c == MlConstants::default()
+    );
+    Ok(())
+}

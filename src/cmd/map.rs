@@ -1,0 +1,110 @@
+//! `mlc map`: the open-loop map of the simulated mixing layer (DESIGN §7) as a table, JSON or CSV.
+
+use anyhow::{Context, Result};
+use clap::Args;
+use mlc::analysis::CostSpec;
+use mlc::sim::mixing_layer::{FlowCondition, MlConfig, MlConstants};
+use mlc::sim::openloop::{MAP_DUTY, MapPoint, map_frequencies, open_loop_map};
+use serde_json::json;
+
+#[derive(Args, Debug)]
+pub struct MapArgs {
+    /// Flow condition: ls (low speed) or hs (high speed).
+    #[arg(long, default_value = "ls")]
+    pub flow: String,
+    /// Rake station downstream of the trailing edge, in mm (> 0).
+    #[arg(long, default_value_t = 200.0)]
+    pub x: f64,
+    /// Noise seed (the same for every point and the unforced reference).
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// High-gain PI and 25 mbar set point instead of the nominal 15 mbar.
+    #[arg(long)]
+    pub high_gain: bool,
+    /// Print JSON instead of the table.
+    #[arg(long)]
+    pub json: bool,
+    /// Also write every point as CSV (f,dc,j_k,j_w,c_mu).
+    #[arg(long)]
+    pub csv: Option<std::path::PathBuf>,
+}
+
+fn point_json(p: &MapPoint) -> serde_json::Value {
+    json!({"f": p.f, "dc": p.dc, "j_k": p.j_k, "j_w": p.j_w, "c_mu": p.c_mu})
+}
+
+pub fn run(a: MapArgs) -> Result<()> {
+    let flow = FlowCondition::by_name(&a.flow)?;
+    if !(a.x.is_finite() && a.x > 0.0) {
+        anyhow::bail!(
+            "--x = {} mm is out of range: the station must be > 0 mm downstream",
+            a.x
+        );
+    }
+    let mut cfg = MlConfig::new(flow, a.x / 1000.0);
+    if a.high_gain {
+        cfg = cfg.high_gain();
+    }
+    cfg.validate()?;
+    let freqs = map_frequencies();
+    let map = open_loop_map(
+        cfg,
+        MlConstants::default(),
+        a.seed,
+        &freqs,
+        &MAP_DUTY,
+        CostSpec::default(),
+    )?;
+    if let Some(path) = &a.csv {
+        let mut s = String::from("f,dc,j_k,j_w,c_mu\n");
+        for p in &map.points {
+            s.push_str(&format!(
+                "{},{},{},{},{}\n",
+                p.f, p.dc, p.j_k, p.j_w, p.c_mu
+            ));
+        }
+        std::fs::write(path, s).with_context(|| format!("writing {}", path.display()))?;
+    }
+    if a.json {
+        let v = json!({
+            "flow": a.flow.to_ascii_lowercase(), "x_mm": a.x, "seed": a.seed,
+            "k_u": map.k_u, "w_u": map.w_u,
+            "points": map.points.iter().map(point_json).collect::<Vec<_>>(),
+            "best_k": point_json(&map.best_k), "best_w": point_json(&map.best_w), "min_k": point_json(&map.min_k),
+        });
+        println!("{}", serde_json::to_string_pretty(&v)?);
+        return Ok(());
+    }
+    println!(
+        "open-loop map: flow {} (U1 {} m/s, U2 {} m/s), x = {} mm, seed {}; unforced K_u = {:.4} m^2/s^2, W_u = {:.3}",
+        a.flow, flow.u1, flow.u2, a.x, a.seed, map.k_u, map.w_u
+    );
+    print!("{:>8} ", "f [Hz]");
+    for dc in MAP_DUTY {
+        print!("| dc {:>2.0}%: J_K   J_W   C_mu ", dc * 100.0);
+    }
+    println!();
+    for (i, f) in freqs.iter().enumerate() {
+        print!("{f:>8.2} ");
+        for d in 0..MAP_DUTY.len() {
+            let p = &map.points[d * freqs.len() + i];
+            print!("|        {:5.2} {:5.2} {:5.3} ", p.j_k, p.j_w, p.c_mu);
+        }
+        println!();
+    }
+    for (name, p) in [
+        ("max J_K", map.best_k),
+        ("max J_W", map.best_w),
+        ("min J_K", map.min_k),
+    ] {
+        println!(
+            "{name}: f = {:.2} Hz, dc = {:.0} %: J_K = {:.3}, J_W = {:.3}, C_mu = {:.3}",
+            p.f,
+            p.dc * 100.0,
+            p.j_k,
+            p.j_w,
+            p.c_mu
+        );
+    }
+    Ok(())
+}

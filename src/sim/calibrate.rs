@@ -1,0 +1,251 @@
+//! The calibration harness: a seeded (1+1) evolution strategy over the mixing-layer model's
+//! constants against PLANT.md's table (LS, x = 200 mm only), scored on a coarse open-loop map
+//! (a subset of the paper's 60 frequencies x 4 duty cycles). `mlc calibrate` runs it again and
+//! prints the report; the shipped `MlConstants::default()` came out of it. Other stations and
+//! the high-speed flow are never looked at here: they must follow from the model's scalings.
+
+use super::mixing_layer::{MixingLayer, MlConfig, MlConstants, RigConstants};
+use super::openloop::{
+    Forcing, MAP_DUTY, OpenLoopError, OpenLoopMap, map_frequencies, open_loop_map, run_openloop,
+};
+use crate::analysis::CostSpec;
+use rand::{RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+
+/// The search that produced the shipped constants, from [`MlConstants::initial_guess`].
+pub struct SearchSetting {
+    pub iterations: usize,
+    pub search_seed: u64,
+}
+pub const SHIPPED_SEARCH: SearchSetting = SearchSetting {
+    iterations: 500,
+    search_seed: 3,
+};
+
+/// Indices into [`map_frequencies`] of the coarse calibration map (dense near the targets).
+pub const COARSE: [usize; 22] = [
+    0, 6, 12, 17, 20, 22, 23, 24, 25, 26, 28, 29, 30, 31, 33, 36, 39, 42, 46, 50, 54, 59,
+];
+
+/// The coarse calibration frequencies (Hz).
+pub fn coarse_frequencies() -> Vec<f64> {
+    let all = map_frequencies();
+    COARSE.iter().map(|&i| all[i]).collect()
+}
+
+/// What the model reaches on the calibration figures, and the loss against the targets.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct CalibrationReport {
+    /// Unforced u' rms at the centre probe (m/s); target 0.5-0.7.
+    pub centre_rms: f64,
+    /// Max J_W (target 2.1-2.3) and where (target 19-23 Hz, dc 50 %).
+    pub jw_max: f64,
+    pub jw_max_f: f64,
+    pub jw_max_dc: f64,
+    /// Max J_K (target 2.2-2.45) and where (target 10-14 Hz, dc 70 %).
+    pub jk_max: f64,
+    pub jk_max_f: f64,
+    pub jk_max_dc: f64,
+    /// Largest J_K above 75 Hz (target < 1) and the map's smallest J_K (target ~0.7).
+    pub jk_above_75_max: f64,
+    pub jk_min: f64,
+    /// Smallest J_W on the map (target > 1).
+    pub jw_min: f64,
+    /// Mean C_mu at dc 50 %, f <= 50 Hz (target ~0.25).
+    pub c_mu_50: f64,
+    /// Weighted squared distance to the targets (0 = all met).
+    pub loss: f64,
+}
+
+fn outside(v: f64, lo: f64, hi: f64) -> f64 {
+    if v < lo {
+        lo - v
+    } else if v > hi {
+        v - hi
+    } else {
+        0.0
+    }
+}
+
+impl CalibrationReport {
+    /// Score a map (and the unforced centre rms) against PLANT.md's table.
+    pub fn from_map(map: &OpenLoopMap, centre_rms: f64) -> Self {
+        let p = &map.points;
+        let (bw, bk) = (map.best_w, map.best_k);
+        let jk_above = p
+            .iter()
+            .filter(|q| q.f > 75.0)
+            .map(|q| q.j_k)
+            .fold(0.0, f64::max);
+        let jw_min = p.iter().map(|q| q.j_w).fold(f64::INFINITY, f64::min);
+        let c50: Vec<f64> = p
+            .iter()
+            .filter(|q| q.dc == 0.5 && q.f <= 50.0)
+            .map(|q| q.c_mu)
+            .collect();
+        let c_mu_50 = c50.iter().sum::<f64>() / c50.len().max(1) as f64;
+        let lf = |f: f64, lo: f64, hi: f64| (f.ln() - f.clamp(lo, hi).ln()) / 0.1;
+        let terms = [
+            outside(centre_rms, 0.5, 0.7) / 0.05,
+            outside(bw.j_w, 2.1, 2.3) / 0.1,
+            lf(bw.f, 19.0, 23.0),
+            if bw.dc == 0.5 { 0.0 } else { 1.5 },
+            outside(bk.j_k, 2.2, 2.45) / 0.1,
+            lf(bk.f, 10.0, 14.0),
+            if bk.dc == 0.7 { 0.0 } else { 1.5 },
+            outside(jk_above, 0.0, 0.97) / 0.05,
+            outside(map.min_k.j_k, 0.6, 0.8) / 0.05,
+            outside(jw_min, 1.02, f64::INFINITY) / 0.05,
+            outside(c_mu_50, 0.22, 0.28) / 0.02,
+        ];
+        CalibrationReport {
+            centre_rms,
+            jw_max: bw.j_w,
+            jw_max_f: bw.f,
+            jw_max_dc: bw.dc,
+            jk_max: bk.j_k,
+            jk_max_f: bk.f,
+            jk_max_dc: bk.dc,
+            jk_above_75_max: jk_above,
+            jk_min: map.min_k.j_k,
+            jw_min,
+            c_mu_50,
+            loss: terms.iter().map(|t| t * t).sum(),
+        }
+    }
+}
+
+/// Unforced centre rms and the coarse map of `c` at LS, x = 200 mm, one seed.
+pub fn evaluate(
+    c: MlConstants,
+    seed: u64,
+) -> Result<(CalibrationReport, OpenLoopMap), OpenLoopError> {
+    let cfg = MlConfig::ls200();
+    let spec = CostSpec::default();
+    let mut p = MixingLayer::with_constants(cfg, c, RigConstants::default())?;
+    let u = run_openloop(&mut p, Forcing::Unforced, seed, spec)?;
+    let centre = u.profile[super::mixing_layer::NP / 2].sqrt();
+    let map = open_loop_map(cfg, c, seed, &coarse_frequencies(), &MAP_DUTY, spec)?;
+    Ok((CalibrationReport::from_map(&map, centre), map))
+}
+
+/// A searched constant: accessor and bounds (log-scaled when `log`).
+struct Knob {
+    name: &'static str,
+    lo: f64,
+    hi: f64,
+    log: bool,
+    get: fn(&MlConstants) -> f64,
+    set: fn(&mut MlConstants, f64),
+}
+
+macro_rules! knob {
+    ($f:ident, $lo:expr, $hi:expr, $log:expr) => {
+        Knob {
+            name: stringify!($f),
+            lo: $lo,
+            hi: $hi,
+            log: $log,
+            get: |c| c.$f,
+            set: |c, v| c.$f = v,
+        }
+    };
+}
+
+// The bounds are part of the shipped search (they scale its steps): keep them literal.
+#[allow(clippy::approx_constant)]
+fn knobs() -> Vec<Knob> {
+    vec![
+        knob!(kappa_g, 0.05, 0.2, false),
+        knob!(mu, 0.3, 6.0, true),
+        knob!(kappa_nu, 0.01, 4.0, true),
+        knob!(kappa_p, 0.01, 4.0, true),
+        knob!(pairing_phase, -3.14159, 3.14159, false),
+        knob!(kappa_th, 0.01, 4.0, true),
+        knob!(chi, 0.01, 3.0, true),
+        knob!(c_eps, 0.01, 2.0, true),
+        knob!(kt_eq, 0.001, 0.08, true),
+        knob!(eps0, 0.02, 10.0, true),
+        knob!(s_r, 0.02, 3.0, true),
+        knob!(eta, 0.002, 0.5, true),
+        knob!(kappa_b, 1e-5, 0.05, true),
+        knob!(q_band, 1.0, 3.0, false),
+        knob!(c_u, 0.3, 2.0, true),
+        knob!(core, 0.0, 0.3, false),
+        knob!(kappa_q, 0.0, 2.0, false),
+    ]
+}
+
+/// One accepted step of the search.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct SearchStep {
+    pub iteration: usize,
+    pub loss: f64,
+    pub constants: MlConstants,
+}
+
+/// (1+1)-ES with the 1/5 success rule, starting from `start`: each iteration perturbs 1-3
+/// constants (log-normal for scale constants), scores the coarse map with `seed`, keeps the
+/// better. Returns the best report, its constants and the accepted steps. `progress` sees each
+/// iteration (index, candidate loss, best loss).
+pub fn search(
+    start: MlConstants,
+    iterations: usize,
+    search_seed: u64,
+    seed: u64,
+    progress: &mut dyn FnMut(usize, f64, f64),
+    on_best: &mut dyn FnMut(&MlConstants),
+) -> Result<(CalibrationReport, MlConstants, Vec<SearchStep>), OpenLoopError> {
+    let ks = knobs();
+    let mut rng = ChaCha8Rng::seed_from_u64(search_seed);
+    let mut best = start;
+    let (mut best_rep, _) = evaluate(best, seed)?;
+    let mut steps = vec![SearchStep {
+        iteration: 0,
+        loss: best_rep.loss,
+        constants: best,
+    }];
+    let mut sigma = 0.3;
+    for it in 1..=iterations {
+        let mut cand = best;
+        let n = rng.random_range(1..=3);
+        for _ in 0..n {
+            let k = &ks[rng.random_range(0..ks.len())];
+            let v = (k.get)(&cand);
+            let z: f64 =
+                (0..4).map(|_| rng.random::<f64>()).sum::<f64>() * 1.7320508 - 2.0 * 1.7320508;
+            let nv = if k.log {
+                v * (sigma * z).exp()
+            } else {
+                v + sigma * z * (k.hi - k.lo) * 0.25
+            };
+            (k.set)(&mut cand, nv.clamp(k.lo, k.hi));
+        }
+        let (rep, _) = evaluate(cand, seed)?;
+        if rep.loss < best_rep.loss {
+            best = cand;
+            best_rep = rep;
+            steps.push(SearchStep {
+                iteration: it,
+                loss: best_rep.loss,
+                constants: best,
+            });
+            on_best(&best);
+            sigma = (sigma * 1.5).min(1.0);
+        } else {
+            sigma = (sigma * 0.9).max(0.02);
+        }
+        progress(
+            it,
+            steps.last().map(|s| s.loss).unwrap_or(f64::NAN),
+            best_rep.loss,
+        );
+    }
+    Ok((best_rep, best, steps))
+}
+
+/// Names of the searched constants (for the report).
+pub fn knob_names() -> Vec<&'static str> {
+    knobs().iter().map(|k| k.name).collect()
+}

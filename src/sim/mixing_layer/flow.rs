@@ -1,0 +1,248 @@
+//! Flow conditions (free-stream velocities, trailing-edge boundary layer) and the configuration
+//! of a mixing-layer plant (station, PI setting, plenum set point). Pure data and validation;
+//! never any dynamics.
+
+use serde::{Deserialize, Serialize};
+use thiserror::Error;
+
+/// Strouhal number of the locally most amplified frequency, `f theta / Uc` (Ho & Huerre 1984).
+pub const ST_MAX: f64 = 0.032;
+
+/// Invalid flow condition or plant configuration.
+#[derive(Clone, Debug, PartialEq, Error)]
+pub enum FlowError {
+    #[error("unknown flow condition {0:?}: allowed are \"ls\" (low speed) and \"hs\" (high speed)")]
+    UnknownFlow(String),
+    #[error("{field} = {value} is out of range: {allowed}")]
+    OutOfRange {
+        field: &'static str,
+        value: f64,
+        allowed: &'static str,
+    },
+}
+
+fn check(
+    field: &'static str,
+    value: f64,
+    ok: bool,
+    allowed: &'static str,
+) -> Result<(), FlowError> {
+    if value.is_finite() && ok {
+        Ok(())
+    } else {
+        Err(FlowError::OutOfRange {
+            field,
+            value,
+            allowed,
+        })
+    }
+}
+
+/// The two streams and the boundary layer at the trailing edge.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct FlowCondition {
+    /// High-speed stream (m/s).
+    pub u1: f64,
+    /// Low-speed stream (m/s).
+    pub u2: f64,
+    /// Momentum thickness of the (upper) boundary layer at the trailing edge (m).
+    pub theta_bl: f64,
+    /// Turbulent (true) or laminar trailing-edge boundary layer: sets the fine-scale turbulence
+    /// the layer starts with.
+    pub turbulent_bl: bool,
+    /// Kelvin-Helmholtz frequency at the trailing edge (Hz) when known (LS: 90 Hz, measured);
+    /// otherwise derived from `theta_bl` with the LS ratio theta_0 / theta_bl.
+    pub f_kh: Option<f64>,
+}
+
+impl FlowCondition {
+    /// Low speed: U1 = 4.7, U2 = 1.3 m/s, laminar BL theta = 0.73 mm, f_KH = 90 Hz.
+    pub fn ls() -> Self {
+        FlowCondition {
+            u1: 4.7,
+            u2: 1.3,
+            theta_bl: 0.73e-3,
+            turbulent_bl: false,
+            f_kh: Some(90.0),
+        }
+    }
+    /// High speed: U1 = 9, U2 = 1.7 m/s, turbulent BL theta = 0.81 mm (f_KH derived).
+    pub fn hs() -> Self {
+        FlowCondition {
+            u1: 9.0,
+            u2: 1.7,
+            theta_bl: 0.81e-3,
+            turbulent_bl: true,
+            f_kh: None,
+        }
+    }
+    /// Any two streams `u1 > u2 >= 0` and a boundary-layer thickness (laminar if Re_theta < 1000).
+    pub fn custom(u1: f64, u2: f64, theta_bl: f64) -> Result<Self, FlowError> {
+        let f = FlowCondition {
+            u1,
+            u2,
+            theta_bl,
+            turbulent_bl: u1 * theta_bl / 1.5e-5 >= 1000.0,
+            f_kh: None,
+        };
+        f.validate()?;
+        Ok(f)
+    }
+    /// `"ls"` or `"hs"` (case-insensitive).
+    pub fn by_name(name: &str) -> Result<Self, FlowError> {
+        match name.to_ascii_lowercase().as_str() {
+            "ls" | "low" | "low-speed" => Ok(Self::ls()),
+            "hs" | "high" | "high-speed" => Ok(Self::hs()),
+            _ => Err(FlowError::UnknownFlow(name.to_string())),
+        }
+    }
+    pub fn validate(&self) -> Result<(), FlowError> {
+        check(
+            "u1",
+            self.u1,
+            self.u1 > 0.0 && self.u1 <= 100.0,
+            "0 < u1 <= 100 m/s",
+        )?;
+        check(
+            "u2",
+            self.u2,
+            self.u2 >= 0.0 && self.u2 < self.u1,
+            "0 <= u2 < u1",
+        )?;
+        check(
+            "theta",
+            self.theta_bl,
+            self.theta_bl > 1e-5 && self.theta_bl < 0.05,
+            "1e-5 < theta < 0.05 m",
+        )?;
+        if let Some(f) = self.f_kh {
+            check("f_kh", f, f > 1.0 && f < 10_000.0, "1 < f_kh < 10000 Hz")?;
+        }
+        Ok(())
+    }
+    /// Convective velocity `Uc = (U1 + U2) / 2` (equal densities).
+    pub fn uc(&self) -> f64 {
+        0.5 * (self.u1 + self.u2)
+    }
+    /// Velocity difference `dU = U1 - U2`.
+    pub fn du(&self) -> f64 {
+        self.u1 - self.u2
+    }
+    /// Velocity ratio parameter `lambda = (U1 - U2) / (U1 + U2)`.
+    pub fn lambda(&self) -> f64 {
+        (self.u1 - self.u2) / (self.u1 + self.u2)
+    }
+    /// Initial momentum thickness of the free shear layer, from `f_KH = ST_MAX Uc / theta_0` when
+    /// f_KH is known, else `ratio * theta_bl` with the LS ratio (both sides' boundary layers and
+    /// the wake of the splitter plate feed the initial layer; the ratio carries that over).
+    pub fn theta0(&self) -> f64 {
+        match self.f_kh {
+            Some(f) => ST_MAX * self.uc() / f,
+            None => {
+                let ls = Self::ls();
+                let ratio = ls.theta0() / ls.theta_bl;
+                ratio * self.theta_bl
+            }
+        }
+    }
+    /// Trailing-edge Kelvin-Helmholtz frequency (Hz).
+    pub fn f_te(&self) -> f64 {
+        ST_MAX * self.uc() / self.theta0()
+    }
+}
+
+/// Gains of the plenum-pressure PI controller.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum PiSetting {
+    /// Well damped (the paper's usual setting).
+    Nominal,
+    /// Ten times more sensitive: over- and undershoots through the tubing delay.
+    HighGain,
+}
+
+/// Everything that fixes a mixing-layer plant except its model constants and noise seed.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct MlConfig {
+    pub flow: FlowCondition,
+    /// Rake station downstream of the trailing edge (m); 0.2 and 0.5 in the paper.
+    pub x: f64,
+    pub pi: PiSetting,
+    /// Plenum-pressure set point (Pa); 1500 (15 mbar) nominal, 2500 in the high-gain experiment.
+    pub p_set: f64,
+}
+
+impl MlConfig {
+    /// The paper's nominal setting: PI well damped, 15 mbar.
+    pub fn new(flow: FlowCondition, x: f64) -> Self {
+        MlConfig {
+            flow,
+            x,
+            pi: PiSetting::Nominal,
+            p_set: 1500.0,
+        }
+    }
+    /// LS at x = 200 mm, nominal actuation (the calibration condition).
+    pub fn ls200() -> Self {
+        Self::new(FlowCondition::ls(), 0.2)
+    }
+    /// The high-gain experiment: PI ten times more sensitive, 25 mbar.
+    pub fn high_gain(mut self) -> Self {
+        self.pi = PiSetting::HighGain;
+        self.p_set = 2500.0;
+        self
+    }
+    pub fn validate(&self) -> Result<(), FlowError> {
+        self.flow.validate()?;
+        check(
+            "x",
+            self.x,
+            self.x > 0.0 && self.x <= 2.0,
+            "0 < x <= 2 m (station downstream of the trailing edge)",
+        )?;
+        check(
+            "p_set",
+            self.p_set,
+            self.p_set > 0.0 && self.p_set <= 10_000.0,
+            "0 < p_set <= 10000 Pa",
+        )?;
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn paper_conditions() {
+        let ls = FlowCondition::ls();
+        assert!((ls.uc() - 3.0).abs() < 1e-12);
+        assert!((ls.lambda() - 3.4 / 6.0).abs() < 1e-12);
+        assert!((ls.f_te() - 90.0).abs() < 1e-9);
+        let hs = FlowCondition::hs();
+        assert!((hs.uc() - 5.35).abs() < 1e-12);
+        // HS: thicker BL but faster flow: higher trailing-edge frequency.
+        assert!(hs.f_te() > 120.0 && hs.f_te() < 170.0, "{}", hs.f_te());
+    }
+
+    #[test]
+    fn bad_input() {
+        assert_eq!(
+            FlowCondition::by_name("medium"),
+            Err(FlowError::UnknownFlow("medium".into()))
+        );
+        assert!(FlowCondition::by_name("LS").is_ok());
+        assert!(matches!(
+            MlConfig::new(FlowCondition::ls(), 0.0).validate(),
+            Err(FlowError::OutOfRange { field: "x", .. })
+        ));
+        assert!(
+            MlConfig::new(FlowCondition::ls(), f64::NAN)
+                .validate()
+                .is_err()
+        );
+        assert!(FlowCondition::custom(1.0, 2.0, 1e-3).is_err());
+        assert!(FlowCondition::custom(6.0, 2.0, 1e-3).is_ok());
+    }
+}

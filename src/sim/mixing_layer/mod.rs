@@ -1,0 +1,374 @@
+//! The simulated mixing layer: a fast, seeded, physically scaled surrogate of the paper's wind
+//! tunnel (see `docs/plant.md` and `PLANT.md`). [`MixingLayer`] implements [`Plant`]: 21 rake
+//! probes (raw streamwise velocity, 0.05 m/s resolution), every third of them as feedback
+//! sensors, one on/off actuator (all 96 jets together), aux probes for the plenum.
+//!
+//! A control period (1 ms) runs the actuator chain in 8 sub-steps, delays the jets' momentum
+//! flux by x/Uc, updates the trailing-edge band bank, every 8th period marches the bands to the
+//! rake, and writes the probes. Construction precomputes a warm, statistically stationary
+//! unforced state; `reset` restores it and re-seeds the noise. Never allocates after `new`.
+
+pub mod actuator;
+pub mod flow;
+pub mod model;
+
+pub use actuator::{RigConstants, SUBSTEPS};
+pub use flow::{FlowCondition, FlowError, MlConfig, PiSetting};
+pub use model::{MlConstants, NB, NP};
+
+use crate::plant::{ActuatorKind, Plant, PlantFault};
+use actuator::Actuator;
+use model::{Geometry, MARCH_EVERY, NTOP, RESOLUTION, TOP_SUB, fast_tanh};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+/// Feedback sensors: every third probe, symmetric about the centre (1, 4, ..., 19).
+pub const FEEDBACK: [usize; 7] = [1, 4, 7, 10, 13, 16, 19];
+const COST: [usize; NP] = [
+    0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16, 17, 18, 19, 20,
+];
+/// Aux signals, in `read_aux` order.
+pub const AUX_NAMES: [&str; 4] = [
+    "plenum_pressure_mbar",
+    "jet_state",
+    "mass_flow_kg_s",
+    "jet_velocity_m_s",
+];
+/// Plant time run at construction to reach the warm unforced state (s).
+pub const WARM_UP: f64 = 4.0;
+/// Time constant of the slow mean of the jets' momentum flux (steady-blowing effect), s.
+const Q_MEAN_TAU: f64 = 0.5;
+
+/// Everything that changes in time (restored by `reset`).
+#[derive(Clone, Debug)]
+struct State {
+    act: Actuator,
+    /// Ring of delayed momentum-flux sub-steps.
+    ring: Vec<f64>,
+    ring_pos: usize,
+    q_mean: f64,
+    /// Band filters (re, im).
+    zr: [f64; NB],
+    zi: [f64; NB],
+    /// Per-tick band output gains (G * eps, complex).
+    gr: [f64; NB],
+    gi: [f64; NB],
+    /// Mean velocity and turbulence amplitude per probe at the rake (from the last march).
+    ubar: [f64; NP],
+    turb: [f64; NP],
+    theta: f64,
+    kt: f64,
+    tick: usize,
+}
+
+impl State {
+    /// Copy `o` into `self` without allocating (the derived `clone_from` reallocates).
+    fn restore_from(&mut self, o: &State) {
+        self.act.restore_from(&o.act);
+        self.ring.copy_from_slice(&o.ring);
+        self.ring_pos = o.ring_pos;
+        self.q_mean = o.q_mean;
+        self.zr = o.zr;
+        self.zi = o.zi;
+        self.gr = o.gr;
+        self.gi = o.gi;
+        self.ubar = o.ubar;
+        self.turb = o.turb;
+        self.theta = o.theta;
+        self.kt = o.kt;
+        self.tick = o.tick;
+    }
+}
+
+/// The simulated mixing layer.
+#[derive(Clone, Debug)]
+pub struct MixingLayer {
+    cfg: MlConfig,
+    geo: Geometry,
+    dt: f64,
+    q_alpha: f64,
+    st: State,
+    warm: State,
+    rng: ChaCha8Rng,
+}
+
+impl MixingLayer {
+    /// A plant for `cfg` with the shipped (calibrated) constants.
+    pub fn new(cfg: MlConfig) -> Result<Self, FlowError> {
+        Self::with_constants(cfg, MlConstants::default(), RigConstants::default())
+    }
+
+    /// A plant with explicit model and rig constants (the calibration uses this).
+    pub fn with_constants(
+        cfg: MlConfig,
+        c: MlConstants,
+        rig: RigConstants,
+    ) -> Result<Self, FlowError> {
+        cfg.validate()?;
+        let dt = 1e-3;
+        let geo = Geometry::new(c, &cfg.flow, cfg.x, dt);
+        let act = Actuator::new(rig, cfg.pi, cfg.p_set, dt);
+        let st = State {
+            act,
+            ring: vec![0.0; geo.delay_sub + SUBSTEPS],
+            ring_pos: 0,
+            q_mean: 0.0,
+            zr: [0.0; NB],
+            zi: [0.0; NB],
+            gr: [0.0; NB],
+            gi: [0.0; NB],
+            ubar: [0.0; NP],
+            turb: [0.0; NP],
+            theta: geo.theta0,
+            kt: geo.kt0,
+            tick: 0,
+        };
+        let mut ml = MixingLayer {
+            cfg,
+            geo,
+            dt,
+            q_alpha: 1.0 - (-dt / Q_MEAN_TAU).exp(),
+            warm: st.clone(),
+            st,
+            rng: ChaCha8Rng::seed_from_u64(0x005e_ed0f_7a11),
+        };
+        let mut s = [0.0; NP];
+        let off = [0.0; SUBSTEPS];
+        for _ in 0..(WARM_UP / dt) as usize {
+            ml.step_fractions(&off, &mut s);
+        }
+        ml.st.tick = 0;
+        // The flow is warm and unforced; the plenum is as after long operation at 50 % duty.
+        ml.st.act.precondition(0.5);
+        ml.warm = ml.st.clone();
+        Ok(ml)
+    }
+
+    pub fn config(&self) -> &MlConfig {
+        &self.cfg
+    }
+    pub fn constants(&self) -> &MlConstants {
+        &self.geo.c
+    }
+    /// Band centre frequencies (Hz).
+    pub fn band_frequencies(&self) -> [f64; NB] {
+        self.geo.f
+    }
+    /// Probe positions across the layer (m).
+    pub fn probe_y(&self) -> [f64; NP] {
+        self.geo.y
+    }
+    /// Momentum thickness at the rake after the last march (m).
+    pub fn theta_at_rake(&self) -> f64 {
+        self.st.theta
+    }
+    /// Base momentum thickness `theta_0 + c lambda x` at the rake (without forced thickening).
+    pub fn theta_base(&self) -> f64 {
+        self.geo.theta0 + self.geo.c.c_spread * self.geo.lambda * self.cfg.x
+    }
+    /// Fine-scale turbulence k / dU^2 at the rake after the last march.
+    pub fn kt_at_rake(&self) -> f64 {
+        self.st.kt
+    }
+    /// Present band amplitudes at the rake |a_m| (m/s, centre-line).
+    pub fn band_amplitudes(&self) -> [f64; NB] {
+        let st = &self.st;
+        std::array::from_fn(|m| {
+            let (gr, gi, zr, zi) = (st.gr[m], st.gi[m], st.zr[m], st.zi[m]);
+            ((gr * zr - gi * zi).powi(2) + (gr * zi + gi * zr).powi(2)).sqrt()
+        })
+    }
+    /// Plenum pressure (Pa).
+    pub fn plenum_pressure(&self) -> f64 {
+        self.st.act.p
+    }
+    /// Jets' mass flow over the last period (kg/s).
+    pub fn mass_flow(&self) -> f64 {
+        self.st.act.mdot
+    }
+    /// `C_mu = mdot / (rho theta l_z U1)` of a mean mass flow (kg/s), as PLANT.md defines it.
+    pub fn c_mu_of(&self, mdot_mean: f64) -> f64 {
+        let r = self.st.act.rig();
+        mdot_mean / (r.rho * self.cfg.flow.theta_bl * r.span * self.cfg.flow.u1)
+    }
+
+    /// Advance one control period with an on-fraction per valve sub-step (`frac[k]` in [0, 1];
+    /// NaN -> off): the exact form open-loop square waves use; `step` holds one command.
+    pub fn step_fractions(&mut self, frac: &[f64; SUBSTEPS], sensors: &mut [f64]) {
+        let mut q = [0.0; SUBSTEPS];
+        self.st.act.step(frac, &mut q);
+        // Exact delay x/Uc (in sub-steps) of the jets' momentum flux.
+        let st = &mut self.st;
+        let n = st.ring.len();
+        let mut qd = [0.0; SUBSTEPS];
+        for k in 0..SUBSTEPS {
+            let w = st.ring_pos;
+            st.ring[w] = q[k];
+            let r = if w >= self.geo.delay_sub {
+                w - self.geo.delay_sub
+            } else {
+                w + n - self.geo.delay_sub
+            };
+            qd[k] = st.ring[r];
+            st.ring_pos = if w + 1 == n { 0 } else { w + 1 };
+        }
+        let qm: f64 = qd.iter().sum::<f64>() / SUBSTEPS as f64;
+        st.q_mean += self.q_alpha * (qm - st.q_mean);
+        // Natural disturbances: one near-Gaussian draw (sum of four 16-bit uniforms).
+        let r0 = self.rng.next_u64();
+        let nat = self.geo.c.eta * unit_sum4(r0);
+        // Trailing-edge band bank, fed with the fluctuating part of the momentum flux.
+        for m in 0..NB {
+            let (pr, pi) = self.geo.pole[m];
+            let b = self.geo.bgain[m];
+            let (mut zr, mut zi) = (st.zr[m], st.zi[m]);
+            if m < NTOP {
+                let per = SUBSTEPS / TOP_SUB;
+                for j in 0..TOP_SUB {
+                    let qj = (qd[per * j] + qd[per * j + 1]) * 0.5 - st.q_mean + nat;
+                    let t = pr * zr - pi * zi + b * qj;
+                    zi = pr * zi + pi * zr;
+                    zr = t;
+                }
+            } else {
+                let t = pr * zr - pi * zi + b * (qm - st.q_mean + nat);
+                zi = pr * zi + pi * zr;
+                zr = t;
+            }
+            st.zr[m] = zr;
+            st.zi[m] = zi;
+        }
+        if st.tick.is_multiple_of(MARCH_EVERY) {
+            self.march();
+        }
+        self.st.tick += 1;
+        self.write_probes(sensors);
+    }
+
+    /// March the present trailing-edge state to the rake; refresh gains and probe profiles.
+    fn march(&mut self) {
+        let g = &self.geo;
+        let st = &mut self.st;
+        let mut re = [0.0; NB];
+        let mut im = [0.0; NB];
+        let mut e0 = 0.0;
+        for m in 0..NB {
+            re[m] = g.eps[m] * st.zr[m];
+            im[m] = g.eps[m] * st.zi[m];
+            e0 += re[m] * re[m] + im[m] * im[m];
+        }
+        let (r0, i0) = (re, im);
+        let kt_in = g.kt0 + g.c.kappa_b * st.q_mean;
+        let (theta, kt) = g.march(&mut re, &mut im, kt_in, st.q_mean);
+        // Complex gain a_rake / a_te (regularised for a band that is momentarily silent).
+        let floor = 1e-6 * e0 / NB as f64 + 1e-30;
+        for m in 0..NB {
+            let d = r0[m] * r0[m] + i0[m] * i0[m] + floor;
+            let gr = (re[m] * r0[m] + im[m] * i0[m]) / d;
+            let gi = (im[m] * r0[m] - re[m] * i0[m]) / d;
+            st.gr[m] = gr * g.eps[m] * g.du;
+            st.gi[m] = gi * g.eps[m] * g.du;
+        }
+        st.theta = theta;
+        st.kt = kt;
+        let ub = 0.5 * (self.cfg.flow.u1 + self.cfg.flow.u2);
+        let amp = g.du * g.c.c_u * kt.sqrt();
+        let inv = 0.5 / theta;
+        for i in 0..NP {
+            let t = fast_tanh(g.y[i] * inv);
+            st.ubar[i] = ub + 0.5 * g.du * t;
+            st.turb[i] = amp * (1.0 - t * t);
+        }
+    }
+
+    fn write_probes(&mut self, sensors: &mut [f64]) {
+        let st = &self.st;
+        // Band signals at the rake (real part of gain x trailing-edge carrier).
+        let ar: [f64; NB] = std::array::from_fn(|m| st.gr[m] * st.zr[m] - st.gi[m] * st.zi[m]);
+        // 22 uniforms (unit variance) from 6 draws: neighbours share one, so the turbulence is
+        // spatially correlated; the differences give uncorrelated measurement noise.
+        let mut w = [0.0; 24];
+        for k in 0..6 {
+            let r = self.rng.next_u64();
+            for j in 0..4 {
+                w[4 * k + j] = ((r >> (16 * j)) & 0xffff) as f64 * (3.4641016151377544 / 65536.0)
+                    - 1.7320508075688772;
+            }
+        }
+        let sm = self.geo.c.sigma_meas * std::f64::consts::FRAC_1_SQRT_2;
+        // Elementwise passes over the 21 probes (vectorisable): mean, bands, turbulence, noise.
+        let mut u = st.ubar;
+        for (a, phi) in ar.iter().zip(&self.geo.phi) {
+            for i in 0..NP {
+                u[i] += a * phi[i];
+            }
+        }
+        let out = &mut sensors[..NP];
+        for i in 0..NP {
+            let t = st.turb[i] * std::f64::consts::FRAC_1_SQRT_2;
+            let v = u[i] + t * (w[i] + w[i + 1]) + sm * (w[i] - w[i + 1]);
+            out[i] = quantise(v);
+        }
+    }
+}
+
+/// Round to the hot-wire resolution (round-half-even via the 2^52 trick: no libm call).
+#[inline(always)]
+fn quantise(u: f64) -> f64 {
+    const BIG: f64 = 6755399441055744.0;
+    ((u * (1.0 / RESOLUTION) + BIG) - BIG) * RESOLUTION
+}
+
+/// Sum of the four 16-bit uniforms of `r`, centred and scaled to unit variance.
+#[inline(always)]
+fn unit_sum4(r: u64) -> f64 {
+    let s = (r & 0xffff) + ((r >> 16) & 0xffff) + ((r >> 32) & 0xffff) + (r >> 48);
+    (s as f64 / 65536.0 - 2.0) * 1.7320508075688772
+}
+
+impl Plant for MixingLayer {
+    fn dt(&self) -> f64 {
+        self.dt
+    }
+    fn n_actuators(&self) -> usize {
+        1
+    }
+    fn actuator_kind(&self) -> ActuatorKind {
+        ActuatorKind::OnOff
+    }
+    fn n_sensors(&self) -> usize {
+        NP
+    }
+    fn feedback_sensors(&self) -> &[usize] {
+        &FEEDBACK
+    }
+    fn cost_probes(&self) -> &[usize] {
+        &COST
+    }
+    fn aux_names(&self) -> &[&'static str] {
+        &AUX_NAMES
+    }
+    fn read_aux(&self, out: &mut [f64]) {
+        let a = &self.st.act;
+        let v = [a.p / 100.0, a.v, a.mdot, a.jet_velocity()];
+        for (o, x) in out.iter_mut().zip(v) {
+            *o = x;
+        }
+    }
+    /// Restore the warm unforced state and seed the noise; writes the first probe values
+    /// (one unforced period). Allocation-free.
+    fn reset(&mut self, seed: u64, sensors: &mut [f64]) -> Result<(), PlantFault> {
+        self.st.restore_from(&self.warm);
+        self.rng = ChaCha8Rng::seed_from_u64(seed);
+        self.write_probes(sensors);
+        Ok(())
+    }
+    /// `actuation[0]` is the jets' command for the whole period: > 0 on (values in (0, 1)
+    /// are an on-fraction), NaN or <= 0 off.
+    fn step(&mut self, actuation: &[f64], sensors: &mut [f64]) -> Result<(), PlantFault> {
+        let c = actuation.first().copied().unwrap_or(0.0);
+        let c = if c > 0.0 { c.min(1.0) } else { 0.0 };
+        self.step_fractions(&[c; SUBSTEPS], sensors);
+        Ok(())
+    }
+}

@@ -1,0 +1,343 @@
+//! The flow model of the mixing-layer surrogate: a bank of octave bands excited at the trailing
+//! edge (forcing through a receptivity, natural disturbances through seeded noise), a spatial
+//! march of band amplitudes, momentum thickness and fine-scale turbulence from the trailing edge
+//! to the rake (linear stability of the tanh profile, mean-field saturation, subharmonic pairing,
+//! thickening by coherent production, eddy-viscosity damping), and the probes.
+//!
+//! Everything travels at Uc, so by the method of characteristics the packet reaching the rake at
+//! t left the trailing edge at t - x/Uc: the forcing is delayed by an exact ring buffer, the
+//! march is a memoryless map along one characteristic. Growth, saturation and pairing act on
+//! slowly varying envelopes, so the march runs every [`MARCH_EVERY`] control periods and hands
+//! a complex gain per band to the per-tick path; the carriers (band filters) and the probes are
+//! updated every tick. Nothing here allocates after construction; nothing here knows about laws.
+
+use serde::{Deserialize, Serialize};
+
+/// Number of octave bands.
+pub const NB: usize = 8;
+/// Bands sub-stepped at 4 x the control rate (the two highest, to keep square-wave harmonics
+/// above 500 Hz from aliasing onto them).
+pub const NTOP: usize = 2;
+pub const TOP_SUB: usize = 4;
+/// Number of rake probes.
+pub const NP: usize = 21;
+/// Control periods between two marches.
+pub const MARCH_EVERY: usize = 8;
+/// Rake span (m): 21 probes, 9.2 mm apart, centred on the layer.
+pub const RAKE_SPAN: f64 = 0.184;
+/// Hot-wire resolution (m/s).
+pub const RESOLUTION: f64 = 0.05;
+
+/// The model constants the calibration searches over (defaults: the shipped calibration).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct MlConstants {
+    /// Spreading of theta by the fine-scale turbulence alone: `dtheta/dx = c lambda + ...`.
+    pub c_spread: f64,
+    /// Maximum spatial growth `-alpha_i theta = kappa_g lambda` at St = 0.032.
+    pub kappa_g: f64,
+    /// Neutral Strouhal number relative to 0.032 (St_n = 0.08 -> 2.5).
+    pub s_neutral: f64,
+    /// Mean-field saturation: growth reduced by `mu sum |a|^2` (a = band amplitude / dU).
+    pub mu: f64,
+    /// Eddy-viscosity damping `kappa_nu sqrt(k_t) S^2` of high-Strouhal bands.
+    pub kappa_nu: f64,
+    /// Subharmonic (pairing) coupling.
+    pub kappa_p: f64,
+    /// Phase of the pairing coupling (rad): which fundamental/subharmonic phase relation is
+    /// amplifying (Monkewitz 1988); decides which duty cycles favour pairing.
+    pub pairing_phase: f64,
+    /// Thickening by the coherent production, relative to the base spreading at the
+    /// saturation energy `kappa_g lambda / mu` (signed: reverses past neutral).
+    pub kappa_th: f64,
+    /// Share of the energy removed by saturation that feeds the fine-scale turbulence.
+    pub chi: f64,
+    /// Dissipation of the fine-scale turbulence, `c_eps k^{3/2} / theta`.
+    pub c_eps: f64,
+    /// Equilibrium k/dU^2 of the self-similar layer: the shear production of fine-scale
+    /// turbulence balances the dissipation there when no coherent energy cascades down.
+    pub kt_eq: f64,
+    /// Receptivity of the trailing edge to the jets' momentum flux.
+    pub eps0: f64,
+    /// Low-frequency receptivity corner (in units of f_KH at the trailing edge).
+    pub s_r: f64,
+    /// Natural disturbance level at the trailing edge (noise into the band bank).
+    pub eta: f64,
+    /// Fine-scale turbulence k/dU^2 leaving a laminar / turbulent boundary layer.
+    pub kt_lam: f64,
+    pub kt_turb: f64,
+    /// Fine-scale turbulence injected by the jets per unit mean momentum flux (steady blowing).
+    pub kappa_b: f64,
+    /// Quality factor of the octave band filters.
+    pub q_band: f64,
+    /// Streamwise share of the fine-scale turbulence at the probes, `u'_t = c_u sqrt(k) sech^2`.
+    pub c_u: f64,
+    /// Hot-wire noise (m/s rms) before quantisation.
+    pub sigma_meas: f64,
+    /// Half-height of a band's rolled-up cores relative to its wavelength: the band's u' is
+    /// flat across the cores and decays like the field of a vortex row outside them.
+    pub core: f64,
+    /// Thickening of the initial layer by the jets' mean momentum flux (mass injection at the
+    /// trailing edge): `theta_0 (1 + kappa_q <q>)`.
+    pub kappa_q: f64,
+}
+
+impl MlConstants {
+    /// The hand-set starting point of the calibration search (before any fitting), from the
+    /// literature ranges in docs/plant.md.
+    pub fn initial_guess() -> Self {
+        MlConstants {
+            c_spread: 0.03,
+            kappa_g: 0.102,
+            s_neutral: 2.5,
+            mu: 1.15,
+            kappa_nu: 0.491,
+            kappa_p: 0.57,
+            pairing_phase: 0.338,
+            kappa_th: 1.0,
+            chi: 0.44,
+            c_eps: 0.119,
+            kt_eq: 0.02,
+            eps0: 0.498,
+            s_r: 0.199,
+            eta: 0.015,
+            kt_lam: 0.0001,
+            kt_turb: 0.001,
+            kappa_b: 0.00361,
+            q_band: 2.13,
+            c_u: 0.893,
+            sigma_meas: 0.02,
+            core: 0.05,
+            kappa_q: 0.3,
+        }
+    }
+}
+
+impl Default for MlConstants {
+    /// The shipped calibration (output of `mlc calibrate` from [`MlConstants::initial_guess`]).
+    fn default() -> Self {
+        Self::initial_guess()
+    }
+}
+
+/// Growth shape of the tanh profile (Michalke 1965; Monkewitz & Huerre 1982) against
+/// `s = St / 0.032`: 0 at s = 0, 1 at s = 1, 0 at the neutral `sn`, damped beyond (floor -2).
+#[inline(always)]
+pub fn growth_shape(s: f64, sn: f64) -> f64 {
+    let t = s - 1.0;
+    let w = if t < 0.0 {
+        1.0
+    } else {
+        1.0 / ((sn - 1.0) * (sn - 1.0))
+    };
+    (1.0 - t * t * w).max(-2.0)
+}
+
+/// exp(x) by the (2,2) Pade approximant, argument clamped to [-3, 3] (segment growth factors):
+/// relative error 0.15 % at |x| = 1, 5 % at |x| = 2; part of the model, not a libm stand-in.
+#[inline(always)]
+pub fn pade_exp(x: f64) -> f64 {
+    let x = x.clamp(-3.0, 3.0);
+    let x2 = x * x / 12.0;
+    (1.0 + 0.5 * x + x2) / (1.0 - 0.5 * x + x2)
+}
+
+/// tanh by Lambert's continued fraction (7/6), clamped to |x| <= 4.97: error < 1e-6 on
+/// |x| < 3 and < 2e-4 beyond (a model profile, not a libm replacement).
+#[inline(always)]
+pub fn fast_tanh(x: f64) -> f64 {
+    let x = x.clamp(-4.97, 4.97);
+    let x2 = x * x;
+    let p = x * (135135.0 + x2 * (17325.0 + x2 * (378.0 + x2)));
+    let q = 135135.0 + x2 * (62370.0 + x2 * (3150.0 + 28.0 * x2));
+    (p / q).clamp(-1.0, 1.0)
+}
+
+/// Fixed geometry of one (flow, station): band frequencies, filters, march grid, probe shapes.
+#[derive(Clone, Debug)]
+pub struct Geometry {
+    pub c: MlConstants,
+    pub uc: f64,
+    pub du: f64,
+    pub lambda: f64,
+    pub theta0: f64,
+    /// Band centre frequencies (Hz): 2 f_KH, f_KH, f_KH/2, ...
+    pub f: [f64; NB],
+    /// `F_m / (0.032 Uc)`: S_m = fs_m theta.
+    pub fs: [f64; NB],
+    /// Receptivity per band.
+    pub eps: [f64; NB],
+    /// Filter pole (re, im) and input gain per band (per control period, or per top sub-step).
+    pub pole: [(f64, f64); NB],
+    pub bgain: [f64; NB],
+    /// March segment lengths (m).
+    pub dx: Vec<f64>,
+    /// Probe positions (m) and mode shapes `phi[m][i]`: 1 across the cores, then
+    /// `exp(-2 pi (|y| - y_core) / lambda_m)` (the field of a vortex row) outside them.
+    pub y: [f64; NP],
+    pub phi: [[f64; NP]; NB],
+    /// Initial fine-scale turbulence k/dU^2.
+    pub kt0: f64,
+    /// Forcing delay x/Uc in valve sub-steps.
+    pub delay_sub: usize,
+    /// e^{i pairing_phase}.
+    pub pair_rot: (f64, f64),
+    /// `kappa_th mu / (kappa_g lambda)`: thickening per unit coherent production.
+    pub th_scale: f64,
+}
+
+impl Geometry {
+    pub fn new(c: MlConstants, flow: &super::flow::FlowCondition, x: f64, dt: f64) -> Self {
+        let uc = flow.uc();
+        let lambda = flow.lambda();
+        let theta0 = flow.theta0();
+        let f_te = flow.f_te();
+        let mut f = [0.0; NB];
+        let mut fs = [0.0; NB];
+        let mut eps = [0.0; NB];
+        let mut pole = [(0.0, 0.0); NB];
+        let mut bgain = [0.0; NB];
+        for m in 0..NB {
+            f[m] = 2.0 * f_te * 0.5f64.powi(m as i32);
+            fs[m] = f[m] / (super::flow::ST_MAX * uc);
+            let s0 = f[m] / f_te;
+            eps[m] = c.eps0 * s0 / (s0 + c.s_r);
+            let h = if m < NTOP { dt / TOP_SUB as f64 } else { dt };
+            let r = (-std::f64::consts::PI * f[m] / c.q_band * h).exp();
+            let w = 2.0 * std::f64::consts::PI * f[m] * h;
+            pole[m] = (r * w.cos(), r * w.sin());
+            bgain[m] = 1.0 - r;
+        }
+        // March grid: uniform in ln(theta_base(x)), about 0.25 per segment.
+        let growth = c.c_spread * lambda;
+        let ratio = (theta0 + growth * x) / theta0;
+        let n = ((ratio.ln() / 0.25).ceil() as usize).clamp(4, 64);
+        let xs: Vec<f64> = (0..=n)
+            .map(|j| theta0 * (ratio.powf(j as f64 / n as f64) - 1.0) / growth)
+            .collect();
+        let dx = xs.windows(2).map(|w| w[1] - w[0]).collect();
+        let mut y = [0.0; NP];
+        let mut phi = [[0.0; NP]; NB];
+        for (i, yi) in y.iter_mut().enumerate() {
+            *yi = (i as f64 - (NP - 1) as f64 / 2.0) * RAKE_SPAN / (NP - 1) as f64;
+        }
+        for m in 0..NB {
+            for i in 0..NP {
+                let lam = uc / f[m];
+                let out = (y[i].abs() - c.core * lam).max(0.0);
+                phi[m][i] = (-2.0 * std::f64::consts::PI * out / lam).exp();
+            }
+        }
+        let kt0 = if flow.turbulent_bl {
+            c.kt_turb
+        } else {
+            c.kt_lam
+        };
+        let delay_sub = ((x / uc) / (dt / super::actuator::SUBSTEPS as f64)).round() as usize;
+        Geometry {
+            c,
+            uc,
+            du: flow.du(),
+            lambda,
+            theta0,
+            f,
+            fs,
+            eps,
+            pole,
+            bgain,
+            dx,
+            y,
+            phi,
+            kt0,
+            delay_sub,
+            pair_rot: (c.pairing_phase.cos(), c.pairing_phase.sin()),
+            th_scale: c.kappa_th * c.mu / (c.kappa_g * lambda),
+        }
+    }
+
+    /// March one characteristic from the trailing edge to the rake. `a` holds the band
+    /// amplitudes (re, im; divided by dU) at the trailing edge and is overwritten by those at
+    /// the rake; `q_mean` is the jets' slow mean momentum flux; returns (theta, k_t / dU^2) at
+    /// the rake.
+    pub fn march(
+        &self,
+        re: &mut [f64; NB],
+        im: &mut [f64; NB],
+        kt_in: f64,
+        q_mean: f64,
+    ) -> (f64, f64) {
+        let c = &self.c;
+        // Growth scales with the velocity-ratio parameter (Monkewitz & Huerre 1982).
+        let kgl = c.kappa_g * self.lambda;
+        let diss = c.c_eps * self.du / self.uc;
+        let prod_t = diss * c.kt_eq * c.kt_eq.sqrt();
+        let mut theta = self.theta0 * (1.0 + c.kappa_q * q_mean);
+        let mut kt = kt_in;
+        for &dx in &self.dx {
+            let inv_th = 1.0 / theta;
+            // Flat passes over the 8 bands (no cross-lane dependence) so the compiler vectorises.
+            let mut amp2 = [0.0; NB];
+            for m in 0..NB {
+                amp2[m] = re[m] * re[m] + im[m] * im[m];
+            }
+            let e: f64 = amp2.iter().sum();
+            let sq = kt.sqrt();
+            let sat = c.mu * e;
+            let mut prod = 0.0;
+            for m in 0..NB {
+                let s = self.fs[m] * theta;
+                let g = kgl * growth_shape(s, c.s_neutral);
+                prod += g * amp2[m];
+                let k = pade_exp((g - sat - c.kappa_nu * sq * s * s) * inv_th * dx);
+                re[m] *= k;
+                im[m] *= k;
+            }
+            // Pairing (Kelly 1967): a_s' = kp e^{i phi} a_f conj(a_s), all products from the
+            // same (pre-pairing) amplitudes; the energy the subharmonic gains (loses) is taken
+            // from (given to) the fundamental's magnitude, so no fundamental is created.
+            let cp = c.kappa_p * dx * inv_th;
+            let (cr, ci) = (cp * self.pair_rot.0, cp * self.pair_rot.1);
+            let mut dr = [0.0; NB];
+            let mut di = [0.0; NB];
+            let mut drain = [0.0; NB];
+            for m in 1..NB {
+                let (fr, fi, sr, si) = (re[m - 1], im[m - 1], re[m], im[m]);
+                let pr = fr * sr + fi * si;
+                let pi = fi * sr - fr * si;
+                dr[m] = cr * pr - ci * pi;
+                di[m] = cr * pi + ci * pr;
+                let gain = 2.0 * (sr * dr[m] + si * di[m]);
+                // First-order magnitude change of the fundamental for an energy change -gain.
+                drain[m - 1] = (1.0 - 0.5 * gain / (fr * fr + fi * fi + 1e-30)).clamp(0.0, 2.0);
+            }
+            drain[NB - 1] = 1.0;
+            for m in 0..NB {
+                re[m] = (re[m] + dr[m]) * drain[m];
+                im[m] = (im[m] + di[m]) * drain[m];
+            }
+            theta += dx * (c.c_spread * self.lambda + self.th_scale * prod);
+            theta = theta.max(0.5 * self.theta0);
+            kt += dx * inv_th * (c.chi * 2.0 * c.mu * e * e + prod_t - diss * kt * sq);
+            kt = kt.max(0.0);
+        }
+        (theta, kt)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn shape_functions() {
+        assert_eq!(growth_shape(1.0, 2.5), 1.0);
+        assert!(growth_shape(2.5, 2.5).abs() < 1e-12);
+        assert!(growth_shape(0.0, 2.5).abs() < 1e-12);
+        assert!(growth_shape(4.0, 2.5) < 0.0);
+        for x in [-6.0f64, -2.0, -0.3, 0.0, 0.7, 3.0, 10.0] {
+            let tol = if x.abs() < 3.0 { 1e-6 } else { 2e-4 };
+            assert!((fast_tanh(x) - f64::tanh(x)).abs() < tol, "{x}");
+            let e = x / 10.0;
+            assert!((pade_exp(e) - e.exp()).abs() < 2e-3 * e.exp(), "{x}");
+        }
+    }
+}

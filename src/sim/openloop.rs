@@ -1,0 +1,251 @@
+//! Open-loop forcing and the open-loop map (DESIGN §7): periodic on/off forcing at (f, dc) with
+//! the exact on-fraction in every valve sub-step, a runner that settles and accumulates the costs
+//! with [`CostAccumulator`], and the map over 60 log-spaced frequencies x duty cycles, normalised
+//! by the unforced run of the same seed and stepping mode, in parallel with rayon. Knows plants
+//! and costs only; never laws or the control loop.
+
+use super::mixing_layer::{MixingLayer, MlConfig, MlConstants, RigConstants, SUBSTEPS};
+use crate::analysis::{CostAccumulator, CostError, CostSpec, Goal};
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+use thiserror::Error;
+
+/// Why an open-loop run could not be made.
+#[derive(Debug, Error)]
+pub enum OpenLoopError {
+    #[error(transparent)]
+    Flow(#[from] super::mixing_layer::FlowError),
+    #[error(transparent)]
+    Cost(#[from] CostError),
+    #[error("{field} = {value} is out of range: {allowed}")]
+    OutOfRange {
+        field: &'static str,
+        value: f64,
+        allowed: &'static str,
+    },
+}
+
+/// What drives the jets in an open-loop run.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case")]
+pub enum Forcing {
+    /// Jets off.
+    Unforced,
+    /// Square wave: on for the first `dc` of every period `1/f`.
+    Periodic { f: f64, dc: f64 },
+    /// Continuous blowing.
+    Steady,
+}
+
+impl Forcing {
+    pub fn validate(&self) -> Result<(), OpenLoopError> {
+        if let Forcing::Periodic { f, dc } = *self {
+            if !(f.is_finite() && f > 0.0 && f <= 500.0) {
+                return Err(OpenLoopError::OutOfRange {
+                    field: "f",
+                    value: f,
+                    allowed: "0 < f <= 500 Hz (valve limit)",
+                });
+            }
+            if !(dc.is_finite() && (0.0..=1.0).contains(&dc)) {
+                return Err(OpenLoopError::OutOfRange {
+                    field: "dc",
+                    value: dc,
+                    allowed: "0 <= dc <= 1",
+                });
+            }
+        }
+        Ok(())
+    }
+    /// On-fractions of the `SUBSTEPS` valve sub-steps of control period `tick` (period `dt`).
+    pub fn fractions(&self, tick: usize, dt: f64, out: &mut [f64; SUBSTEPS]) {
+        match *self {
+            Forcing::Unforced => out.iter_mut().for_each(|v| *v = 0.0),
+            Forcing::Steady => out.iter_mut().for_each(|v| *v = 1.0),
+            Forcing::Periodic { f, dc } => {
+                let h = dt / SUBSTEPS as f64;
+                // Cumulative on-time in periods: floor(p) dc + min(frac(p), dc).
+                let on = |p: f64| p.floor() * dc + (p - p.floor()).min(dc);
+                for (k, o) in out.iter_mut().enumerate() {
+                    let t0 = (tick * SUBSTEPS + k) as f64 * h;
+                    let (p0, p1) = (f * t0, f * (t0 + h));
+                    // Clamp the rounding of the difference (the valve saturates there anyway).
+                    *o = ((on(p1) - on(p0)) / (p1 - p0)).clamp(0.0, 1.0);
+                }
+            }
+        }
+    }
+}
+
+/// Result of one open-loop run.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct OpenLoopRun {
+    pub k: f64,
+    pub w: f64,
+    pub c_mu: f64,
+    /// Mean commanded on-fraction over the evaluation window.
+    pub duty: f64,
+    /// `<u'^2>` per probe.
+    pub profile: Vec<f64>,
+}
+
+/// Reset `plant` with `seed`, run `spec.settle + spec.t_eval` with `forcing`, return the costs.
+pub fn run_openloop(
+    plant: &mut MixingLayer,
+    forcing: Forcing,
+    seed: u64,
+    spec: CostSpec,
+) -> Result<OpenLoopRun, OpenLoopError> {
+    use crate::plant::Plant;
+    forcing.validate()?;
+    let mut acc = CostAccumulator::new(super::mixing_layer::NP, spec)?;
+    let mut s = [0.0; super::mixing_layer::NP];
+    plant.reset(seed, &mut s).ok();
+    let mut frac = [0.0; SUBSTEPS];
+    let (mut mdot, mut duty) = (0.0, 0.0);
+    let settle = spec.settle_ticks();
+    for tick in 0..spec.total_ticks() {
+        forcing.fractions(tick, spec.dt, &mut frac);
+        plant.step_fractions(&frac, &mut s);
+        acc.feed(&s);
+        if tick >= settle {
+            mdot += plant.mass_flow();
+            duty += frac.iter().sum::<f64>() / SUBSTEPS as f64;
+        }
+    }
+    let n = spec.eval_ticks() as f64;
+    let c = acc.costs();
+    Ok(OpenLoopRun {
+        k: c.k,
+        w: c.w,
+        c_mu: plant.c_mu_of(mdot / n),
+        duty: duty / n,
+        profile: c.profile,
+    })
+}
+
+/// One point of the map.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct MapPoint {
+    pub f: f64,
+    pub dc: f64,
+    pub j_k: f64,
+    pub j_w: f64,
+    pub c_mu: f64,
+}
+
+/// The open-loop map and its unforced reference.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct OpenLoopMap {
+    pub k_u: f64,
+    pub w_u: f64,
+    pub points: Vec<MapPoint>,
+    pub best_k: MapPoint,
+    pub best_w: MapPoint,
+    pub min_k: MapPoint,
+}
+
+impl OpenLoopMap {
+    /// The best point for a goal.
+    pub fn best(&self, goal: Goal) -> MapPoint {
+        let key = |p: &MapPoint| goal.cost(goal.j(p.j_k, p.j_w));
+        *self
+            .points
+            .iter()
+            .min_by(|a, b| key(a).total_cmp(&key(b)))
+            .unwrap_or(&self.best_k)
+    }
+}
+
+/// The paper's map grid: 60 log-spaced frequencies in [1, 400] Hz.
+pub fn map_frequencies() -> Vec<f64> {
+    (0..60).map(|k| 400f64.powf(k as f64 / 59.0)).collect()
+}
+
+/// The paper's duty cycles.
+pub const MAP_DUTY: [f64; 4] = [0.15, 0.30, 0.50, 0.70];
+
+/// Compute the map for `cfg` over `freqs` x `dcs` (all points with the same noise seed, like
+/// the unforced reference, so the map compares forcings, not noise draws), in parallel.
+pub fn open_loop_map(
+    cfg: MlConfig,
+    constants: MlConstants,
+    seed: u64,
+    freqs: &[f64],
+    dcs: &[f64],
+    spec: CostSpec,
+) -> Result<OpenLoopMap, OpenLoopError> {
+    if freqs.is_empty() || dcs.is_empty() {
+        return Err(OpenLoopError::OutOfRange {
+            field: "freqs",
+            value: 0.0,
+            allowed: "at least one frequency and duty cycle",
+        });
+    }
+    let template = MixingLayer::with_constants(cfg, constants, RigConstants::default())?;
+    let unforced = run_openloop(&mut template.clone(), Forcing::Unforced, seed, spec)?;
+    let grid: Vec<(f64, f64)> = dcs
+        .iter()
+        .flat_map(|&dc| freqs.iter().map(move |&f| (f, dc)))
+        .collect();
+    let points = grid
+        .par_iter()
+        .map(|&(f, dc)| {
+            let r = run_openloop(
+                &mut template.clone(),
+                Forcing::Periodic { f, dc },
+                seed,
+                spec,
+            )?;
+            Ok(MapPoint {
+                f,
+                dc,
+                j_k: r.k / unforced.k,
+                j_w: r.w / unforced.w,
+                c_mu: r.c_mu,
+            })
+        })
+        .collect::<Result<Vec<_>, OpenLoopError>>()?;
+    let pick = |better: &dyn Fn(&MapPoint, &MapPoint) -> bool| {
+        let mut b = points[0];
+        for p in &points {
+            if better(p, &b) {
+                b = *p;
+            }
+        }
+        b
+    };
+    let best_k = pick(&|a, b| a.j_k > b.j_k);
+    let best_w = pick(&|a, b| a.j_w > b.j_w);
+    let min_k = pick(&|a, b| a.j_k < b.j_k);
+    Ok(OpenLoopMap {
+        k_u: unforced.k,
+        w_u: unforced.w,
+        points,
+        best_k,
+        best_w,
+        min_k,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn square_wave_fractions_are_exact() {
+        let mut fr = [0.0; SUBSTEPS];
+        let (f, dc, dt) = (37.0, 0.3, 1e-3);
+        let mut on = 0.0;
+        let n = 10_000;
+        for t in 0..n {
+            Forcing::Periodic { f, dc }.fractions(t, dt, &mut fr);
+            assert!(fr.iter().all(|&v| (0.0..=1.0 + 1e-12).contains(&v)));
+            on += fr.iter().sum::<f64>();
+        }
+        let duty = on / (n * SUBSTEPS) as f64;
+        assert!((duty - dc).abs() < 1e-4, "{duty}");
+        assert!(Forcing::Periodic { f: f64::NAN, dc }.validate().is_err());
+        assert!(Forcing::Periodic { f: 10.0, dc: 1.5 }.validate().is_err());
+    }
+}
