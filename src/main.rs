@@ -26,6 +26,10 @@ enum Command {
     Loop(cmd::loop_cmd::LoopArgs),
     /// Serve a simulated plant over the UDP rig protocol in real time.
     RigSim(cmd::rig_sim::RigSimArgs),
+    /// Open-loop map of the simulated mixing layer: J_K, J_W, C_mu over frequency x duty cycle.
+    Map(cmd::map::MapArgs),
+    /// Rerun the calibration search of the mixing-layer constants (LS, x = 200 mm) and report.
+    Calibrate(cmd::calibrate::CalibrateArgs),
 }
 
 fn main() -> Result<()> {
@@ -39,5 +43,7 @@ fn main() -> Result<()> {
         Command::Bench(args) => cmd::bench::run(args),
         Command::Loop(args) => cmd::loop_cmd::run(args),
         Command::RigSim(args) => cmd::rig_sim::run(args),
+        Command::Map(a) => cmd::map::run(a),
+        Command::Calibrate(a) => cmd::calibrate::run(a),
     }
 }

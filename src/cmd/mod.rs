@@ -1,7 +1,9 @@
 //! Subcommand implementations: parse arguments into library calls, print tables or JSON.
 
 pub mod bench;
+pub mod calibrate;
 pub mod eval;
 pub mod loop_cmd;
+pub mod map;
 pub mod plant_args;
 pub mod rig_sim;
