@@ -22,6 +22,8 @@ enum Command {
     Eval(cmd::eval::EvalArgs),
     /// Measure JIT vs interpreter call time and compile time.
     Bench(cmd::bench::BenchArgs),
+    /// Run one law on the simulated mixing layer for settle + T: J_K, J_W, K, W, C_mu, duty cycle.
+    Law(cmd::law::LawArgs),
     /// Run one law in the control loop (simulated plant or UDP rig) and print timing and costs.
     Loop(cmd::loop_cmd::LoopArgs),
     /// Serve a simulated plant over the UDP rig protocol in real time.
@@ -41,6 +43,7 @@ fn main() -> Result<()> {
     match cli.command {
         Command::Eval(args) => cmd::eval::run(args),
         Command::Bench(args) => cmd::bench::run(args),
+        Command::Law(args) => cmd::law::run(args),
         Command::Loop(args) => cmd::loop_cmd::run(args),
         Command::RigSim(args) => cmd::rig_sim::run(args),
         Command::Map(a) => cmd::map::run(a),

@@ -3,6 +3,7 @@
 pub mod bench;
 pub mod calibrate;
 pub mod eval;
+pub mod law;
 pub mod loop_cmd;
 pub mod map;
 pub mod plant_args;

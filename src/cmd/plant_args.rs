@@ -2,7 +2,7 @@
 //! which simulated plant, which law inputs, and how a law text becomes a callable law. Only
 //! argument handling lives here; the loop itself is `mlc::rt`.
 
-use anyhow::{Context, Result, anyhow};
+use anyhow::{Context, Result, anyhow, bail};
 use clap::{Args, ValueEnum};
 
 use mlc::gp::{Expr, Interpreter};
@@ -11,6 +11,7 @@ use mlc::law::{InputLayout, Law};
 use mlc::plant::{ActuatorKind, Plant};
 use mlc::rt::InputConfig;
 use mlc::rt::test_plant::Oscillator;
+use mlc::sim::mixing_layer::{FlowCondition, MixingLayer, MlConfig};
 use mlc::sim::{Gmfm, Lorenz};
 
 use super::eval::describe_parse_error;
@@ -18,6 +19,8 @@ use super::eval::describe_parse_error;
 /// The simulated plants a command can run.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
 pub enum Model {
+    /// The simulated mixing layer (see --flow, --x, --high-gain).
+    Ml,
     /// The rt test plant: a noise-driven 20 Hz oscillator, 5 probes, on/off actuator.
     Osc,
     /// The generalized mean-field model (verification plant; S = states a1..a4).
@@ -29,13 +32,48 @@ pub enum Model {
 #[derive(Args, Debug, Clone)]
 pub struct SimArgs {
     /// Simulated plant.
-    #[arg(long, value_enum, default_value = "osc")]
+    #[arg(long, value_enum, default_value = "ml")]
     pub model: Model,
+    #[command(flatten)]
+    pub flow: FlowArgs,
+}
+
+/// The mixing layer's flow condition and station.
+#[derive(Args, Debug, Clone)]
+pub struct FlowArgs {
+    /// Flow condition of the mixing layer: ls (low speed) or hs (high speed).
+    #[arg(long, default_value = "ls")]
+    pub flow: String,
+    /// Rake station downstream of the trailing edge, in mm (> 0).
+    #[arg(long, default_value_t = 200.0)]
+    pub x: f64,
+    /// High-gain PI and 25 mbar plenum set point instead of the nominal 15 mbar.
+    #[arg(long)]
+    pub high_gain: bool,
+}
+
+impl FlowArgs {
+    pub fn mixing_layer(&self) -> Result<MixingLayer> {
+        let flow = FlowCondition::by_name(&self.flow)?;
+        if !(self.x.is_finite() && self.x > 0.0) {
+            bail!(
+                "--x = {} mm is out of range: the station must be > 0 mm downstream",
+                self.x
+            );
+        }
+        let mut cfg = MlConfig::new(flow, self.x / 1000.0);
+        if self.high_gain {
+            cfg = cfg.high_gain();
+        }
+        cfg.validate()?;
+        Ok(MixingLayer::new(cfg)?)
+    }
 }
 
 impl SimArgs {
     pub fn plant(&self) -> Result<Box<dyn Plant>> {
         Ok(match self.model {
+            Model::Ml => Box::new(self.flow.mixing_layer()?),
             Model::Osc => Box::new(Oscillator::new(ActuatorKind::OnOff)),
             Model::Gmfm => Box::new(Gmfm::new()),
             Model::Lorenz => Box::new(Lorenz::new()),
