@@ -11,6 +11,7 @@ use mlc::law::Law;
 use mlc::plant::ActuatorKind;
 use mlc::rt::test_plant::Oscillator;
 use mlc::rt::{EpisodeConfig, EpisodeRunner, InputConfig, LiveConfig, LiveLoop, Loop, TimingStats};
+use mlc::sim::mixing_layer::{MixingLayer, MlConfig};
 
 struct Counting;
 static ALLOCS: AtomicU64 = AtomicU64::new(0);
@@ -78,6 +79,27 @@ fn no_allocation_per_tick() {
         }
         assert_eq!(allocs() - before, 0, "allocations in 20 000 ticks");
         assert_eq!(lp.ticks(), 20_001);
+    }
+
+    // the same on the mixing layer (its 7 feedback sensors, 21 probes, aux signals)
+    {
+        let layout = cfg.layout(7, 1);
+        let e = Expr::parse("(- (* 0.8 S3) (tanh (+ F0 (* H0 B0))))").unwrap();
+        let law = compiler.compile(&e, &layout).unwrap();
+        let mut plant = MixingLayer::new(MlConfig::ls200()).unwrap();
+        let mut lp = Loop::new(&plant, &cfg).unwrap();
+        lp.reset(&mut plant, 5).unwrap();
+        let mut timing = TimingStats::new(1_000_000);
+        lp.tick(&law, &mut plant, &mut timing);
+        let before = allocs();
+        for _ in 0..20_000 {
+            lp.tick(&law, &mut plant, &mut timing);
+        }
+        assert_eq!(
+            allocs() - before,
+            0,
+            "allocations in 20 000 mixing-layer ticks"
+        );
     }
 
     // 2. the episode runner (costs, actuation record, traces): allocations do not grow with length

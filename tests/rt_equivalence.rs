@@ -1,7 +1,7 @@
 //! Closed-loop equivalence: the same law run by the JIT and by the reference interpreter on the
 //! same plant and seed gives identical actuation and sensor traces, bit for bit, over 10 s of
 //! plant time, for many random laws (every input kind, the full operator set, on/off and
-//! continuous actuators, and the verification plant GMFM with its own cost).
+//! continuous actuators, the mixing layer, and the verification plant GMFM with its own cost).
 
 use mlc::gp::ops::ALL_OPS;
 use mlc::gp::{Expr, Interpreter};
@@ -12,6 +12,7 @@ use mlc::plant::{ActuatorKind, Plant};
 use mlc::rt::test_plant::Oscillator;
 use mlc::rt::{EpisodeConfig, EpisodeRunner, InputConfig};
 use mlc::sim::Gmfm;
+use mlc::sim::mixing_layer::{MixingLayer, MlConfig};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
@@ -79,7 +80,10 @@ fn jit_and_interpreter_close_the_loop_identically() {
     let mut n = 0;
     for kind in [
         ActuatorKind::OnOff,
-        ActuatorKind::Continuous { min: -1.0, max: 1.0 },
+        ActuatorKind::Continuous {
+            min: -1.0,
+            max: 1.0,
+        },
     ] {
         let layout = inputs.layout(3, 1);
         let mut sampler = LawSampler::new(&ALL_OPS, 3);
@@ -93,7 +97,33 @@ fn jit_and_interpreter_close_the_loop_identically() {
         }
     }
     // the test means something only if many laws actually switch the actuator
-    assert!(varied >= n / 4, "only {varied} of {n} laws varied their actuation");
+    assert!(
+        varied >= n / 4,
+        "only {varied} of {n} laws varied their actuation"
+    );
+
+    // the mixing layer (7 feedback u', 21 probes, on/off jets with the whole actuator chain)
+    let cfg = EpisodeConfig {
+        settle: 2.0,
+        duration: 8.0,
+        inputs: inputs.clone(),
+        traces: true,
+        ..Default::default()
+    };
+    let mut sampler = LawSampler::new(&ALL_OPS, 7);
+    sampler.layout = inputs.layout(7, 1);
+    let ml = || MixingLayer::new(MlConfig::ls200()).unwrap();
+    let mut varied = 0;
+    for _ in 0..15 {
+        let size = rng.random_range(3..40);
+        let expr = sampler.expr(&mut rng, size, 1);
+        let seed = rng.random_range(0..1000u64);
+        varied += check(&ml, &cfg, &expr, seed) as usize;
+    }
+    assert!(
+        varied >= 3,
+        "only {varied} mixing-layer laws varied their actuation"
+    );
 
     // GMFM (4 feedback states, continuous forcing, own cost), 10 s of its time per run too
     let g = Gmfm::new();
