@@ -41,9 +41,10 @@ pub struct LoopArgs {
     /// Wall-clock tick rate (Hz) when --paced (the plant's own rate by default).
     #[arg(long)]
     pub rate: Option<f64>,
-    /// Run length in plant seconds (settle included).
-    #[arg(long, default_value_t = 10.0)]
-    pub seconds: f64,
+    /// Run length in plant seconds, settle included (default 10 s; for a plant with its own
+    /// cost, the length its cost is defined over).
+    #[arg(long)]
+    pub seconds: Option<f64>,
     /// Settle time before scoring (s); default 2 s, or none for runs of 4 s or less.
     #[arg(long)]
     pub settle: Option<f64>,
@@ -70,8 +71,10 @@ pub struct LoopArgs {
 }
 
 pub fn run(args: LoopArgs) -> Result<()> {
-    if !(args.seconds.is_finite() && args.seconds > 0.0) {
-        bail!("--seconds = {} must be finite and > 0", args.seconds);
+    if let Some(s) = args.seconds
+        && !(s.is_finite() && s > 0.0)
+    {
+        bail!("--seconds = {s} must be finite and > 0");
     }
     let (mut sim, mut rig) = match args.plant {
         PlantKind::Sim => (Some(args.sim.plant()?), None),
@@ -123,26 +126,37 @@ pub fn run(args: LoopArgs) -> Result<()> {
             }
         }
     };
-    let settle = args
-        .settle
-        .unwrap_or(if args.seconds > 4.0 { 2.0 } else { 0.0 });
-    if !(settle >= 0.0 && settle < args.seconds) {
+    let own = EpisodeConfig::for_plant(&*plant);
+    let seconds = match (args.seconds, plant.own_cost_steps()) {
+        (Some(s), _) => s,
+        (None, Some(_)) => own.settle + own.duration,
+        (None, None) => 10.0,
+    };
+    let settle = args.settle.unwrap_or(if plant.own_cost_steps().is_some() {
+        0.0
+    } else if seconds > 4.0 {
+        2.0
+    } else {
+        0.0
+    });
+    if !(settle >= 0.0 && settle < seconds) {
         bail!("--settle = {settle} must be in [0, --seconds)");
     }
     let cfg = EpisodeConfig {
         settle,
-        duration: args.seconds - settle,
+        duration: seconds - settle,
         inputs: args
             .inputs
             .config(args.plant == PlantKind::Sim && args.sim.reads_states()),
         pacing,
-        probe_costs: !plant.cost_probes().is_empty(),
+        probe_costs: !plant.cost_probes().is_empty() && plant.own_cost_steps().is_none(),
         traces: false,
     };
     let mut runner = EpisodeRunner::new(&*plant, cfg)?;
     let law = build_law(&args.law, &runner.layout(), args.interp)?;
 
-    let granted = if args.paced && args.plant == PlantKind::Sim && !args.no_rt {
+    let rt_requested = args.paced && args.plant == PlantKind::Sim && !args.no_rt;
+    let granted = if rt_requested {
         request_realtime(&RtRequest::default())
     } else {
         Granted {
@@ -181,6 +195,7 @@ pub fn run(args: LoopArgs) -> Result<()> {
             "wall_s": t.wall_s,
             "paced": matches!(pacing, Pacing::WallClock { .. }),
             "granted": {
+                "requested": rt_requested,
                 "sched_fifo": granted.sched_fifo,
                 "mlockall": granted.mlockall,
                 "timer_slack": granted.timer_slack,
@@ -229,7 +244,11 @@ pub fn run(args: LoopArgs) -> Result<()> {
         "overruns       {} (a tick a full period late; counted, schedule re-based, no catch-up)",
         t.overruns
     );
-    let yes = |b: bool| if b { "granted" } else { "refused" };
+    let yes = |b: bool| match (rt_requested, b) {
+        (false, _) => "not requested",
+        (true, true) => "granted",
+        (true, false) => "refused",
+    };
     println!(
         "privileges     SCHED_FIFO {}  mlockall {}  timer slack 1 ns {}",
         yes(granted.sched_fifo),

@@ -263,6 +263,25 @@ impl Default for EpisodeConfig {
 }
 
 impl EpisodeConfig {
+    /// The evaluation a plant defines: for a plant with its own cost (verification plants) the
+    /// steps its cost is defined over, no settle, laws reading raw states and no probe costs;
+    /// otherwise the paper's settle + T ([`Default`]).
+    pub fn for_plant<P: Plant + ?Sized>(plant: &P) -> EpisodeConfig {
+        match plant.own_cost_steps() {
+            Some(n) => EpisodeConfig {
+                settle: 0.0,
+                duration: n.max(1) as f64 * plant.dt(),
+                inputs: InputConfig {
+                    raw_sensors: true,
+                    ..Default::default()
+                },
+                probe_costs: false,
+                ..Default::default()
+            },
+            None => EpisodeConfig::default(),
+        }
+    }
+
     fn cost_spec(&self, dt: f64) -> CostSpec {
         CostSpec {
             dt,
@@ -581,6 +600,23 @@ mod tests {
             assert!(ep.traces.unwrap().commands.iter().all(|&c| c == 0.0));
             assert_eq!(ep.counters.safe_ticks, 0);
         }
+    }
+
+    #[test]
+    fn verification_plants_run_the_steps_their_cost_is_defined_over() {
+        use crate::plant::Plant;
+        let mut g = crate::sim::Gmfm::new();
+        let cfg = EpisodeConfig::for_plant(&g);
+        assert!(cfg.inputs.raw_sensors && !cfg.probe_costs);
+        let layout = cfg.inputs.layout(g.feedback_sensors().len(), 1);
+        let zero = Unforced::for_plant(&g, layout.len());
+        let ep = run_episode(&zero, &mut g, &cfg, 0).unwrap();
+        assert_eq!(Some(ep.ticks as usize), g.own_cost_steps());
+        // PLANT.md: b = 0 gives J = 0.100
+        let j = ep.own_cost.unwrap();
+        assert!((j - 0.1).abs() < 0.005, "J = {j}");
+        let osc = Oscillator::new(ActuatorKind::OnOff);
+        assert_eq!(EpisodeConfig::for_plant(&osc), EpisodeConfig::default());
     }
 
     #[test]
