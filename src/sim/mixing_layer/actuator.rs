@@ -264,7 +264,10 @@ mod tests {
         // Preconditioned at 50 % duty, then continuous blowing: the nominal PI recovers the set
         // point from below; the ten times more sensitive PI overshoots through the tubing delay.
         let mut over = [0.0; 2];
-        for (k, pi) in [PiSetting::Nominal, PiSetting::HighGain].into_iter().enumerate() {
+        for (k, pi) in [PiSetting::Nominal, PiSetting::HighGain]
+            .into_iter()
+            .enumerate()
+        {
             let mut a = Actuator::new(RigConstants::default(), pi, 1500.0, 1e-3);
             a.precondition(0.5);
             let (_, hi) = run(&mut a, 1.0, 20_000);

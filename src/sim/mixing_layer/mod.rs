@@ -50,14 +50,22 @@ struct State {
     /// Band filters (re, im).
     zr: [f64; NB],
     zi: [f64; NB],
+    /// Band filters one control period earlier (for the bands' instantaneous frequencies).
+    zpr: [f64; NB],
+    zpi: [f64; NB],
     /// Per-tick band output gains (G * eps, complex).
     gr: [f64; NB],
     gi: [f64; NB],
     /// Mean velocity and turbulence amplitude per probe at the rake (from the last march).
     ubar: [f64; NP],
     turb: [f64; NP],
+    /// Transverse shape of each band at the rake: `r phi_vortex + (1 - r) sech^2(y / 2 theta)`
+    /// with r the band's saturation (roll-up) degree.
+    shape: [[f64; NP]; NB],
     theta: f64,
     kt: f64,
+    /// Slow environmental modulation (Ornstein-Uhlenbeck, relative).
+    env: f64,
     tick: usize,
 }
 
@@ -70,12 +78,16 @@ impl State {
         self.q_mean = o.q_mean;
         self.zr = o.zr;
         self.zi = o.zi;
+        self.zpr = o.zpr;
+        self.zpi = o.zpi;
         self.gr = o.gr;
         self.gi = o.gi;
         self.ubar = o.ubar;
         self.turb = o.turb;
+        self.shape = o.shape;
         self.theta = o.theta;
         self.kt = o.kt;
+        self.env = o.env;
         self.tick = o.tick;
     }
 }
@@ -87,6 +99,9 @@ pub struct MixingLayer {
     geo: Geometry,
     dt: f64,
     q_alpha: f64,
+    /// Ornstein-Uhlenbeck update factors of the environmental modulation.
+    env_a: f64,
+    env_b: f64,
     st: State,
     warm: State,
     rng: ChaCha8Rng,
@@ -115,12 +130,16 @@ impl MixingLayer {
             q_mean: 0.0,
             zr: [0.0; NB],
             zi: [0.0; NB],
+            zpr: [0.0; NB],
+            zpi: [0.0; NB],
             gr: [0.0; NB],
             gi: [0.0; NB],
             ubar: [0.0; NP],
             turb: [0.0; NP],
+            shape: geo.phi,
             theta: geo.theta0,
             kt: geo.kt0,
+            env: 0.0,
             tick: 0,
         };
         let mut ml = MixingLayer {
@@ -128,6 +147,11 @@ impl MixingLayer {
             geo,
             dt,
             q_alpha: 1.0 - (-dt / Q_MEAN_TAU).exp(),
+            env_a: (-dt / c.env_tau.max(dt)).exp(),
+            // Stationary rms env_sigma for a unit-variance input (the sum of two uniforms /sqrt2).
+            env_b: c.env_sigma
+                * (1.0 - (-2.0 * dt / c.env_tau.max(dt)).exp()).sqrt()
+                * std::f64::consts::FRAC_1_SQRT_2,
             warm: st.clone(),
             st,
             rng: ChaCha8Rng::seed_from_u64(0x005e_ed0f_7a11),
@@ -222,6 +246,8 @@ impl MixingLayer {
             let (pr, pi) = self.geo.pole[m];
             let b = self.geo.bgain[m];
             let (mut zr, mut zi) = (st.zr[m], st.zi[m]);
+            st.zpr[m] = zr;
+            st.zpi[m] = zi;
             if m < NTOP {
                 let per = SUBSTEPS / TOP_SUB;
                 for j in 0..TOP_SUB {
@@ -246,6 +272,8 @@ impl MixingLayer {
     }
 
     /// March the present trailing-edge state to the rake; refresh gains and probe profiles.
+    // Index loops over several parallel fixed-size arrays read better than zipped iterators.
+    #[allow(clippy::needless_range_loop)]
     fn march(&mut self) {
         let g = &self.geo;
         let st = &mut self.st;
@@ -258,8 +286,17 @@ impl MixingLayer {
             e0 += re[m] * re[m] + im[m] * im[m];
         }
         let (r0, i0) = (re, im);
+        // Instantaneous frequency of each band's carrier (phase advance over one period, Hz).
+        let mut freq = [0.0; NB];
+        for m in 0..NB {
+            let (a, b) = (
+                st.zr[m] * st.zpr[m] + st.zi[m] * st.zpi[m],
+                st.zi[m] * st.zpr[m] - st.zr[m] * st.zpi[m],
+            );
+            freq[m] = b.atan2(a).abs() / (2.0 * std::f64::consts::PI * self.dt);
+        }
         let kt_in = g.kt0 + g.c.kappa_b * st.q_mean;
-        let (theta, kt) = g.march(&mut re, &mut im, kt_in, st.q_mean);
+        let (theta, kt) = g.march(&mut re, &mut im, kt_in, st.q_mean, &freq, st.env);
         // Complex gain a_rake / a_te (regularised for a band that is momentarily silent).
         let floor = 1e-6 * e0 / NB as f64 + 1e-30;
         for m in 0..NB {
@@ -274,10 +311,21 @@ impl MixingLayer {
         let ub = 0.5 * (self.cfg.flow.u1 + self.cfg.flow.u2);
         let amp = g.du * g.c.c_u * kt.sqrt();
         let inv = 0.5 / theta;
+        let mut h = [0.0; NP];
         for i in 0..NP {
             let t = fast_tanh(g.y[i] * inv);
             st.ubar[i] = ub + 0.5 * g.du * t;
-            st.turb[i] = amp * (1.0 - t * t);
+            h[i] = 1.0 - t * t;
+            st.turb[i] = amp * h[i];
+        }
+        // Roll-up: a linear wave displaces the vorticity layer (u' ~ dU/dy ~ sech^2); a
+        // saturated one has rolled up into vortices whose induced field spreads across y.
+        let inv_sat = g.inv_sat;
+        for m in 0..NB {
+            let r = ((re[m] * re[m] + im[m] * im[m]) * inv_sat).min(1.0);
+            for i in 0..NP {
+                st.shape[m][i] = r * g.phi[m][i] + (1.0 - r) * h[i];
+            }
         }
     }
 
@@ -296,9 +344,13 @@ impl MixingLayer {
             }
         }
         let sm = self.geo.c.sigma_meas * std::f64::consts::FRAC_1_SQRT_2;
+        // The two spare uniforms drive the slow environmental modulation.
+        let env = self.st.env;
+        self.st.env = env * self.env_a + self.env_b * (w[22] + w[23]);
+        let st = &self.st;
         // Elementwise passes over the 21 probes (vectorisable): mean, bands, turbulence, noise.
         let mut u = st.ubar;
-        for (a, phi) in ar.iter().zip(&self.geo.phi) {
+        for (a, phi) in ar.iter().zip(&st.shape) {
             for i in 0..NP {
                 u[i] += a * phi[i];
             }

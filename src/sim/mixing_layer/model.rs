@@ -56,6 +56,10 @@ pub struct MlConstants {
     /// Equilibrium k/dU^2 of the self-similar layer: the shear production of fine-scale
     /// turbulence balances the dissipation there when no coherent energy cascades down.
     pub kt_eq: f64,
+    /// Suppression of that shear production by coherent energy in bands past neutral (region
+    /// II of Oster & Wygnanski: the structures return energy to the mean flow and the layer
+    /// stops producing fine-scale turbulence): factor `max(0, 1 - kappa_sup E_II / E_sat)`.
+    pub kappa_sup: f64,
     /// Receptivity of the trailing edge to the jets' momentum flux.
     pub eps0: f64,
     /// Low-frequency receptivity corner (in units of f_KH at the trailing edge).
@@ -73,6 +77,11 @@ pub struct MlConstants {
     pub c_u: f64,
     /// Hot-wire noise (m/s rms) before quantisation.
     pub sigma_meas: f64,
+    /// Slow environmental unsteadiness (free-stream turbulence, speed drift): relative rms and
+    /// time scale (s) of an Ornstein-Uhlenbeck modulation of the fine-scale turbulence
+    /// production. Sets the evaluation-to-evaluation spread of J (hand-set, not searched).
+    pub env_sigma: f64,
+    pub env_tau: f64,
     /// Half-height of a band's rolled-up cores relative to its wavelength: the band's u' is
     /// flat across the cores and decays like the field of a vortex row outside them.
     pub core: f64,
@@ -87,27 +96,30 @@ impl MlConstants {
     pub fn initial_guess() -> Self {
         MlConstants {
             c_spread: 0.03,
-            kappa_g: 0.102,
+            kappa_g: 0.099,
             s_neutral: 2.5,
-            mu: 1.15,
-            kappa_nu: 0.491,
-            kappa_p: 0.57,
-            pairing_phase: 0.338,
-            kappa_th: 1.0,
-            chi: 0.44,
-            c_eps: 0.119,
-            kt_eq: 0.02,
-            eps0: 0.498,
-            s_r: 0.199,
-            eta: 0.015,
+            mu: 0.842,
+            kappa_nu: 0.42,
+            kappa_p: 0.412,
+            pairing_phase: 0.552,
+            kappa_th: 1.96,
+            chi: 0.3,
+            c_eps: 0.102,
+            kt_eq: 0.03,
+            kappa_sup: 3.0,
+            eps0: 0.193,
+            s_r: 0.0742,
+            eta: 0.05,
             kt_lam: 0.0001,
             kt_turb: 0.001,
-            kappa_b: 0.00361,
-            q_band: 2.13,
-            c_u: 0.893,
+            kappa_b: 0.0232,
+            q_band: 2.88,
+            c_u: 0.859,
             sigma_meas: 0.02,
-            core: 0.05,
-            kappa_q: 0.3,
+            env_sigma: 0.35,
+            env_tau: 1.0,
+            core: 0.0202,
+            kappa_q: 0.0,
         }
     }
 }
@@ -183,6 +195,8 @@ pub struct Geometry {
     pub pair_rot: (f64, f64),
     /// `kappa_th mu / (kappa_g lambda)`: thickening per unit coherent production.
     pub th_scale: f64,
+    /// `mu / (kappa_g lambda)`: inverse saturation energy of the most amplified band.
+    pub inv_sat: f64,
 }
 
 impl Geometry {
@@ -251,25 +265,42 @@ impl Geometry {
             delay_sub,
             pair_rot: (c.pairing_phase.cos(), c.pairing_phase.sin()),
             th_scale: c.kappa_th * c.mu / (c.kappa_g * lambda),
+            inv_sat: c.mu / (c.kappa_g * lambda),
         }
     }
 
     /// March one characteristic from the trailing edge to the rake. `a` holds the band
     /// amplitudes (re, im; divided by dU) at the trailing edge and is overwritten by those at
-    /// the rake; `q_mean` is the jets' slow mean momentum flux; returns (theta, k_t / dU^2) at
-    /// the rake.
+    /// the rake; `q_mean` is the jets' slow mean momentum flux, `freq` the bands' instantaneous
+    /// frequencies (Hz), `env` the slow environmental modulation; returns (theta, k_t / dU^2)
+    /// at the rake.
     pub fn march(
         &self,
         re: &mut [f64; NB],
         im: &mut [f64; NB],
         kt_in: f64,
         q_mean: f64,
+        freq: &[f64; NB],
+        env: f64,
     ) -> (f64, f64) {
         let c = &self.c;
+        // Subharmonic resonance needs f_s = f_f / 2: a Lorentzian in the detuning, half width
+        // half the subharmonic band's bandwidth (so leakage of one frequency into two bands
+        // does not pair with itself).
+        let mut tune = [0.0; NB];
+        for m in 1..NB {
+            let bw = 0.5 * self.f[m] / c.q_band;
+            let d = (freq[m] - 0.5 * freq[m - 1]) / bw;
+            tune[m] = 1.0 / (1.0 + d * d);
+        }
+        // Growth follows the frequency a band actually carries (a forcing between two band
+        // centres, or leaking into a neighbour, grows at its own Strouhal number).
+        let per_hz = 1.0 / (super::flow::ST_MAX * self.uc);
+        let fs: [f64; NB] = std::array::from_fn(|m| freq[m] * per_hz);
         // Growth scales with the velocity-ratio parameter (Monkewitz & Huerre 1982).
         let kgl = c.kappa_g * self.lambda;
         let diss = c.c_eps * self.du / self.uc;
-        let prod_t = diss * c.kt_eq * c.kt_eq.sqrt();
+        let prod_t = diss * c.kt_eq * c.kt_eq.sqrt() * (1.0 + env).max(0.0);
         let mut theta = self.theta0 * (1.0 + c.kappa_q * q_mean);
         let mut kt = kt_in;
         for &dx in &self.dx {
@@ -283,10 +314,12 @@ impl Geometry {
             let sq = kt.sqrt();
             let sat = c.mu * e;
             let mut prod = 0.0;
+            let mut e2 = 0.0;
             for m in 0..NB {
-                let s = self.fs[m] * theta;
+                let s = fs[m] * theta;
                 let g = kgl * growth_shape(s, c.s_neutral);
                 prod += g * amp2[m];
+                e2 += if g < 0.0 { amp2[m] } else { 0.0 };
                 let k = pade_exp((g - sat - c.kappa_nu * sq * s * s) * inv_th * dx);
                 re[m] *= k;
                 im[m] *= k;
@@ -303,8 +336,8 @@ impl Geometry {
                 let (fr, fi, sr, si) = (re[m - 1], im[m - 1], re[m], im[m]);
                 let pr = fr * sr + fi * si;
                 let pi = fi * sr - fr * si;
-                dr[m] = cr * pr - ci * pi;
-                di[m] = cr * pi + ci * pr;
+                dr[m] = (cr * pr - ci * pi) * tune[m];
+                di[m] = (cr * pi + ci * pr) * tune[m];
                 let gain = 2.0 * (sr * dr[m] + si * di[m]);
                 // First-order magnitude change of the fundamental for an energy change -gain.
                 drain[m - 1] = (1.0 - 0.5 * gain / (fr * fr + fi * fi + 1e-30)).clamp(0.0, 2.0);
@@ -316,7 +349,8 @@ impl Geometry {
             }
             theta += dx * (c.c_spread * self.lambda + self.th_scale * prod);
             theta = theta.max(0.5 * self.theta0);
-            kt += dx * inv_th * (c.chi * 2.0 * c.mu * e * e + prod_t - diss * kt * sq);
+            let sup = (1.0 - c.kappa_sup * e2 * self.inv_sat).max(0.0);
+            kt += dx * inv_th * (c.chi * 2.0 * c.mu * e * e + prod_t * sup - diss * kt * sq);
             kt = kt.max(0.0);
         }
         (theta, kt)
