@@ -190,7 +190,10 @@ pub fn run(args: LoopArgs) -> Result<()> {
                 "p999": t.period_error_us.p999, "max": t.period_error_us.max,
             },
             "lateness_us": t.lateness_us,
-            "law_call_ns": { "p50": t.law_call_ns.p50, "p99": t.law_call_ns.p99, "max": t.law_call_ns.max },
+            "law_call_ns": {
+                "p50": t.law_call_ns.p50, "p99": t.law_call_ns.p99, "max": t.law_call_ns.max,
+                "clock_read_ns": t.law_call_ns.clock_read_ns,
+            },
             "overruns": t.overruns,
             "wall_s": t.wall_s,
             "paced": matches!(pacing, Pacing::WallClock { .. }),
@@ -237,8 +240,8 @@ pub fn run(args: LoopArgs) -> Result<()> {
         );
     }
     println!(
-        "law call       p50 {} ns  p99 {} ns  max {} ns",
-        t.law_call_ns.p50, t.law_call_ns.p99, t.law_call_ns.max
+        "law call       p50 {} ns  p99 {} ns  max {} ns  (each includes one clock read, ~{} ns)",
+        t.law_call_ns.p50, t.law_call_ns.p99, t.law_call_ns.max, t.law_call_ns.clock_read_ns
     );
     println!(
         "overruns       {} (a tick a full period late; counted, schedule re-based, no catch-up)",

@@ -18,6 +18,20 @@ pub fn now_ns() -> u64 {
     ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
 }
 
+/// The median cost of one [`now_ns`] read, measured now (1001 back-to-back reads). Each law call
+/// figure includes one such read, since the call is timed between two of them.
+pub fn clock_read_ns() -> u64 {
+    let mut d = [0u64; 1001];
+    let mut last = now_ns();
+    for x in d.iter_mut() {
+        let t = now_ns();
+        *x = t - last;
+        last = t;
+    }
+    d.sort_unstable();
+    d[d.len() / 2]
+}
+
 /// Sleep until the absolute monotonic time `t_ns` (returns early only on a signal).
 fn sleep_until_ns(t_ns: u64) {
     let ts = libc::timespec {
@@ -171,6 +185,8 @@ pub struct LawCallNs {
     pub p50: u64,
     pub p99: u64,
     pub max: u64,
+    /// Cost of one clock read on this machine, contained in each figure above.
+    pub clock_read_ns: u64,
 }
 
 /// What the loop's clock saw over a run.
@@ -253,6 +269,7 @@ impl TimingStats {
                 p50: self.law_call.quantile(0.5),
                 p99: self.law_call.quantile(0.99),
                 max: self.law_call.max(),
+                clock_read_ns: clock_read_ns(),
             },
             overruns,
             wall_s,
