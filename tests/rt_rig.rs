@@ -355,3 +355,52 @@ fn killed_rig_means_safe_command_counted_faults_and_an_invalid_evaluation() {
     );
     assert!(s.steps > 0 && s.steps < 1000);
 }
+
+#[test]
+fn hot_swaps_on_a_live_rig() {
+    use mlc::law::Law;
+    use mlc::rt::{LiveConfig, LiveLoop, Pacing};
+    let (addr, stop, server) = start_server(ActuatorKind::OnOff);
+    let rig = RigPlant::connect(addr, rig_cfg()).unwrap();
+    let cfg = EpisodeConfig::default();
+    let layout = cfg.inputs.layout(3, 1);
+    let make = |t: &str| -> Box<dyn Law> {
+        Box::new(Interpreter::new(&Expr::parse(t).unwrap(), &layout).unwrap())
+    };
+    let live_cfg = LiveConfig {
+        pacing: Pacing::ByPlant {
+            period_ns: 1_000_000,
+        },
+        settle: 0.01,
+        duration: 0.02,
+        ..Default::default()
+    };
+    let mut live = LiveLoop::start(rig, make("(- S0 S2)"), live_cfg).unwrap();
+    let mut back = 0;
+    for k in 0..20 {
+        // each law runs ~40 rig periods before the next comes
+        let t = live.ticks();
+        while live.ticks() < t + 40 {
+            std::thread::sleep(Duration::from_millis(2));
+        }
+        let law = make(if k % 2 == 0 { "(* -1 S1)" } else { "(- S0 S2)" });
+        live.swap(law).unwrap();
+        while let Some(r) = live.try_retired() {
+            assert_eq!(r.segment.faults, 0, "{:?}", r.segment);
+            assert!(
+                r.segment.k.is_some(),
+                "scored after settle + T: {:?}",
+                r.segment
+            );
+            back += 1;
+        }
+    }
+    let report = live.stop();
+    stop.store(true, Ordering::Relaxed);
+    let s = server.join().unwrap();
+    assert_eq!(report.swaps, 20);
+    assert_eq!(back + report.laws.len(), 21);
+    assert_eq!(report.counters.faults(), 0);
+    // the loop ticked once per rig frame it took
+    assert!(s.accepted >= report.ticks - 1 && s.accepted <= report.ticks);
+}

@@ -7,7 +7,7 @@
 
 use serde::Serialize;
 
-use crate::analysis::{CostAccumulator, CostSpec, Costs, duty_cycle};
+use crate::analysis::{CostAccumulator, CostSpec, Costs, duty_cycle, j_k, j_w};
 use crate::law::Law;
 use crate::plant::{ActuatorKind, Plant, PlantFault};
 
@@ -348,6 +348,15 @@ pub struct Episode {
     pub traces: Option<Traces>,
 }
 
+impl Episode {
+    /// `(J_K, J_W)` of this episode against an unforced reference episode (same seed and
+    /// stepping; see [`Unforced`]); `None` without probe costs on either side.
+    pub fn normalised(&self, unforced: &Episode) -> Option<(f64, f64)> {
+        let (c, u) = (self.costs.as_ref()?, unforced.costs.as_ref()?);
+        Some((j_k(c.k, u.k), j_w(c.w, u.w)))
+    }
+}
+
 /// Runs episodes of one plant shape; reuse it across laws and seeds (buffers are kept).
 pub struct EpisodeRunner {
     cfg: EpisodeConfig,
@@ -679,8 +688,12 @@ mod tests {
         assert_eq!(ep.duty_cycle, vec![1.0]);
         assert_eq!(ep.ticks, 300);
         assert_eq!(ep.actuation.len(), 200);
+        let on = ep;
         let ep = run_episode(&Const(vec![-1.0]), &mut plant, &cfg, 3).unwrap();
         assert_eq!(ep.duty_cycle, vec![0.0]);
+        assert_eq!(ep.normalised(&ep), Some((1.0, 1.0)));
+        let (jk, _) = on.normalised(&ep).unwrap();
+        assert!(jk.is_finite() && jk != 1.0);
         assert!(ep.costs.unwrap().k > 0.0);
     }
 

@@ -25,8 +25,8 @@ pub use control::{
     Counters, Episode, EpisodeConfig, EpisodeRunner, Loop, Traces, Unforced, run_episode,
 };
 pub use inputs::{InputBuilder, InputConfig};
-pub use live::{LiveConfig, LiveLoop, LiveReport, Retired, SwapError};
-pub use rig::{RigConfig, RigPlant, RigServer, RigServerStats, RigStats};
+pub use live::{LiveConfig, LiveLoop, LiveReport, Retired, Segment, SwapError};
+pub use rig::{RigConfig, RigPlant, RigServer, RigServerConfig, RigServerStats, RigStats};
 pub use timing::{Granted, Pacer, Pacing, RtRequest, TimingReport, TimingStats};
 
 /// Errors of the control loop and the rig (a bad configuration, a law that does not fit the
