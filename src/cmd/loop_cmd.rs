@@ -54,7 +54,7 @@ pub struct LoopArgs {
     /// Spin time before each deadline (µs).
     #[arg(long, default_value_t = 300)]
     pub spin_us: u64,
-    /// Do not ask for SCHED_FIFO, mlockall and 1 ns timer slack when paced.
+    /// Do not ask for SCHED_FIFO, mlockall and 1 ns timer slack (asked when paced or on a rig).
     #[arg(long)]
     pub no_rt: bool,
     /// Plant noise seed.
@@ -155,13 +155,14 @@ pub fn run(args: LoopArgs) -> Result<()> {
     let mut runner = EpisodeRunner::new(&*plant, cfg)?;
     let law = build_law(&args.law, &runner.layout(), args.interp)?;
 
-    let rt_requested = args.paced && args.plant == PlantKind::Sim && !args.no_rt;
+    // a rig-paced loop waits in ppoll (no spin), so it gets the privileges too
+    let rt_requested = !args.no_rt && (args.paced || args.plant == PlantKind::Rig);
     let granted = if rt_requested {
         request_realtime(&RtRequest::default())
     } else {
         Granted {
             notes: vec![
-                "real-time privileges not requested (not a paced sim run, or --no-rt)".into(),
+                "real-time privileges not requested (an unpaced sim run, or --no-rt)".into(),
             ],
             ..Default::default()
         }
