@@ -138,12 +138,14 @@ fn loop_against_rig_sim_process_then_the_rig_is_killed() {
         "1",
         "--rig-timeout-ms",
         "500",
+        "--no-rt",
         "--json",
     ]));
     assert_eq!(v["ticks"], 1000);
     assert_eq!(v["valid"], true, "{v}");
     assert_eq!(v["rig"]["accepted"], 1001);
     assert_eq!(v["rig"]["malformed"], 0);
+    assert_eq!(v["granted"]["requested"], false);
 
     // the same rig, now from this process; kill it mid-run
     let mut plant = RigPlant::connect(
