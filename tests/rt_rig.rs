@@ -404,3 +404,65 @@ fn hot_swaps_on_a_live_rig() {
     // the loop ticked once per rig frame it took
     assert!(s.accepted >= report.ticks - 1 && s.accepted <= report.ticks);
 }
+
+#[test]
+fn a_rig_in_its_safe_state_fails_the_step_but_delivers_the_sensors() {
+    let rig_sock = UdpSocket::bind(localhost()).unwrap();
+    rig_sock
+        .set_read_timeout(Some(Duration::from_secs(5)))
+        .unwrap();
+    let addr = rig_sock.local_addr().unwrap();
+    let script = std::thread::spawn(move || {
+        let mut buf = [0u8; MAX_FRAME];
+        let mut out = [0u8; MAX_FRAME];
+        let mut send = |to, kind, epoch, seq, fl, values: &[f64]| {
+            let h = Header {
+                kind,
+                n_values: values.len() as u16,
+                epoch,
+                flags: fl,
+                seq,
+                time_ns: 0,
+            };
+            let n = protocol::encode(&h, values, &mut out);
+            rig_sock.send_to(&out[..n], to).unwrap();
+        };
+        let mut epoch = 0;
+        for step in 0..4 {
+            let (n, from) = rig_sock.recv_from(&mut buf).unwrap();
+            let h = protocol::decode(&buf[..n]).unwrap().header;
+            match (step, h.kind) {
+                (0, Kind::Hello) => {
+                    let d = Description {
+                        dt: 1e-3,
+                        n_sensors: 1,
+                        n_actuators: 1,
+                        continuous: None,
+                        feedback: vec![0],
+                        probes: vec![0],
+                        safe: vec![0.0],
+                    };
+                    send(from, Kind::Describe, 0, 0, 0, &d.to_values());
+                }
+                (1, Kind::Reset) => {
+                    epoch = h.epoch;
+                    send(from, Kind::Sensors, epoch, 0, 0, &[1.0]);
+                }
+                (2, Kind::Actuation) => {
+                    send(from, Kind::Sensors, epoch, 1, flags::RIG_SAFE, &[2.0])
+                }
+                (3, Kind::Actuation) => send(from, Kind::Sensors, epoch, 2, 0, &[3.0]),
+                other => panic!("unexpected {other:?}"),
+            }
+        }
+    });
+    let mut rig = RigPlant::connect(addr, rig_cfg()).unwrap();
+    let mut s = [0.0];
+    rig.reset(0, &mut s).unwrap();
+    assert_eq!(rig.step(&[1.0], &mut s), Err(PlantFault::Timeout));
+    assert_eq!(s, [2.0]);
+    assert_eq!(rig.step(&[0.0], &mut s), Ok(()));
+    assert_eq!(s, [3.0]);
+    script.join().unwrap();
+    assert_eq!(rig.stats().rig_safe, 1);
+}

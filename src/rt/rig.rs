@@ -4,8 +4,9 @@
 //! runs). Both validate every datagram, count what they reject (malformed, stale epoch, duplicate,
 //! out of order, lost) and never stop on a bad frame. A rig that stops answering makes `step`
 //! return [`PlantFault::Timeout`] (or `Disconnected`) after its watchdog time; a controller that
-//! stops answering makes the rig hold, then apply its safe command. Nothing here allocates per
-//! frame after the handshake.
+//! stops answering makes the rig hold, then apply its safe command; a sensor frame that says so
+//! (`RIG_SAFE`) makes `step` return `Timeout` too, with the sensors written, since what follows
+//! is not the law's doing. Nothing here allocates per frame after the handshake.
 
 use std::io;
 use std::net::{SocketAddr, UdpSocket};
@@ -101,6 +102,8 @@ pub struct RigPlant {
     dead: bool,
     /// A sensor frame of the current epoch has been accepted.
     have_frame: bool,
+    /// Flags of the last accepted sensor frame.
+    last_flags: u32,
     buf: Box<[u8]>,
     out: Box<[u8]>,
     stats: RigStats,
@@ -151,6 +154,7 @@ impl RigPlant {
             last_time_ns: 0,
             dead: false,
             have_frame: false,
+            last_flags: 0,
             buf: vec![0u8; MAX_FRAME].into_boxed_slice(),
             out: vec![0u8; MAX_FRAME].into_boxed_slice(),
             stats: RigStats::default(),
@@ -315,6 +319,7 @@ impl RigPlant {
         }
         f.values_into(&mut sensors[..self.desc.n_sensors]);
         let (fl, t) = (f.header.flags, f.header.time_ns);
+        self.last_flags = fl;
         if fl & flags::RIG_SAFE != 0 {
             self.stats.rig_safe += 1;
         }
@@ -383,6 +388,11 @@ impl Plant for RigPlant {
         let end = now_ns() + wait;
         if self.await_sensors(end, false, sensors) {
             self.dead = false;
+            if self.last_flags & flags::RIG_SAFE != 0 {
+                // the rig's watchdog gave up on our answers and holds its safe command: the
+                // sensors are real, but they are not the response to the law
+                return Err(PlantFault::Timeout);
+            }
             Ok(())
         } else {
             self.dead = true;
