@@ -106,6 +106,8 @@ impl Drop for Rig {
 fn rig_sim(extra: &[&str]) -> (Rig, SocketAddr) {
     let mut child = Command::new(env!("CARGO_BIN_EXE_mlc"))
         .args(["rig-sim", "--listen", "127.0.0.1:0", "--spin-us", "50"])
+        // host stalls of tens of ms happen here; the rig's watchdog is not under test
+        .args(["--watchdog-periods", "500"])
         .args(extra)
         .stdout(Stdio::piped())
         .spawn()

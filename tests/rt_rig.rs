@@ -20,16 +20,27 @@ fn localhost() -> SocketAddr {
     "127.0.0.1:0".parse().unwrap()
 }
 
-fn server_cfg() -> RigServerConfig {
+/// A rig that spins little (the machine is shared) and, unless a test is about the watchdog,
+/// tolerates half a second of controller silence: host stalls of tens of ms happen on this VM
+/// and are not what these tests check.
+fn server_cfg(watchdog_periods: u32) -> RigServerConfig {
     RigServerConfig {
-        spin_ns: 50_000, // the machine is shared: spin little
+        spin_ns: 50_000,
+        watchdog_periods,
         ..Default::default()
     }
 }
 
-fn start_server(kind: ActuatorKind) -> (SocketAddr, Arc<AtomicBool>, JoinHandle<RigServerStats>) {
-    let mut server =
-        RigServer::bind(localhost(), Box::new(Oscillator::new(kind)), server_cfg()).unwrap();
+fn start_server(
+    kind: ActuatorKind,
+    watchdog_periods: u32,
+) -> (SocketAddr, Arc<AtomicBool>, JoinHandle<RigServerStats>) {
+    let mut server = RigServer::bind(
+        localhost(),
+        Box::new(Oscillator::new(kind)),
+        server_cfg(watchdog_periods),
+    )
+    .unwrap();
     let addr = server.local_addr().unwrap();
     let stop = Arc::new(AtomicBool::new(false));
     let stop2 = stop.clone();
@@ -54,7 +65,7 @@ fn rig_cfg() -> RigConfig {
 
 #[test]
 fn loop_runs_against_a_real_time_rig_and_both_sides_count_the_frames() {
-    let (addr, stop, server) = start_server(ActuatorKind::OnOff);
+    let (addr, stop, server) = start_server(ActuatorKind::OnOff, 500);
     let mut rig = RigPlant::connect(addr, rig_cfg()).unwrap();
     assert_eq!(rig.n_sensors(), 5);
     assert_eq!(rig.feedback_sensors(), &[0, 2, 4]);
@@ -153,10 +164,13 @@ impl FakeController {
 
 #[test]
 fn rig_rejects_malformed_stale_duplicate_out_of_order_and_future_frames() {
-    let (addr, stop, server) = start_server(ActuatorKind::Continuous {
-        min: -1.0,
-        max: 1.0,
-    });
+    let (addr, stop, server) = start_server(
+        ActuatorKind::Continuous {
+            min: -1.0,
+            max: 1.0,
+        },
+        20,
+    );
     let mut c = FakeController::new(addr);
     c.send(Kind::Hello, 0, 0, &[]);
     let (h, v) = c.recv();
@@ -317,7 +331,7 @@ fn controller_rejects_malformed_stale_duplicate_and_out_of_order_frames_and_time
 
 #[test]
 fn killed_rig_means_safe_command_counted_faults_and_an_invalid_evaluation() {
-    let (addr, stop, server) = start_server(ActuatorKind::OnOff);
+    let (addr, stop, server) = start_server(ActuatorKind::OnOff, 500);
     let mut rig = RigPlant::connect(
         addr,
         RigConfig {
@@ -360,7 +374,7 @@ fn killed_rig_means_safe_command_counted_faults_and_an_invalid_evaluation() {
 fn hot_swaps_on_a_live_rig() {
     use mlc::law::Law;
     use mlc::rt::{LiveConfig, LiveLoop, Pacing};
-    let (addr, stop, server) = start_server(ActuatorKind::OnOff);
+    let (addr, stop, server) = start_server(ActuatorKind::OnOff, 500);
     let rig = RigPlant::connect(addr, rig_cfg()).unwrap();
     let cfg = EpisodeConfig::default();
     let layout = cfg.inputs.layout(3, 1);
