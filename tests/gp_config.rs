@@ -78,6 +78,11 @@ fn each_bad_config_names_its_field() {
             "gp.constants.precision",
         ),
         (json!({"input_probability": 1.5}), "gp.input_probability"),
+        (
+            json!({"terminal_pick_probability": 2.0}),
+            "gp.terminal_pick_probability",
+        ),
+        (json!({"mutation_depth": 0}), "gp.mutation_depth"),
         (json!({"leaf_probability": -0.5}), "gp.leaf_probability"),
         (
             json!({"mutation_weights": {"subtree": 0, "constant": 0, "hoist": 0, "shrink": 0}}),

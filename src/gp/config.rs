@@ -233,11 +233,21 @@ pub struct GpConfig {
     /// Operator set by name: "paper" (+ - * / sin cos exp tanh log), "arith" (+ - * /), "all".
     pub operators: String,
     pub constants: ConstantRange,
-    /// Probability that a leaf is an input rather than a constant.
-    pub input_probability: f64,
+    /// Probability that a leaf is an input rather than a constant. `None` (the default): every
+    /// input and the random constant are one terminal each, drawn uniformly, as in ECJ (where an
+    /// ERC is one terminal of the set), so with `n` inputs a leaf is an input with probability
+    /// `n / (n + 1)`. A fixed 0.5 made inputs rare where laws need them (3 inputs: each 1/6).
+    pub input_probability: Option<f64>,
     /// Probability that the grow method stops at a leaf between the minimum and maximum depth.
     pub leaf_probability: f64,
     pub mutation_weights: MutationWeights,
+    /// Probability that a crossover or subtree-mutation point is a leaf rather than an operator
+    /// (ECJ koza.params: `gp.koza.ns.terminals = 0.1`, `nonterminals = 0.9`, Koza's 90/10 rule).
+    pub terminal_pick_probability: f64,
+    /// Maximum depth of the subtree a subtree mutation grows in place of the cut one (ECJ
+    /// koza.params: `gp.koza.grow.max-depth = 5`, Koza's point mutation); the depth limit of the
+    /// whole tree still holds.
+    pub mutation_depth: u32,
     /// Attempts of a crossover or mutation that meets the limits before falling back to
     /// replication.
     pub retries: usize,
@@ -272,8 +282,10 @@ impl Default for GpConfig {
             max_size: 256,
             operators: "paper".into(),
             constants: ConstantRange::default(),
-            input_probability: 0.5,
+            input_probability: None,
             leaf_probability: 0.3,
+            terminal_pick_probability: 0.1,
+            mutation_depth: 5,
             mutation_weights: MutationWeights::default(),
             retries: 10,
             reevaluation: Reevaluation::default(),
@@ -526,8 +538,20 @@ impl GpConfig {
             }
         }
 
-        c.probability("gp.input_probability", self.input_probability);
+        if let Some(p) = self.input_probability {
+            c.probability("gp.input_probability", p);
+        }
         c.probability("gp.leaf_probability", self.leaf_probability);
+        c.probability(
+            "gp.terminal_pick_probability",
+            self.terminal_pick_probability,
+        );
+        c.range_usize(
+            "gp.mutation_depth",
+            self.mutation_depth as usize,
+            1,
+            MAX_DEPTH as usize,
+        );
 
         let w = self.mutation_weights;
         let all = c.weight("gp.mutation_weights.subtree", w.subtree)

@@ -93,7 +93,10 @@ impl Generator {
             inputs,
             grid: config.constants.grid(),
             precision: config.constants.precision,
-            input_probability: config.input_probability,
+            input_probability: config.input_probability.unwrap_or_else(|| {
+                let n = layout.len() as f64;
+                n / (n + 1.0)
+            }),
             leaf_probability: config.leaf_probability,
             min_depth: config.depth.min,
             max_depth: config.depth.max,
@@ -399,6 +402,34 @@ mod tests {
         assert_ne!(
             f.fingerprint(&e("(* 2 S0)")),
             f.fingerprint(&e("(* 2.00001 S0)"))
+        );
+    }
+
+    #[test]
+    fn leaves_are_inputs_as_often_as_each_terminal_is_drawn() {
+        // Default: ECJ's uniform draw over the terminals S0, S1, S2 and one constant -> 3/4.
+        let g = Generator::new(&config());
+        let mut rng = stream(2, Purpose::Initial, &[]);
+        let trials = 20_000;
+        let inputs = (0..trials)
+            .filter(|_| matches!(g.leaf(&mut rng), NodeKind::Input(..)))
+            .count() as f64;
+        let sigma = (trials as f64 * 0.75 * 0.25).sqrt();
+        assert!(
+            (inputs - 0.75 * trials as f64).abs() < 5.0 * sigma,
+            "{inputs}"
+        );
+        let fixed = Generator::new(&GpConfig {
+            input_probability: Some(0.2),
+            ..config()
+        });
+        let inputs = (0..trials)
+            .filter(|_| matches!(fixed.leaf(&mut rng), NodeKind::Input(..)))
+            .count() as f64;
+        let sigma = (trials as f64 * 0.2 * 0.8).sqrt();
+        assert!(
+            (inputs - 0.2 * trials as f64).abs() < 5.0 * sigma,
+            "{inputs}"
         );
     }
 }

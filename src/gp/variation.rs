@@ -35,16 +35,14 @@ impl MutationKind {
     ];
 }
 
-/// Koza's bias: crossover points are operators 90 % of the time (leaves would make most swaps
-/// trivial).
-const INTERNAL_BIAS: f64 = 0.9;
-
 /// The variation operators of one config.
 #[derive(Clone, Debug)]
 pub struct Variation {
     generator: Generator,
     weights: [f64; 4],
     retries: usize,
+    terminal_pick: f64,
+    mutation_depth: u32,
 }
 
 impl Variation {
@@ -59,6 +57,8 @@ impl Variation {
             generator: Generator::new(config),
             weights: [subtree, constant, hoist, shrink],
             retries: config.retries.max(1),
+            terminal_pick: config.terminal_pick_probability,
+            mutation_depth: config.mutation_depth.max(1),
         }
     }
 
@@ -104,8 +104,8 @@ impl Variation {
         let (lb, db) = (tb.levels(), tb.subtree_depths());
         let g = &self.generator;
         for _ in 0..self.retries {
-            let i = pick_point(rng, ta);
-            let j = pick_point(rng, tb);
+            let i = pick_point(rng, ta, self.terminal_pick);
+            let j = pick_point(rng, tb, self.terminal_pick);
             // Cheap checks first: the deepest path through the swapped point and the sizes.
             if la[i] - 1 + db[j] > g.max_depth() || lb[j] - 1 + da[i] > g.max_depth() {
                 continue;
@@ -142,10 +142,11 @@ impl Variation {
         let g = &self.generator;
         let levels = t.levels();
         for _ in 0..self.retries {
-            let i = rng.random_range(0..t.len());
-            // The new subtree may reach the maximum depth from where it hangs.
+            // Koza's point mutation as ECJ runs it: the point by the Koza node selector, the new
+            // subtree by GROW up to `mutation_depth`, and never deeper than the limit allows there.
+            let i = pick_point(rng, t, self.terminal_pick);
             let room = g.max_depth() + 1 - levels[i];
-            let sub = g.subtree(rng, Method::Grow, 1, room);
+            let sub = g.subtree(rng, Method::Grow, 1, room.min(self.mutation_depth));
             let new = t.replace_subtree(i, &sub);
             if g.fits(&new) {
                 return Some(new);
@@ -211,18 +212,20 @@ impl Variation {
     }
 }
 
-fn pick_point(rng: &mut ChaCha8Rng, t: &Tree) -> usize {
+/// ECJ's `KozaNodeSelector`: a leaf with probability `terminal` (uniform among leaves), otherwise
+/// an operator (uniform among operators, the root included), or a leaf when there is none.
+/// Uniform over all nodes instead would pick leaves ~half the time and make most swaps trivial.
+fn pick_point(rng: &mut ChaCha8Rng, t: &Tree, terminal: f64) -> usize {
     let n = t.len();
-    if n > 1 && rng.random_bool(INTERNAL_BIAS) {
-        // Operators are a minority of nodes; rejection sampling stays cheap.
-        loop {
-            let i = rng.random_range(0..n);
-            if !t.nodes()[i].kind.is_leaf() {
-                return i;
-            }
+    let want_leaf = n == 1 || rng.random_bool(terminal);
+    // Both kinds are a sizeable share of any tree (a leaf is at least every other node of a
+    // binary tree, and an operator tree has its root): rejection sampling stays cheap.
+    loop {
+        let i = rng.random_range(0..n);
+        if t.nodes()[i].kind.is_leaf() == want_leaf {
+            return i;
         }
     }
-    rng.random_range(0..n)
 }
 
 fn with_output(e: &Expr, k: usize, tree: Tree) -> Expr {
@@ -312,5 +315,55 @@ mod tests {
             }
         }
         assert!(done > 150, "crossover succeeded only {done} of 200 times");
+    }
+
+    #[test]
+    fn points_are_leaves_one_time_in_ten_as_ecj_picks_them() {
+        let c = GpConfig {
+            inputs: InputLayout::sensors(3),
+            ..GpConfig::default()
+        };
+        let v = Variation::new(&c);
+        let mut rng = stream(5, Purpose::Breed, &[1]);
+        let t = v.generator().tree(&mut rng, Method::Full, 6);
+        let leaves = t.nodes().iter().filter(|n| n.kind.is_leaf()).count();
+        assert!(leaves > 1 && leaves < t.len());
+        let trials = 20_000;
+        let picked_leaf = (0..trials)
+            .filter(|_| t.nodes()[pick_point(&mut rng, &t, 0.1)].kind.is_leaf())
+            .count() as f64;
+        let sigma = (trials as f64 * 0.1 * 0.9).sqrt();
+        assert!(
+            (picked_leaf - 0.1 * trials as f64).abs() < 5.0 * sigma,
+            "{picked_leaf} leaves of {trials}"
+        );
+        // A single leaf is the only point there is.
+        let leaf = Tree::leaf(NodeKind::Const(0.5));
+        assert_eq!(pick_point(&mut rng, &leaf, 0.1), 0);
+    }
+
+    #[test]
+    fn subtree_mutation_grows_at_most_mutation_depth() {
+        let c = GpConfig {
+            inputs: InputLayout::sensors(3),
+            mutation_depth: 2,
+            mutation_weights: MutationWeights {
+                subtree: 1.0,
+                constant: 0.0,
+                hoist: 0.0,
+                shrink: 0.0,
+            },
+            ..GpConfig::default()
+        };
+        let v = Variation::new(&c);
+        let mut rng = stream(6, Purpose::Breed, &[1]);
+        for _ in 0..500 {
+            // Depth 3 trees: a new subtree of depth <= 2 at the root would break the minimum, so
+            // any accepted child at most adds 2 levels below its point: depth <= 3 + 1.
+            let a = v.generator().expr(&mut rng, Method::Full, 3);
+            if let Some(m) = v.mutate(&mut rng, &a, MutationKind::Subtree) {
+                assert!(m.depth() <= 4, "{a} -> {m}");
+            }
+        }
     }
 }
