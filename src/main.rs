@@ -20,7 +20,7 @@ struct Cli {
 enum Command {
     /// Evaluate one LISP law with the JIT and the interpreter side by side.
     Eval(cmd::eval::EvalArgs),
-    /// Measure JIT vs interpreter call time and compile time.
+    /// Measure JIT vs interpreter call time and compile time (`bench gp`: GP breeding time).
     Bench(cmd::bench::BenchArgs),
 }
 

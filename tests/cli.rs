@@ -156,3 +156,33 @@ fn bench_rejects_a_bad_law_file_line() {
         stderr(&o)
     );
 }
+
+#[test]
+fn bench_gp_reports_breeding_for_100_and_1000_and_recovery() {
+    let o = mlc(&["bench", "gp", "--json", "--samples", "2", "--recovery", "2"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let v: Value = serde_json::from_str(&stdout(&o)).expect("JSON");
+    let rows = v["breeding"].as_array().expect("a list of rows");
+    assert_eq!(
+        rows.iter()
+            .map(|r| r["population"].as_u64())
+            .collect::<Vec<_>>(),
+        [Some(100), Some(1000)]
+    );
+    for r in rows {
+        assert_eq!(r["samples"], 2);
+        let (lo, med, hi) = (
+            r["min_us"].as_f64().unwrap(),
+            r["median_us"].as_f64().unwrap(),
+            r["max_us"].as_f64().unwrap(),
+        );
+        assert!(0.0 < lo && lo <= med && med <= hi, "{r}");
+    }
+    let rec = &v["recovery"];
+    assert_eq!(rec["seeds"], 2);
+    let hits = rec["recovered"].as_u64().expect("a count");
+    assert!(hits <= 2);
+    assert_eq!(rec["rate"].as_f64(), Some(hits as f64 / 2.0));
+    // `mlc bench`'s own flags belong to the JIT mode.
+    assert!(!mlc(&["bench", "--json", "gp"]).status.success());
+}

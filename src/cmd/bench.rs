@@ -7,7 +7,7 @@ use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result, bail};
-use clap::{Args, ValueEnum};
+use clap::{Args, Subcommand, ValueEnum};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
@@ -26,7 +26,11 @@ pub enum RegAllocArg {
 }
 
 #[derive(Args, Debug)]
+#[command(args_conflicts_with_subcommands = true)]
 pub struct BenchArgs {
+    /// What to measure instead of the JIT (without one: JIT vs interpreter).
+    #[command(subcommand)]
+    pub mode: Option<BenchMode>,
     /// Laws to measure, one LISP law per line (blank lines and lines starting with '#' skipped).
     /// Without it: seeded random laws of ~10, ~30 and ~100 nodes for the arithmetic and the
     /// paper operator sets.
@@ -47,6 +51,21 @@ pub struct BenchArgs {
     /// Register allocator of the JIT.
     #[arg(long, value_enum, default_value_t = RegAllocArg::SinglePass)]
     pub regalloc: RegAllocArg,
+}
+
+#[derive(Subcommand, Debug)]
+pub enum BenchMode {
+    /// GP breeding time for populations 100 and 1000 (and, with --recovery, how often the paper's
+    /// budget recovers a known law).
+    Gp(super::bench_gp::GpBenchArgs),
+}
+
+/// The 1-minute load average, for the footers (figures on a busy machine say so).
+pub fn load_average() -> String {
+    std::fs::read_to_string("/proc/loadavg")
+        .ok()
+        .and_then(|l| l.split_whitespace().next().map(str::to_string))
+        .unwrap_or_else(|| "unknown".to_string())
 }
 
 /// One line of the table.
@@ -237,6 +256,9 @@ fn union_layout(exprs: &[Expr]) -> InputLayout {
 }
 
 pub fn run(args: BenchArgs) -> Result<()> {
+    if let Some(BenchMode::Gp(gp)) = args.mode {
+        return super::bench_gp::run(gp);
+    }
     let compiler = Compiler::with_options(CompilerOptions {
         regalloc: match args.regalloc {
             RegAllocArg::SinglePass => RegAlloc::SinglePass,
@@ -310,10 +332,7 @@ pub fn run(args: BenchArgs) -> Result<()> {
             rows.first().map_or(0, |r| r.laws),
             args.calls,
             args.regalloc,
-            std::fs::read_to_string("/proc/loadavg")
-                .ok()
-                .and_then(|l| l.split_whitespace().next().map(str::to_string))
-                .unwrap_or_else(|| "unknown".to_string())
+            load_average()
         );
     }
     Ok(())

@@ -27,11 +27,63 @@ pub const MAX_CONSTANT_MAGNITUDE: f64 = 1e6;
 
 /// Population sizes per generation: a list (generation `g` uses entry `g-1`, the last entry repeats)
 /// or `{ "first": 1000, "rest": 100 }`.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize)]
 #[serde(untagged)]
 pub enum PopulationSizes {
     List(Vec<usize>),
     FirstRest(FirstRest),
+}
+
+/// The shapes `gp.population` accepts, for error messages.
+const POPULATION_SHAPES: &str =
+    r#"a list of sizes like [1000, 100] or an object like {"first": 1000, "rest": 100}"#;
+
+// By hand rather than `untagged`: serde's untagged error ("data did not match any variant")
+// names neither the field nor the shapes it accepts.
+impl<'de> Deserialize<'de> for PopulationSizes {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        struct Shapes;
+        impl<'de> serde::de::Visitor<'de> for Shapes {
+            type Value = PopulationSizes;
+
+            fn expecting(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+                write!(f, "gp.population as {POPULATION_SHAPES}")
+            }
+
+            fn visit_seq<A: serde::de::SeqAccess<'de>>(
+                self,
+                mut seq: A,
+            ) -> Result<Self::Value, A::Error> {
+                let mut sizes = Vec::new();
+                loop {
+                    let i = sizes.len();
+                    match seq.next_element::<usize>() {
+                        Ok(Some(n)) => sizes.push(n),
+                        Ok(None) => return Ok(PopulationSizes::List(sizes)),
+                        Err(e) => {
+                            return Err(serde::de::Error::custom(format!(
+                                "gp.population[{i}] must be a whole number >= 1: {e}"
+                            )));
+                        }
+                    }
+                }
+            }
+
+            fn visit_map<A: serde::de::MapAccess<'de>>(
+                self,
+                map: A,
+            ) -> Result<Self::Value, A::Error> {
+                FirstRest::deserialize(serde::de::value::MapAccessDeserializer::new(map))
+                    .map(PopulationSizes::FirstRest)
+                    .map_err(|e| {
+                        serde::de::Error::custom(format!(
+                            "gp.population: {e}; allowed shapes: {POPULATION_SHAPES}"
+                        ))
+                    })
+            }
+        }
+        d.deserialize_any(Shapes)
+    }
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -642,10 +694,26 @@ mod tests {
             serde_json::from_str(r#"{"population": {"first": 50, "rest": 20}}"#).unwrap();
         assert_eq!((c.population_size(1), c.population_size(2)), (50, 20));
         assert!(serde_json::from_str::<GpConfig>(r#"{"populaton": [10]}"#).is_err());
-        assert!(
-            serde_json::from_str::<GpConfig>(r#"{"population": {"first": 5, "others": 2}}"#)
-                .is_err()
-        );
+        for (bad, says) in [
+            (
+                r#"{"population": {"first": 5, "others": 2}}"#,
+                "gp.population:",
+            ),
+            (r#"{"population": {"first": 5}}"#, "gp.population:"),
+            (r#"{"population": 1000}"#, "gp.population as a list"),
+            (r#"{"population": "1000"}"#, "gp.population as a list"),
+            (r#"{"population": [1000, -5]}"#, "gp.population[1] must"),
+            (r#"{"population": [1000, 2.5]}"#, "gp.population[1] must"),
+        ] {
+            let e = serde_json::from_str::<GpConfig>(bad)
+                .expect_err(bad)
+                .to_string();
+            assert!(e.contains(says), "{bad}: {e}");
+            assert!(
+                e.contains("[1000, 100]") || e.contains(">= 1"),
+                "{bad}: {e}"
+            );
+        }
     }
 
     #[test]
