@@ -1,118 +1,72 @@
 //! Convergence sanity: symbolic regression of the known law `b = S0*S1 - sin(S2)` with the cost =
-//! mean squared error over 100 fixed points in [-1, 1]^3, driven through the ask/tell engine and
-//! evaluated with the reference interpreter.
+//! mean squared error over 100 fixed points in [-1, 1]^3 ([`Regression`]), driven through the
+//! ask/tell engine and evaluated with the reference interpreter.
 //!
-//! Measured on this code with these points (seeds 0..100, release): with the paper's budget
-//! (1000 + 24 x 100) the law is recovered exactly (MSE < 1e-6) for 5 of 100 seeds (final best MSE:
-//! quartiles 4.7e-3 / 9.8e-2 / 1.1e-1): a population of 100 with tournament 7 converges onto one
-//! structure (typically a fit of `-S2`, or `S0*S1 - S2`) within ~10 generations. With 1000
-//! individuals for 50 generations it is recovered for 13 of seeds 0..20 (4 of the 5 used below).
-//! So the default-budget test checks what the paper's rules guarantee (elitism: the best never
-//! gets worse; the search improves on the random generation), and exact recovery is checked with
-//! the larger budget.
+//! Measured on this code (release, `mlc bench gp --recovery 200`, i.e. seeds 0..200): with the
+//! paper's budget (1000 + 24 x 100, tournament 7, 0.1/0.65/0.25, elitism 1, depth 3..10) the law is
+//! recovered (MSE < 1e-6) for 32 of 200 seeds (16 %; seeds 0..100: 19, 100..200: 13), and 83 of
+//! 200 end below MSE 1e-2 (mostly `S0*S1 - S2` or `S0*S1 - tanh(S2)`, local optima one leaf away).
+//! Before the ECJ-faithful node selection, mutation depth and terminal draw it was 5 of 100.
+//! So "most seeds" is NOT what the paper's budget gives on this problem; a population of 100 with
+//! tournament 7 converges onto one structure within ~10 generations. With 1000 individuals for 50
+//! generations it is 16 of seeds 0..20 (80 %). The tests assert these facts with margin on fixed
+//! seeds (deterministic: a change of the search that halves the rate fails them).
 
+use mlc::gp::bench::{RECOVERED, Regression};
 use mlc::gp::config::{FirstRest, GpConfig, PopulationSizes};
-use mlc::gp::random::{Purpose, stream};
-use mlc::gp::{Engine, Interpreter, Progress};
-use mlc::law::{InputLayout, Law};
-use rand::RngExt;
 
-fn points() -> Vec<[f64; 3]> {
-    let mut rng = stream(42, Purpose::Evaluation, &[0]);
-    (0..100)
-        .map(|_| {
-            [
-                rng.random_range(-1.0..1.0),
-                rng.random_range(-1.0..1.0),
-                rng.random_range(-1.0..1.0),
-            ]
-        })
-        .collect()
-}
-
-fn target(p: &[f64; 3]) -> f64 {
-    p[0] * p[1] - p[2].sin()
-}
-
-/// Run a campaign; the best cost after each generation.
-fn best_per_generation(config: GpConfig, pts: &[[f64; 3]]) -> Vec<f64> {
-    let layout = config.inputs;
-    let mut engine = Engine::new(config).expect("valid config");
-    let mut best = Vec::new();
-    let mut out = [0.0];
-    loop {
-        let requests = engine.ask();
-        if requests.is_empty() {
-            break;
-        }
-        let results: Vec<_> = requests
-            .iter()
-            .map(|r| {
-                let law = Interpreter::new(&r.expr, &layout).expect("GP only uses layout inputs");
-                let mse = pts
-                    .iter()
-                    .map(|p| {
-                        law.eval(p, &mut out);
-                        (out[0] - target(p)).powi(2)
-                    })
-                    .sum::<f64>()
-                    / pts.len() as f64;
-                (r.id, mse)
-            })
-            .collect();
-        if let Progress::GenerationComplete { .. } = engine.tell(results).unwrap() {
-            let s = engine.snapshot();
-            let b = s.stats.best.expect("some law is not a bad value");
-            assert_eq!(s.best.as_ref().and_then(|v| v.cost), Some(b));
-            best.push(b);
-        }
+/// Best cost per generation, checking that it never gets worse (elitism, deterministic cost).
+fn run_monotone(problem: &Regression, config: GpConfig) -> Vec<f64> {
+    let seed = config.seed;
+    let generations = config.generations;
+    let (best, law) = problem.run(config).expect("valid config");
+    assert_eq!(best.len(), generations, "seed {seed}");
+    for g in 1..best.len() {
+        assert!(
+            best[g] <= best[g - 1],
+            "seed {seed}: best got worse in generation {}: {} -> {} ({law})",
+            g + 1,
+            best[g - 1],
+            best[g]
+        );
     }
     best
 }
 
-fn config(seed: u64) -> GpConfig {
-    GpConfig {
-        inputs: InputLayout::sensors(3),
-        seed,
-        ..GpConfig::default()
-    }
-}
-
 #[test]
-fn default_budget_best_never_worsens_and_improves_on_the_random_generation() {
-    let pts = points();
-    let mut improved = 0;
-    let mut finals = Vec::new();
-    for seed in 0..5 {
-        let best = best_per_generation(config(seed), &pts);
-        assert_eq!(best.len(), 25);
-        for g in 1..best.len() {
-            assert!(
-                best[g] <= best[g - 1],
-                "seed {seed}: best got worse in generation {}: {} -> {}",
-                g + 1,
-                best[g - 1],
-                best[g]
-            );
+fn paper_budget_recovers_the_law_for_some_seeds_and_the_best_never_worsens() {
+    let problem = Regression::new();
+    let (mut recovered, mut close, mut improved) = (Vec::new(), 0, 0);
+    let seeds = 0..30u64;
+    for seed in seeds.clone() {
+        let best = run_monotone(&problem, Regression::config(seed));
+        let last = best[best.len() - 1];
+        if last < RECOVERED {
+            recovered.push(seed);
         }
-        if best[24] < best[0] {
+        if last < 1e-2 {
+            close += 1;
+        }
+        if last < best[0] {
             improved += 1;
         }
-        finals.push(best[24]);
     }
-    eprintln!("final best MSE per seed (paper budget): {finals:?}");
-    // Measured: all 5 seeds end below the first generation's best (by 4 % to 26 %).
-    assert!(
-        improved >= 4,
-        "only {improved} of 5 seeds improved: {finals:?}"
+    eprintln!(
+        "paper budget, seeds {seeds:?}: recovered {recovered:?}, {close} below 1e-2, {improved} improved"
     );
+    // Measured: 4 of 30 recovered (14, 22, 28, 29), 10 below 1e-2, all 30 improve on generation 1.
+    assert!(
+        recovered.len() >= 2,
+        "recovered only for seeds {recovered:?} of {seeds:?}"
+    );
+    assert!(close >= 6, "only {close} of 30 seeds end below MSE 1e-2");
+    assert!(improved >= 27, "only {improved} of 30 seeds improved");
 }
 
 #[test]
-fn larger_budget_recovers_the_law_exactly_for_most_seeds() {
-    let pts = points();
-    let mut hits = Vec::new();
-    let mut finals = Vec::new();
+fn larger_budget_recovers_the_law_for_most_seeds() {
+    let problem = Regression::new();
+    let mut recovered = Vec::new();
     for seed in 0..5 {
         let c = GpConfig {
             generations: 50,
@@ -120,21 +74,16 @@ fn larger_budget_recovers_the_law_exactly_for_most_seeds() {
                 first: 1000,
                 rest: 1000,
             }),
-            ..config(seed)
+            ..Regression::config(seed)
         };
-        let best = best_per_generation(c, &pts);
-        for g in 1..best.len() {
-            assert!(best[g] <= best[g - 1], "seed {seed}, generation {}", g + 1);
-        }
-        let last = *best.last().unwrap();
-        finals.push(last);
-        if last < 1e-6 {
-            hits.push(seed);
+        let best = run_monotone(&problem, c);
+        if best[best.len() - 1] < RECOVERED {
+            recovered.push(seed);
         }
     }
-    eprintln!("final best MSE per seed (1000 x 50): {finals:?}");
+    // Measured: all 5 (16 of seeds 0..20).
     assert!(
-        hits.len() >= 3,
-        "exact recovery only for seeds {hits:?}: {finals:?}"
+        recovered.len() >= 3,
+        "1000 x 50 recovered the law only for seeds {recovered:?} of 0..5"
     );
 }
