@@ -307,8 +307,15 @@ impl Engine {
                 let e = generator.expr(&mut rng, method, depth);
                 let id = self.id_of(&e);
                 attempts += 1;
-                let fp = self.fingerprinter.as_ref().map(|f| f.fingerprint(&e));
-                let duplicate = seen.contains(&id) || fp.is_some_and(|h| behaviours.contains(&h));
+                // A structural duplicate needs no fingerprint (1000 interpreted points): its
+                // behaviour is already in the set.
+                let known = seen.contains(&id);
+                let fp = self
+                    .fingerprinter
+                    .as_ref()
+                    .filter(|_| !known)
+                    .map(|f| f.fingerprint(&e));
+                let duplicate = known || fp.is_some_and(|h| behaviours.contains(&h));
                 if !duplicate || attempts >= MAX_DUPLICATE_REDRAWS {
                     if duplicate {
                         stats.duplicates_accepted += 1;
@@ -466,12 +473,13 @@ impl Engine {
                     break;
                 }
                 if dedup {
+                    let known = seen.contains(&child.id);
                     let fp = self
                         .fingerprinter
                         .as_ref()
+                        .filter(|_| !known)
                         .map(|f| f.fingerprint(&child.expr));
-                    let duplicate =
-                        seen.contains(&child.id) || fp.is_some_and(|h| behaviours.contains(&h));
+                    let duplicate = known || fp.is_some_and(|h| behaviours.contains(&h));
                     if duplicate && redraws < MAX_DUPLICATE_REDRAWS {
                         redraws += 1;
                         stats.duplicate_redraws += 1;
