@@ -1,5 +1,6 @@
 //! Variation operators on laws: crossover (subtree swap within the same output index) and the four
-//! mutation kinds (subtree replacement, constant perturbation, hoist, shrink). Each works on one
+//! mutation kinds (subtree replacement, constant perturbation, hoist, shrink). Crossover and
+//! subtree points are chosen as ECJ's `KozaNodeSelector` does (90 % operators, 10 % leaves). Each works on one
 //! randomly chosen output tree and returns `None` when it cannot meet the depth and size limits
 //! within the configured attempts; the caller then falls back to replication. A returned law
 //! always meets the limits. Never touches costs or the population.
@@ -16,7 +17,8 @@ use crate::gp::random::{Generator, Method};
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum MutationKind {
-    /// Cut a random subtree and grow a new one in its place (same generator as the first generation).
+    /// Cut a subtree (point by the Koza node selector) and grow a new one of depth up to
+    /// `mutation_depth` in its place (the grow method of the first generation).
     Subtree,
     /// Move one constant to a nearby grid value (within +-10 % of the range, range and precision kept).
     Constant,
