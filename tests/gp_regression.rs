@@ -6,7 +6,9 @@
 //! paper's budget (1000 + 24 x 100, tournament 7, 0.1/0.65/0.25, elitism 1, depth 3..10) the law is
 //! recovered (MSE < 1e-6) for 32 of 200 seeds (16 %; seeds 0..100: 19, 100..200: 13), and 83 of
 //! 200 end below MSE 1e-2 (mostly `S0*S1 - S2` or `S0*S1 - tanh(S2)`, local optima one leaf away).
-//! Before the ECJ-faithful node selection, mutation depth and terminal draw it was 5 of 100.
+//! Before the ECJ-faithful node selection, mutation depth and terminal draw it was 14 of 200 (7 %;
+//! 5 of seeds 0..100) and 55 of 200 below 1e-2. More budget of the same kind helps slowly: 50
+//! generations of 100 give 26 of seeds 0..100, 25 generations of 200 give 29 of 100.
 //! So "most seeds" is NOT what the paper's budget gives on this problem; a population of 100 with
 //! tournament 7 converges onto one structure within ~10 generations. With 1000 individuals for 50
 //! generations it is 16 of seeds 0..20 (80 %). The tests assert these facts with margin on fixed
@@ -37,7 +39,7 @@ fn run_monotone(problem: &Regression, config: GpConfig) -> Vec<f64> {
 fn paper_budget_recovers_the_law_for_some_seeds_and_the_best_never_worsens() {
     let problem = Regression::new();
     let (mut recovered, mut close, mut improved) = (Vec::new(), 0, 0);
-    let seeds = 0..30u64;
+    let seeds = 0..60u64;
     for seed in seeds.clone() {
         let best = run_monotone(&problem, Regression::config(seed));
         let last = best[best.len() - 1];
@@ -54,13 +56,16 @@ fn paper_budget_recovers_the_law_for_some_seeds_and_the_best_never_worsens() {
     eprintln!(
         "paper budget, seeds {seeds:?}: recovered {recovered:?}, {close} below 1e-2, {improved} improved"
     );
-    // Measured: 4 of 30 recovered (14, 22, 28, 29), 10 below 1e-2, all 30 improve on generation 1.
+    // Measured: 10 of 60 recovered, 24 below 1e-2, 59 of 60 improve on generation 1. The thresholds
+    // are about half / three quarters of that: a change that only reshuffles the random streams
+    // fails them with a few per cent probability (binomial at the 200-seed rates), while the code
+    // before the ECJ fixes (4 and 18 on these seeds) fails the first.
     assert!(
-        recovered.len() >= 2,
+        recovered.len() >= 5,
         "recovered only for seeds {recovered:?} of {seeds:?}"
     );
-    assert!(close >= 6, "only {close} of 30 seeds end below MSE 1e-2");
-    assert!(improved >= 27, "only {improved} of 30 seeds improved");
+    assert!(close >= 18, "only {close} of 60 seeds end below MSE 1e-2");
+    assert!(improved >= 55, "only {improved} of 60 seeds improved");
 }
 
 #[test]
