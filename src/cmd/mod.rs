@@ -1,6 +1,7 @@
 //! Subcommand implementations: parse arguments into library calls, print tables or JSON.
 
 pub mod bench;
+pub mod bench_gp;
 pub mod calibrate;
 pub mod eval;
 pub mod law;

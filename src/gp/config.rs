@@ -27,11 +27,63 @@ pub const MAX_CONSTANT_MAGNITUDE: f64 = 1e6;
 
 /// Population sizes per generation: a list (generation `g` uses entry `g-1`, the last entry repeats)
 /// or `{ "first": 1000, "rest": 100 }`.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize)]
 #[serde(untagged)]
 pub enum PopulationSizes {
     List(Vec<usize>),
     FirstRest(FirstRest),
+}
+
+/// The shapes `gp.population` accepts, for error messages.
+const POPULATION_SHAPES: &str =
+    r#"a list of sizes like [1000, 100] or an object like {"first": 1000, "rest": 100}"#;
+
+// By hand rather than `untagged`: serde's untagged error ("data did not match any variant")
+// names neither the field nor the shapes it accepts.
+impl<'de> Deserialize<'de> for PopulationSizes {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        struct Shapes;
+        impl<'de> serde::de::Visitor<'de> for Shapes {
+            type Value = PopulationSizes;
+
+            fn expecting(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+                write!(f, "gp.population as {POPULATION_SHAPES}")
+            }
+
+            fn visit_seq<A: serde::de::SeqAccess<'de>>(
+                self,
+                mut seq: A,
+            ) -> Result<Self::Value, A::Error> {
+                let mut sizes = Vec::new();
+                loop {
+                    let i = sizes.len();
+                    match seq.next_element::<usize>() {
+                        Ok(Some(n)) => sizes.push(n),
+                        Ok(None) => return Ok(PopulationSizes::List(sizes)),
+                        Err(e) => {
+                            return Err(serde::de::Error::custom(format!(
+                                "gp.population[{i}] must be a whole number >= 1: {e}"
+                            )));
+                        }
+                    }
+                }
+            }
+
+            fn visit_map<A: serde::de::MapAccess<'de>>(
+                self,
+                map: A,
+            ) -> Result<Self::Value, A::Error> {
+                FirstRest::deserialize(serde::de::value::MapAccessDeserializer::new(map))
+                    .map(PopulationSizes::FirstRest)
+                    .map_err(|e| {
+                        serde::de::Error::custom(format!(
+                            "gp.population: {e}; allowed shapes: {POPULATION_SHAPES}"
+                        ))
+                    })
+            }
+        }
+        d.deserialize_any(Shapes)
+    }
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -233,11 +285,21 @@ pub struct GpConfig {
     /// Operator set by name: "paper" (+ - * / sin cos exp tanh log), "arith" (+ - * /), "all".
     pub operators: String,
     pub constants: ConstantRange,
-    /// Probability that a leaf is an input rather than a constant.
-    pub input_probability: f64,
+    /// Probability that a leaf is an input rather than a constant. `None` (the default): every
+    /// input and the random constant are one terminal each, drawn uniformly, as in ECJ (where an
+    /// ERC is one terminal of the set), so with `n` inputs a leaf is an input with probability
+    /// `n / (n + 1)`. A fixed 0.5 made inputs rare where laws need them (3 inputs: each 1/6).
+    pub input_probability: Option<f64>,
     /// Probability that the grow method stops at a leaf between the minimum and maximum depth.
     pub leaf_probability: f64,
     pub mutation_weights: MutationWeights,
+    /// Probability that a crossover or subtree-mutation point is a leaf rather than an operator
+    /// (ECJ koza.params: `gp.koza.ns.terminals = 0.1`, `nonterminals = 0.9`, Koza's 90/10 rule).
+    pub terminal_pick_probability: f64,
+    /// Maximum depth of the subtree a subtree mutation grows in place of the cut one (ECJ
+    /// koza.params: `gp.koza.grow.max-depth = 5`, Koza's point mutation); the depth limit of the
+    /// whole tree still holds.
+    pub mutation_depth: u32,
     /// Attempts of a crossover or mutation that meets the limits before falling back to
     /// replication.
     pub retries: usize,
@@ -272,8 +334,10 @@ impl Default for GpConfig {
             max_size: 256,
             operators: "paper".into(),
             constants: ConstantRange::default(),
-            input_probability: 0.5,
+            input_probability: None,
             leaf_probability: 0.3,
+            terminal_pick_probability: 0.1,
+            mutation_depth: 5,
             mutation_weights: MutationWeights::default(),
             retries: 10,
             reevaluation: Reevaluation::default(),
@@ -526,8 +590,20 @@ impl GpConfig {
             }
         }
 
-        c.probability("gp.input_probability", self.input_probability);
+        if let Some(p) = self.input_probability {
+            c.probability("gp.input_probability", p);
+        }
         c.probability("gp.leaf_probability", self.leaf_probability);
+        c.probability(
+            "gp.terminal_pick_probability",
+            self.terminal_pick_probability,
+        );
+        c.range_usize(
+            "gp.mutation_depth",
+            self.mutation_depth as usize,
+            1,
+            MAX_DEPTH as usize,
+        );
 
         let w = self.mutation_weights;
         let all = c.weight("gp.mutation_weights.subtree", w.subtree)
@@ -618,10 +694,26 @@ mod tests {
             serde_json::from_str(r#"{"population": {"first": 50, "rest": 20}}"#).unwrap();
         assert_eq!((c.population_size(1), c.population_size(2)), (50, 20));
         assert!(serde_json::from_str::<GpConfig>(r#"{"populaton": [10]}"#).is_err());
-        assert!(
-            serde_json::from_str::<GpConfig>(r#"{"population": {"first": 5, "others": 2}}"#)
-                .is_err()
-        );
+        for (bad, says) in [
+            (
+                r#"{"population": {"first": 5, "others": 2}}"#,
+                "gp.population:",
+            ),
+            (r#"{"population": {"first": 5}}"#, "gp.population:"),
+            (r#"{"population": 1000}"#, "gp.population as a list"),
+            (r#"{"population": "1000"}"#, "gp.population as a list"),
+            (r#"{"population": [1000, -5]}"#, "gp.population[1] must"),
+            (r#"{"population": [1000, 2.5]}"#, "gp.population[1] must"),
+        ] {
+            let e = serde_json::from_str::<GpConfig>(bad)
+                .expect_err(bad)
+                .to_string();
+            assert!(e.contains(says), "{bad}: {e}");
+            assert!(
+                e.contains("[1000, 100]") || e.contains(">= 1"),
+                "{bad}: {e}"
+            );
+        }
     }
 
     #[test]
