@@ -12,3 +12,4 @@ pub mod law;
 pub mod plant;
 pub mod rt;
 pub mod sim;
+pub mod store;
