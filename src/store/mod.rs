@@ -135,11 +135,15 @@ pub struct EvaluationRow {
     #[serde(with = "hex_u64")]
     pub individual: u64,
     pub generation: u32,
-    /// 0 for the first evaluation of this individual in this generation, then 1, 2, ... for
-    /// repeated appearances and re-evaluations.
+    /// Position (appearance) of the individual in the generation.
+    pub slot: u32,
+    /// 0 for the evaluation every appearance gets, 1, 2, ... for re-evaluations.
     pub repetition: u32,
     #[serde(with = "hex_u64")]
     pub seed: u64,
+    /// The cost the optimiser was told (exactly, so a resume tells the same bits).
+    pub cost: f64,
+    /// The goal's figure of merit (normalised J, or the plant's own cost).
     pub j: f64,
     pub k: f64,
     pub w: f64,
@@ -443,18 +447,20 @@ impl Store {
         let tx = self.conn.transaction()?;
         {
             let mut st = tx.prepare_cached(
-                "INSERT INTO evaluations (campaign_id, individual_id, generation, repetition, seed, \
-                 j, k, w, c_mu, duty, dominant_hz, bad, wall_ns) VALUES (?1, \
+                "INSERT INTO evaluations (campaign_id, individual_id, generation, slot, repetition, \
+                 seed, cost, j, k, w, c_mu, duty, dominant_hz, bad, wall_ns) VALUES (?1, \
                  (SELECT id FROM individuals WHERE campaign_id = ?1 AND hash = ?2), \
-                 ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11, ?12, ?13)",
+                 ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11, ?12, ?13, ?14, ?15)",
             )?;
             for r in rows {
                 st.execute(params![
                     campaign,
                     r.individual as i64,
                     r.generation,
+                    r.slot,
                     r.repetition,
                     r.seed as i64,
+                    null_nan(r.cost),
                     null_nan(r.j),
                     null_nan(r.k),
                     null_nan(r.w),
@@ -473,7 +479,7 @@ impl Store {
     /// The committed evaluations of generation `g` (what a resume must not recompute).
     pub fn evaluations_in_generation(&self, campaign: i64, g: u32) -> Result<Vec<EvaluationRow>> {
         self.query_evaluations(
-            "WHERE e.campaign_id = ?1 AND e.generation = ?2 ORDER BY e.id",
+            "WHERE e.campaign_id = ?1 AND e.generation = ?2 ORDER BY e.slot, e.repetition",
             params![campaign, g],
         )
     }
@@ -481,7 +487,7 @@ impl Store {
     /// Every evaluation of one individual across generations, in the order committed.
     pub fn evaluations_of(&self, campaign: i64, hash: u64) -> Result<Vec<EvaluationRow>> {
         self.query_evaluations(
-            "WHERE e.campaign_id = ?1 AND i.hash = ?2 ORDER BY e.generation, e.repetition, e.id",
+            "WHERE e.campaign_id = ?1 AND i.hash = ?2 ORDER BY e.generation, e.slot, e.repetition",
             params![campaign, hash as i64],
         )
     }
@@ -489,7 +495,7 @@ impl Store {
     /// Every evaluation of a campaign, in a deterministic order.
     pub fn evaluations(&self, campaign: i64) -> Result<Vec<EvaluationRow>> {
         self.query_evaluations(
-            "WHERE e.campaign_id = ?1 ORDER BY e.generation, i.hash, e.repetition",
+            "WHERE e.campaign_id = ?1 ORDER BY e.generation, e.slot, e.repetition",
             params![campaign],
         )
     }
@@ -509,8 +515,8 @@ impl Store {
         p: impl rusqlite::Params,
     ) -> Result<Vec<EvaluationRow>> {
         let sql = format!(
-            "SELECT i.hash, e.generation, e.repetition, e.seed, e.j, e.k, e.w, e.c_mu, e.duty, \
-             e.dominant_hz, e.bad, e.wall_ns FROM evaluations e JOIN individuals i \
+            "SELECT i.hash, e.generation, e.slot, e.repetition, e.seed, e.cost, e.j, e.k, e.w, \
+             e.c_mu, e.duty, e.dominant_hz, e.bad, e.wall_ns FROM evaluations e JOIN individuals i \
              ON i.id = e.individual_id {tail}"
         );
         let mut st = self.conn.prepare_cached(&sql)?;
@@ -518,16 +524,18 @@ impl Store {
             Ok(EvaluationRow {
                 individual: r.get::<_, i64>(0)? as u64,
                 generation: r.get(1)?,
-                repetition: r.get(2)?,
-                seed: r.get::<_, i64>(3)? as u64,
-                j: nan_null(r, 4)?,
-                k: nan_null(r, 5)?,
-                w: nan_null(r, 6)?,
-                c_mu: nan_null(r, 7)?,
-                duty: nan_null(r, 8)?,
-                dominant_hz: nan_null(r, 9)?,
-                bad: r.get(10)?,
-                wall_ns: r.get::<_, i64>(11)?.max(0) as u64,
+                slot: r.get(2)?,
+                repetition: r.get(3)?,
+                seed: r.get::<_, i64>(4)? as u64,
+                cost: nan_null(r, 5)?,
+                j: nan_null(r, 6)?,
+                k: nan_null(r, 7)?,
+                w: nan_null(r, 8)?,
+                c_mu: nan_null(r, 9)?,
+                duty: nan_null(r, 10)?,
+                dominant_hz: nan_null(r, 11)?,
+                bad: r.get(12)?,
+                wall_ns: r.get::<_, i64>(13)?.max(0) as u64,
             })
         })?;
         Ok(rows.collect::<rusqlite::Result<Vec<_>>>()?)
@@ -816,17 +824,19 @@ impl Store {
             .collect();
         writeln!(
             out,
-            "generation,individual,repetition,seed,j,k,w,c_mu,duty,dominant_hz,bad,wall_ns,lisp"
+            "generation,slot,repetition,individual,seed,cost,j,k,w,c_mu,duty,dominant_hz,bad,wall_ns,lisp"
         )?;
         for e in self.evaluations(campaign)? {
             let law = lisp.get(&e.individual).map(String::as_str).unwrap_or("");
             writeln!(
                 out,
-                "{},{:016x},{},{:016x},{},{},{},{},{},{},{},{},{}",
+                "{},{},{},{:016x},{:016x},{},{},{},{},{},{},{},{},{},{}",
                 e.generation,
-                e.individual,
+                e.slot,
                 e.repetition,
+                e.individual,
                 e.seed,
+                csv_num(e.cost),
                 csv_num(e.j),
                 csv_num(e.k),
                 csv_num(e.w),
@@ -866,9 +876,10 @@ impl Store {
         for e in self.evaluations(campaign)? {
             h.u64(e.individual);
             h.u64(u64::from(e.generation));
+            h.u64(u64::from(e.slot));
             h.u64(u64::from(e.repetition));
             h.u64(e.seed);
-            for x in [e.j, e.k, e.w, e.c_mu, e.duty, e.dominant_hz] {
+            for x in [e.cost, e.j, e.k, e.w, e.c_mu, e.duty, e.dominant_hz] {
                 h.f64(x);
             }
             h.u64(u64::from(e.bad));

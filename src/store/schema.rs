@@ -39,8 +39,10 @@ CREATE TABLE evaluations (
     campaign_id   INTEGER NOT NULL REFERENCES campaigns(id) ON DELETE CASCADE,
     individual_id INTEGER NOT NULL REFERENCES individuals(id) ON DELETE CASCADE,
     generation    INTEGER NOT NULL,
+    slot          INTEGER NOT NULL,
     repetition    INTEGER NOT NULL,
     seed          INTEGER NOT NULL,
+    cost          REAL,
     j             REAL,
     k             REAL,
     w             REAL,
@@ -49,7 +51,7 @@ CREATE TABLE evaluations (
     dominant_hz   REAL,
     bad           INTEGER NOT NULL CHECK (bad IN (0, 1)),
     wall_ns       INTEGER NOT NULL,
-    UNIQUE (campaign_id, generation, individual_id, repetition)
+    UNIQUE (campaign_id, generation, slot, repetition)
 );
 CREATE INDEX evaluations_by_individual ON evaluations (individual_id);
 

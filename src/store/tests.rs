@@ -17,8 +17,10 @@ fn eval(hash: u64, g: u32, rep: u32, j: f64) -> EvaluationRow {
     EvaluationRow {
         individual: hash,
         generation: g,
+        slot: (hash % 1000) as u32,
         repetition: rep,
         seed: hash.wrapping_mul(31) ^ u64::from(rep),
+        cost: 1.0 / j,
         j,
         k: 2.0 * j,
         w: f64::NAN,
@@ -239,11 +241,11 @@ fn export_json_and_csv() {
     let text = String::from_utf8(out).unwrap();
     let lines: Vec<&str> = text.lines().collect();
     assert_eq!(lines.len(), 4);
-    assert!(lines[0].starts_with("generation,individual,"));
+    assert!(lines[0].starts_with("generation,slot,repetition,individual,"));
     // The LISP has a space but no comma: unquoted; the NaN w is an empty field.
     let one = lines
         .iter()
-        .find(|l| l.starts_with("0,0000000000000001,"))
+        .find(|l| l.starts_with("0,1,0,0000000000000001,"))
         .unwrap();
     assert!(one.ends_with(",(+ S0 1)"), "{one}");
     assert!(one.contains(",1.8,,0.25,"), "{one}");
