@@ -6,6 +6,7 @@
 //! against a plant; [`store`] keeps rows; `campaign` ties them together.
 
 pub mod analysis;
+pub mod campaign;
 pub mod gp;
 pub mod jit;
 pub mod law;

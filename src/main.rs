@@ -17,7 +17,14 @@ struct Cli {
 }
 
 #[derive(Subcommand)]
-enum Command {}
+enum Command {
+    /// Run (or resume) a campaign: the MLC loop on a plant, persisted in SQLite.
+    Run(cmd::campaign::RunArgs),
+    /// Export a stored campaign as JSON or CSV.
+    Export(cmd::campaign::ExportArgs),
+    /// List the named campaign configs (the paper's experiments).
+    Presets(cmd::campaign::PresetsArgs),
+}
 
 fn main() -> Result<()> {
     tracing_subscriber::fmt()
@@ -25,5 +32,9 @@ fn main() -> Result<()> {
         .with_writer(std::io::stderr)
         .init();
     let cli = Cli::parse();
-    match cli.command {}
+    match cli.command {
+        Command::Run(a) => cmd::campaign::run(a),
+        Command::Export(a) => cmd::campaign::export(a),
+        Command::Presets(a) => cmd::campaign::presets(a),
+    }
 }

@@ -1,1 +1,2 @@
 //! Subcommand implementations: parse arguments into library calls, print tables or JSON.
+pub mod campaign;

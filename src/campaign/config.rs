@@ -1,0 +1,774 @@
+//! The campaign configuration: one serde struct for the config file, REST and the browser form
+//! (`deny_unknown_fields`, paper defaults in one `Default`), and [`CampaignConfig::validate`]
+//! which reports every violation at once with its field path and the allowed range. Upper bounds
+//! are part of validation so nobody can ask for a 10^9 population or a year-long evaluation.
+//!
+//! It describes what to run; it must never run anything or touch the store.
+
+use std::fmt;
+
+use serde::{Deserialize, Serialize};
+use thiserror::Error;
+
+use crate::gp::GpConfig;
+use crate::rt::InputConfig;
+
+/// Upper bounds of validation.
+pub const MAX_T: f64 = 3600.0;
+pub const MAX_SETTLE: f64 = 600.0;
+pub const MAX_PARALLELISM: usize = 256;
+pub const MAX_FLOW_CONDITIONS: usize = 8;
+pub const MAX_MAP_FREQUENCIES: usize = 400;
+pub const MAX_MAP_DUTY_CYCLES: usize = 20;
+/// The valves switch at most at 500 Hz (paper §2).
+pub const MAX_FORCING_HZ: f64 = 500.0;
+pub const MAX_HARMONICS: usize = 16;
+
+/// Which plant a campaign drives.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum PlantKind {
+    /// The simulated mixing layer (PLANT.md): goals on K and W.
+    MixingLayer,
+    /// The generalized mean-field model: its own cost.
+    Gmfm,
+    /// The forced Lorenz system: its own cost.
+    Lorenz,
+}
+
+impl PlantKind {
+    pub fn name(self) -> &'static str {
+        match self {
+            PlantKind::MixingLayer => "mixing_layer",
+            PlantKind::Gmfm => "gmfm",
+            PlantKind::Lorenz => "lorenz",
+        }
+    }
+
+    /// Control period of the plant's loop, in the plant's time unit.
+    pub fn dt(self) -> f64 {
+        match self {
+            PlantKind::MixingLayer => 1e-3,
+            PlantKind::Gmfm => crate::sim::gmfm::GMFM_DT,
+            PlantKind::Lorenz => crate::sim::lorenz::LORENZ_DT,
+        }
+    }
+}
+
+/// A flow condition of the mixing layer.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum FlowCondition {
+    /// Low speed: U1 = 4.7, U2 = 1.3 m/s, laminar boundary layer.
+    Ls,
+    /// High speed: U1 = 9, U2 = 1.7 m/s, turbulent boundary layer.
+    Hs,
+    /// Any other pair of speeds and trailing-edge momentum thickness.
+    Custom(CustomFlow),
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CustomFlow {
+    /// Upper (fast) stream velocity, m/s.
+    pub u1: f64,
+    /// Lower (slow) stream velocity, m/s.
+    pub u2: f64,
+    /// Momentum thickness of the upper boundary layer at the trailing edge, mm.
+    pub theta_mm: f64,
+    /// Turbulent (true) or laminar boundary layer.
+    #[serde(default)]
+    pub turbulent: bool,
+}
+
+/// Gain setting of the plenum-pressure PI controller.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum PiGain {
+    /// Well damped (the paper's standard experiments).
+    #[default]
+    Nominal,
+    /// Ten times more sensitive: over- and undershoots because of the tubing delay.
+    HighGain,
+}
+
+/// The mixing layer's settings (ignored by the verification plants).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct MixingLayerConfig {
+    /// Flow conditions; with several, a law's J is the mean over them (robustness).
+    pub flow: Vec<FlowCondition>,
+    /// Station of the sensor rake downstream of the trailing edge, mm.
+    pub station_mm: f64,
+    /// Plenum pressure set point, mbar (15 nominal, 25 in the high-gain experiment).
+    pub plenum_mbar: f64,
+    pub pi: PiGain,
+}
+
+impl Default for MixingLayerConfig {
+    fn default() -> Self {
+        MixingLayerConfig {
+            flow: vec![FlowCondition::Ls],
+            station_mm: 200.0,
+            plenum_mbar: 15.0,
+            pi: PiGain::Nominal,
+        }
+    }
+}
+
+/// What the campaign optimises. K and W goals are normalised by the unforced flow of the same
+/// generation; `plant_cost` is the verification plant's own cost as it is.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Objective {
+    MaxK,
+    MaxW,
+    MinK,
+    MinW,
+    PlantCost,
+}
+
+impl Objective {
+    pub fn name(self) -> &'static str {
+        match self {
+            Objective::MaxK => "max_k",
+            Objective::MaxW => "max_w",
+            Objective::MinK => "min_k",
+            Objective::MinW => "min_w",
+            Objective::PlantCost => "plant_cost",
+        }
+    }
+
+    /// The K/W goal of the costs module, `None` for a plant's own cost.
+    pub fn goal(self) -> Option<crate::analysis::Goal> {
+        use crate::analysis::Goal;
+        match self {
+            Objective::MaxK => Some(Goal::MaxK),
+            Objective::MaxW => Some(Goal::MaxW),
+            Objective::MinK => Some(Goal::MinK),
+            Objective::MinW => Some(Goal::MinW),
+            Objective::PlantCost => None,
+        }
+    }
+
+    /// True when a larger J is better.
+    pub fn is_max(self) -> bool {
+        matches!(self, Objective::MaxK | Objective::MaxW)
+    }
+}
+
+/// When the references (unforced, open-loop) are measured.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ReferencePolicy {
+    /// At the start of every generation (paper §3.3: the tunnel drifts).
+    #[default]
+    EveryGeneration,
+    /// Once, at the start of the campaign.
+    Once,
+}
+
+/// The grid of an open-loop map: log-spaced frequencies times duty cycles.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct MapGrid {
+    pub f_min: f64,
+    pub f_max: f64,
+    pub frequencies: usize,
+    /// Duty cycles as fractions in (0, 1).
+    pub duty_cycles: Vec<f64>,
+}
+
+impl Default for MapGrid {
+    /// DESIGN §7: 60 log-spaced frequencies 1..400 Hz x duty cycles 15/30/50/70 %.
+    fn default() -> Self {
+        MapGrid {
+            f_min: 1.0,
+            f_max: 400.0,
+            frequencies: 60,
+            duty_cycles: vec![0.15, 0.30, 0.50, 0.70],
+        }
+    }
+}
+
+impl MapGrid {
+    /// The grid frequencies, log-spaced from `f_min` to `f_max` inclusive.
+    pub fn frequency_list(&self) -> Vec<f64> {
+        let n = self.frequencies;
+        if n <= 1 {
+            return vec![self.f_min];
+        }
+        let (a, b) = (self.f_min.ln(), self.f_max.ln());
+        (0..n)
+            .map(|i| (a + (b - a) * i as f64 / (n - 1) as f64).exp())
+            .collect()
+    }
+}
+
+/// Where the open-loop reference forcing comes from.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum OpenLoopSource {
+    /// No open-loop reference (verification plants).
+    None,
+    /// Run the open-loop map at the start of the campaign and take its best point for the goal.
+    Map(MapGrid),
+    /// A forcing chosen beforehand (e.g. from an earlier map).
+    Given { f: f64, dc: f64 },
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ReferencesConfig {
+    pub policy: ReferencePolicy,
+    pub open_loop: OpenLoopSource,
+}
+
+impl Default for ReferencesConfig {
+    fn default() -> Self {
+        ReferencesConfig {
+            policy: ReferencePolicy::EveryGeneration,
+            open_loop: OpenLoopSource::Map(MapGrid::default()),
+        }
+    }
+}
+
+/// Early stop: no improvement of the best J by more than `min_improvement` (relative) for
+/// `patience` generations, or the best J reached `target_j`.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct StopRule {
+    pub patience: Option<usize>,
+    pub min_improvement: f64,
+    pub target_j: Option<f64>,
+}
+
+/// Everything a campaign needs. `Default` is the paper's standard experiment (MaxW, LS,
+/// x = 200 mm, Table 1's GP parameters).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct CampaignConfig {
+    pub name: String,
+    pub plant: PlantKind,
+    pub mixing_layer: MixingLayerConfig,
+    pub goal: Objective,
+    /// Law inputs besides the plant's feedback sensors (S are always present).
+    pub inputs: InputConfig,
+    /// Evaluation time T in the plant's time unit; `None`: the plant's (10 s for the mixing
+    /// layer, 25 slow periods for the mean-field model, 200 for Lorenz).
+    pub t: Option<f64>,
+    /// Settle time before accumulation; `None`: the plant's (2 s = one moving-mean window for
+    /// the mixing layer, 0 for the verification plants).
+    pub settle: Option<f64>,
+    /// GP parameters. Its `seed`, `inputs` and `outputs` are set by the campaign.
+    pub gp: GpConfig,
+    pub references: ReferencesConfig,
+    pub seed: u64,
+    /// Worker threads for simulated plants; 0 = every core.
+    pub parallelism: usize,
+    pub stop: StopRule,
+    /// A law output that is not finite (the loop sends the safe command instead) makes the
+    /// evaluation a bad value (DESIGN §1).
+    pub nonfinite_is_bad: bool,
+    /// Seconds of signals stored for the figures of the references (first generation) and of
+    /// each generation's best: the end of the scoring window. 0 stores none.
+    pub trace_seconds: f64,
+}
+
+impl Default for CampaignConfig {
+    fn default() -> Self {
+        CampaignConfig {
+            name: String::new(),
+            plant: PlantKind::MixingLayer,
+            mixing_layer: MixingLayerConfig::default(),
+            goal: Objective::MaxW,
+            inputs: InputConfig::default(),
+            t: None,
+            settle: None,
+            gp: GpConfig::default(),
+            references: ReferencesConfig::default(),
+            seed: 1,
+            parallelism: 0,
+            stop: StopRule::default(),
+            nonfinite_is_bad: true,
+            trace_seconds: 1.0,
+        }
+    }
+}
+
+/// One violation: the field path and what is allowed.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Violation {
+    pub field: String,
+    pub message: String,
+}
+
+impl fmt::Display for Violation {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "{}: {}", self.field, self.message)
+    }
+}
+
+/// Every violation of a config (never empty when returned as an error).
+#[derive(Clone, Debug, PartialEq, Eq, Error, Serialize, Deserialize)]
+pub struct Violations(pub Vec<Violation>);
+
+impl fmt::Display for Violations {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str("invalid campaign configuration: ")?;
+        for (i, v) in self.0.iter().enumerate() {
+            if i > 0 {
+                f.write_str("; ")?;
+            }
+            write!(f, "{v}")?;
+        }
+        Ok(())
+    }
+}
+
+impl Violations {
+    pub fn fields(&self) -> Vec<&str> {
+        self.0.iter().map(|v| v.field.as_str()).collect()
+    }
+}
+
+struct Check(Vec<Violation>);
+
+impl Check {
+    fn fail(&mut self, field: impl Into<String>, message: impl Into<String>) {
+        self.0.push(Violation {
+            field: field.into(),
+            message: message.into(),
+        });
+    }
+
+    /// `lo < v <= hi` (open below) or `lo <= v <= hi`.
+    fn real(&mut self, field: &str, v: f64, lo: f64, hi: f64, open_below: bool) {
+        let ok = v.is_finite() && v <= hi && if open_below { v > lo } else { v >= lo };
+        if !ok {
+            let left = if open_below { "(" } else { "[" };
+            self.fail(field, format!("must be in {left}{lo}, {hi}], got {v}"));
+        }
+    }
+}
+
+impl CampaignConfig {
+    /// Evaluation time T actually used.
+    pub fn t_eval(&self) -> f64 {
+        self.t.unwrap_or(match self.plant {
+            PlantKind::MixingLayer => 10.0,
+            PlantKind::Gmfm => crate::sim::gmfm::GMFM_STEPS as f64 * crate::sim::gmfm::GMFM_DT,
+            PlantKind::Lorenz => {
+                crate::sim::lorenz::LORENZ_STEPS as f64 * crate::sim::lorenz::LORENZ_DT
+            }
+        })
+    }
+
+    /// Settle time actually used.
+    pub fn settle_time(&self) -> f64 {
+        self.settle.unwrap_or(match self.plant {
+            PlantKind::MixingLayer => 2.0,
+            PlantKind::Gmfm | PlantKind::Lorenz => 0.0,
+        })
+    }
+
+    /// Every violation, each with its field path and the allowed range.
+    pub fn validate(&self) -> Result<(), Violations> {
+        let mut c = Check(Vec::new());
+        if self.name.len() > 200 {
+            c.fail(
+                "name",
+                format!("at most 200 bytes, got {}", self.name.len()),
+            );
+        }
+        let dt = self.plant.dt();
+        let ml = self.plant == PlantKind::MixingLayer;
+
+        if ml {
+            let m = &self.mixing_layer;
+            if m.flow.is_empty() || m.flow.len() > MAX_FLOW_CONDITIONS {
+                c.fail(
+                    "mixing_layer.flow",
+                    format!(
+                        "must list 1 to {MAX_FLOW_CONDITIONS} flow conditions, got {}",
+                        m.flow.len()
+                    ),
+                );
+            }
+            for (i, f) in m.flow.iter().enumerate() {
+                if let FlowCondition::Custom(cf) = f {
+                    let p = format!("mixing_layer.flow[{i}].custom");
+                    c.real(&format!("{p}.u1"), cf.u1, 0.0, 50.0, true);
+                    if !(cf.u2.is_finite() && cf.u2 >= 0.0 && cf.u2 < cf.u1) {
+                        c.fail(
+                            format!("{p}.u2"),
+                            format!("must be in [0, u1 = {}), got {}", cf.u1, cf.u2),
+                        );
+                    }
+                    c.real(&format!("{p}.theta_mm"), cf.theta_mm, 0.0, 10.0, true);
+                }
+            }
+            c.real("mixing_layer.station_mm", m.station_mm, 0.0, 2000.0, true);
+            c.real("mixing_layer.plenum_mbar", m.plenum_mbar, 0.0, 100.0, true);
+        }
+
+        match (self.plant, self.goal) {
+            (PlantKind::MixingLayer, Objective::PlantCost) => c.fail(
+                "goal",
+                "the mixing layer has no own cost: one of max_k, max_w, min_k, min_w",
+            ),
+            (PlantKind::Gmfm | PlantKind::Lorenz, g) if g != Objective::PlantCost => c.fail(
+                "goal",
+                format!(
+                    "the {} plant is scored by its own cost: plant_cost",
+                    self.plant.name()
+                ),
+            ),
+            _ => {}
+        }
+
+        if let Some(t) = self.t {
+            c.real("t", t, dt, MAX_T, false);
+        }
+        if let Some(s) = self.settle {
+            c.real("settle", s, 0.0, MAX_SETTLE, false);
+        }
+
+        let nyquist = 0.5 / dt;
+        c.real("inputs.tau", self.inputs.tau, dt, 60.0, false);
+        if self.inputs.harmonics_hz.len() > MAX_HARMONICS {
+            c.fail(
+                "inputs.harmonics_hz",
+                format!(
+                    "at most {MAX_HARMONICS} harmonic inputs, got {}",
+                    self.inputs.harmonics_hz.len()
+                ),
+            );
+        }
+        for (i, &f) in self.inputs.harmonics_hz.iter().enumerate() {
+            c.real(&format!("inputs.harmonics_hz[{i}]"), f, 0.0, nyquist, true);
+        }
+        if let Some(fc) = self.inputs.filtered_cutoff_hz {
+            c.real("inputs.filtered_cutoff_hz", fc, 0.0, nyquist, true);
+        }
+
+        // The campaign sets these three itself; a user value would be silently replaced.
+        if self.gp.seed != 0 {
+            c.fail("gp.seed", "is set by the campaign from `seed`; leave it 0");
+        }
+        if self.gp.inputs != GpConfig::default().inputs {
+            c.fail(
+                "gp.inputs",
+                "is set by the campaign from `inputs`; leave it out",
+            );
+        }
+        if self.gp.outputs != 1 {
+            c.fail("gp.outputs", "the plants have one actuator: must be 1");
+        }
+        if let Err(e) = self.gp_config().validate() {
+            for v in e.0 {
+                c.fail(v.field, v.message);
+            }
+        }
+
+        match (&self.references.open_loop, ml) {
+            (OpenLoopSource::None, _) => {}
+            (_, false) => c.fail(
+                "references.open_loop",
+                format!(
+                    "open-loop on/off forcing exists for the mixing layer only; use \"none\" for {}",
+                    self.plant.name()
+                ),
+            ),
+            (OpenLoopSource::Map(g), true) => {
+                let p = "references.open_loop.map";
+                c.real(&format!("{p}.f_min"), g.f_min, 0.0, MAX_FORCING_HZ, true);
+                c.real(&format!("{p}.f_max"), g.f_max, 0.0, MAX_FORCING_HZ, true);
+                if g.f_min.is_finite() && g.f_max.is_finite() && g.f_min > g.f_max {
+                    c.fail(
+                        format!("{p}.f_max"),
+                        format!("must be >= f_min = {}, got {}", g.f_min, g.f_max),
+                    );
+                }
+                if !(1..=MAX_MAP_FREQUENCIES).contains(&g.frequencies) {
+                    c.fail(
+                        format!("{p}.frequencies"),
+                        format!(
+                            "must be between 1 and {MAX_MAP_FREQUENCIES}, got {}",
+                            g.frequencies
+                        ),
+                    );
+                }
+                if g.duty_cycles.is_empty() || g.duty_cycles.len() > MAX_MAP_DUTY_CYCLES {
+                    c.fail(
+                        format!("{p}.duty_cycles"),
+                        format!(
+                            "must list 1 to {MAX_MAP_DUTY_CYCLES} duty cycles, got {}",
+                            g.duty_cycles.len()
+                        ),
+                    );
+                }
+                for (i, &d) in g.duty_cycles.iter().enumerate() {
+                    if !(d.is_finite() && d > 0.0 && d < 1.0) {
+                        c.fail(
+                            format!("{p}.duty_cycles[{i}]"),
+                            format!("must be in (0, 1), got {d}"),
+                        );
+                    }
+                }
+            }
+            (OpenLoopSource::Given { f, dc }, true) => {
+                c.real("references.open_loop.given.f", *f, 0.0, MAX_FORCING_HZ, true);
+                if !(dc.is_finite() && *dc > 0.0 && *dc < 1.0) {
+                    c.fail(
+                        "references.open_loop.given.dc",
+                        format!("must be in (0, 1), got {dc}"),
+                    );
+                }
+            }
+        }
+
+        if self.parallelism > MAX_PARALLELISM {
+            c.fail(
+                "parallelism",
+                format!(
+                    "must be between 0 (every core) and {MAX_PARALLELISM}, got {}",
+                    self.parallelism
+                ),
+            );
+        }
+        if let Some(p) = self.stop.patience
+            && !(1..=10_000).contains(&p)
+        {
+            c.fail(
+                "stop.patience",
+                format!("must be between 1 and 10000, got {p}"),
+            );
+        }
+        c.real(
+            "stop.min_improvement",
+            self.stop.min_improvement,
+            0.0,
+            1.0,
+            false,
+        );
+        if let Some(t) = self.stop.target_j
+            && !(t.is_finite() && t > 0.0)
+        {
+            c.fail("stop.target_j", format!("must be finite and > 0, got {t}"));
+        }
+
+        let t = self.t_eval();
+        if t.is_finite() && (dt..=MAX_T).contains(&t) {
+            c.real("trace_seconds", self.trace_seconds, 0.0, t, false);
+        }
+
+        if c.0.is_empty() {
+            Ok(())
+        } else {
+            Err(Violations(c.0))
+        }
+    }
+
+    /// The GP config the engine runs: the user's with the campaign's seed, inputs and one
+    /// output filled in.
+    pub fn gp_config(&self) -> GpConfig {
+        let mut gp = self.gp.clone();
+        gp.seed = self.seed;
+        gp.outputs = 1;
+        gp.inputs = self.inputs.layout(self.n_feedback(), 1);
+        gp
+    }
+
+    /// Number of feedback sensors the plant gives a law (`S0..`).
+    pub fn n_feedback(&self) -> usize {
+        match self.plant {
+            // Every third of the 21 rake probes (paper §2).
+            PlantKind::MixingLayer => 7,
+            PlantKind::Gmfm => 4,
+            PlantKind::Lorenz => 3,
+        }
+    }
+
+    /// Parse a config from JSON text (a file, a REST body), then validate it.
+    pub fn from_json(text: &str) -> Result<CampaignConfig, ConfigError> {
+        let cfg: CampaignConfig = serde_json::from_str(text).map_err(ConfigError::Parse)?;
+        cfg.validate().map_err(ConfigError::Invalid)?;
+        Ok(cfg)
+    }
+}
+
+/// Why a config text was rejected.
+#[derive(Debug, Error)]
+pub enum ConfigError {
+    #[error("campaign config: {0}")]
+    Parse(serde_json::Error),
+    #[error("{0}")]
+    Invalid(Violations),
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use serde_json::{Value, json};
+
+    /// Apply a JSON merge patch (RFC 7386: objects merge, null removes, anything else
+    /// replaces) to the default config.
+    fn patched(patch: Value) -> Result<CampaignConfig, ConfigError> {
+        fn merge(base: &mut Value, patch: Value) {
+            match (base, patch) {
+                (Value::Object(b), Value::Object(p)) => {
+                    for (k, v) in p {
+                        if v.is_null() {
+                            b.remove(&k);
+                        } else {
+                            merge(b.entry(k).or_insert(Value::Null), v);
+                        }
+                    }
+                }
+                (b, p) => *b = p,
+            }
+        }
+        let mut v = serde_json::to_value(CampaignConfig::default()).unwrap();
+        merge(&mut v, patch);
+        CampaignConfig::from_json(&v.to_string())
+    }
+
+    #[test]
+    fn default_is_valid_and_the_standard_experiment() {
+        let c = CampaignConfig::default();
+        c.validate().unwrap();
+        assert_eq!(c.goal, Objective::MaxW);
+        assert_eq!(c.t_eval(), 10.0);
+        assert_eq!(c.settle_time(), 2.0);
+        let gp = c.gp_config();
+        assert_eq!(gp.seed, c.seed);
+        assert_eq!(gp.inputs.sensors, 7);
+        // A minimal file is enough: everything else defaults.
+        let m = CampaignConfig::from_json(r#"{"goal": "max_k", "seed": 9}"#).unwrap();
+        assert_eq!(m.goal, Objective::MaxK);
+        assert_eq!(m.seed, 9);
+    }
+
+    #[test]
+    fn bad_configs_are_rejected_with_their_field_paths() {
+        let table: Vec<(Value, &[&str])> = vec![
+            (
+                json!({"mixing_layer": {"flow": []}}),
+                &["mixing_layer.flow"],
+            ),
+            (
+                json!({"mixing_layer": {"flow": [{"custom": {"u1": 5.0, "u2": 6.0, "theta_mm": 0.7}}]}}),
+                &["mixing_layer.flow[0].custom.u2"],
+            ),
+            (
+                json!({"mixing_layer": {"flow": ["ls", {"custom": {"u1": -1.0, "u2": 0.0, "theta_mm": 0.0}}]}}),
+                &[
+                    "mixing_layer.flow[1].custom.u1",
+                    "mixing_layer.flow[1].custom.u2",
+                    "mixing_layer.flow[1].custom.theta_mm",
+                ],
+            ),
+            (
+                json!({"mixing_layer": {"station_mm": 0.0}}),
+                &["mixing_layer.station_mm"],
+            ),
+            (
+                json!({"mixing_layer": {"plenum_mbar": 1000.0}}),
+                &["mixing_layer.plenum_mbar"],
+            ),
+            (json!({"goal": "plant_cost"}), &["goal"]),
+            (
+                json!({"plant": "gmfm"}),
+                // max_w on the mean-field model, and an open-loop map it cannot run.
+                &["goal", "references.open_loop"],
+            ),
+            (json!({"t": 0.0}), &["t"]),
+            (json!({"t": 1e9}), &["t"]),
+            (json!({"settle": -1.0}), &["settle"]),
+            (json!({"inputs": {"tau": 0.0}}), &["inputs.tau"]),
+            (
+                json!({"inputs": {"harmonics_hz": [20.0, 900.0]}}),
+                &["inputs.harmonics_hz[1]"],
+            ),
+            (
+                json!({"inputs": {"filtered_cutoff_hz": -3.0}}),
+                &["inputs.filtered_cutoff_hz"],
+            ),
+            (json!({"gp": {"seed": 5}}), &["gp.seed"]),
+            (json!({"gp": {"outputs": 2}}), &["gp.outputs"]),
+            (json!({"gp": {"generations": 0}}), &["gp.generations"]),
+            (
+                json!({"gp": {"population": {"first": 1000000000, "rest": 100}}}),
+                &["gp.population.first"],
+            ),
+            (
+                json!({"references": {"open_loop": {"map": {"f_min": 300.0, "f_max": 10.0}}}}),
+                &["references.open_loop.map.f_max"],
+            ),
+            (
+                json!({"references": {"open_loop": {"map": {"frequencies": 0, "duty_cycles": [0.5, 1.0]}}}}),
+                &[
+                    "references.open_loop.map.frequencies",
+                    "references.open_loop.map.duty_cycles[1]",
+                ],
+            ),
+            (
+                json!({"references": {"open_loop": {"map": null, "given": {"f": 900.0, "dc": 0.0}}}}),
+                &[
+                    "references.open_loop.given.f",
+                    "references.open_loop.given.dc",
+                ],
+            ),
+            (json!({"parallelism": 100000}), &["parallelism"]),
+            (json!({"stop": {"patience": 0}}), &["stop.patience"]),
+            (json!({"stop": {"target_j": -1.0}}), &["stop.target_j"]),
+            (
+                json!({"stop": {"min_improvement": 2.0}}),
+                &["stop.min_improvement"],
+            ),
+        ];
+        for (patch, expected) in table {
+            match patched(patch.clone()) {
+                Err(ConfigError::Invalid(v)) => {
+                    let mut got = v.fields();
+                    got.sort_unstable();
+                    got.dedup();
+                    let mut want = expected.to_vec();
+                    want.sort_unstable();
+                    assert_eq!(got, want, "patch {patch}: {v}");
+                    // Every message says what is allowed.
+                    assert!(v.0.iter().all(|x| !x.message.is_empty()));
+                }
+                other => panic!("patch {patch} was not rejected as invalid: {other:?}"),
+            }
+        }
+    }
+
+    #[test]
+    fn unknown_fields_and_wrong_types_fail_to_parse() {
+        for text in [
+            r#"{"gaol": "max_w"}"#,
+            r#"{"mixing_layer": {"station": 200}}"#,
+            r#"{"goal": "max_z"}"#,
+            r#"{"plant": "tunnel"}"#,
+            r#"{"references": {"open_loop": {"map": {"fmin": 1}}}}"#,
+            r#"{"gp": {"populaton": 5}}"#,
+            r#"{"seed": -1}"#,
+        ] {
+            assert!(
+                matches!(CampaignConfig::from_json(text), Err(ConfigError::Parse(_))),
+                "{text} parsed"
+            );
+        }
+    }
+
+    #[test]
+    fn map_grid_is_log_spaced_end_to_end() {
+        let f = MapGrid::default().frequency_list();
+        assert_eq!(f.len(), 60);
+        assert!((f[0] - 1.0).abs() < 1e-12 && (f[59] - 400.0).abs() < 1e-9);
+        let r = f[1] / f[0];
+        assert!(f.windows(2).all(|w| (w[1] / w[0] - r).abs() < 1e-9));
+    }
+}

@@ -1,0 +1,243 @@
+//! One evaluation: a law on the campaign's plant(s) with one seed, turned into the numbers the
+//! store keeps and the cost GP is told. A [`Worker`] owns one plant and one episode runner per
+//! flow condition and is reused across evaluations (one per thread), so nothing here allocates
+//! per tick. It never touches the store or the GP engine.
+
+use std::time::Instant;
+
+use crate::analysis::dominant_frequency;
+use crate::gp::BAD_COST;
+use crate::law::Law;
+use crate::plant::Plant;
+use crate::rt::{Episode, EpisodeConfig, EpisodeRunner, Traces};
+
+use super::CampaignError;
+use super::config::{CampaignConfig, Objective};
+use super::plants;
+
+/// What one flow condition's unforced run measured: the normalisation of J.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Unforced {
+    pub k: f64,
+    pub w: f64,
+    /// The plant's own cost (verification plants), NaN otherwise.
+    pub own: f64,
+}
+
+/// The numbers of one evaluation (means over the flow conditions when there are several).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Outcome {
+    /// The goal's figure of merit: J_K or J_W normalised by this generation's unforced flow, or
+    /// the plant's own cost.
+    pub j: f64,
+    /// What GP is told (lower is better): `1/J` for the Max goals, `J` otherwise, `BAD_COST` when
+    /// the evaluation is a bad value.
+    pub cost: f64,
+    pub k: f64,
+    pub w: f64,
+    pub c_mu: f64,
+    pub duty: f64,
+    pub dominant_hz: f64,
+    pub bad: bool,
+    pub wall_ns: u64,
+}
+
+/// A raw measurement of one condition before normalisation.
+#[derive(Clone, Copy, Debug)]
+struct Raw {
+    k: f64,
+    w: f64,
+    own: f64,
+    c_mu: f64,
+    duty: f64,
+    dominant_hz: f64,
+    bad: bool,
+}
+
+/// One thread's plants and runners.
+pub struct Worker {
+    objective: Objective,
+    nonfinite_is_bad: bool,
+    dt: f64,
+    conditions: Vec<(Box<dyn Plant>, EpisodeRunner)>,
+}
+
+impl Worker {
+    /// Plants for every flow condition of `cfg`; `traces` keeps full signals (for figures).
+    pub fn new(cfg: &CampaignConfig, traces: bool) -> Result<Worker, CampaignError> {
+        let mut conditions = Vec::new();
+        for c in 0..plants::n_conditions(cfg) {
+            let plant = plants::build(cfg, c)?;
+            let ep = episode_config(cfg, plant.as_ref(), traces);
+            let runner = EpisodeRunner::new(plant.as_ref(), ep)?;
+            conditions.push((plant, runner));
+        }
+        let dt = conditions.first().map_or(1e-3, |(p, _)| p.dt());
+        Ok(Worker {
+            objective: cfg.goal,
+            nonfinite_is_bad: cfg.nonfinite_is_bad,
+            dt,
+            conditions,
+        })
+    }
+
+    /// Run `law` on every condition with `seed`.
+    fn raw(&mut self, law: &dyn Law, seed: u64) -> Result<Vec<Raw>, CampaignError> {
+        let mut out = Vec::with_capacity(self.conditions.len());
+        for (plant, runner) in &mut self.conditions {
+            let ep = runner.run(law, plant.as_mut(), seed)?;
+            out.push(raw_of(&ep, self.dt, self.nonfinite_is_bad));
+        }
+        Ok(out)
+    }
+
+    /// Measure the unforced flow (or any reference law) of every condition.
+    pub fn unforced(&mut self, law: &dyn Law, seed: u64) -> Result<Vec<Unforced>, CampaignError> {
+        Ok(self
+            .raw(law, seed)?
+            .into_iter()
+            .map(|r| Unforced {
+                k: r.k,
+                w: r.w,
+                own: r.own,
+            })
+            .collect())
+    }
+
+    /// Evaluate `law` with `seed`, normalised by `unforced` (one entry per condition).
+    pub fn evaluate(
+        &mut self,
+        law: &dyn Law,
+        seed: u64,
+        unforced: &[Unforced],
+    ) -> Result<Outcome, CampaignError> {
+        let start = Instant::now();
+        let raws = self.raw(law, seed)?;
+        let mut o = combine(self.objective, &raws, unforced);
+        o.wall_ns = start.elapsed().as_nanos().min(u128::from(u64::MAX)) as u64;
+        Ok(o)
+    }
+
+    /// Run `law` once with full traces kept (the worker must have been built with `traces`):
+    /// the outcome and the first condition's traces.
+    pub fn traced(
+        &mut self,
+        law: &dyn Law,
+        seed: u64,
+        unforced: &[Unforced],
+    ) -> Result<(Outcome, Traces, usize), CampaignError> {
+        let (plant, runner) = self
+            .conditions
+            .first_mut()
+            .ok_or(CampaignError::Internal("a worker without a plant"))?;
+        let ep = runner.run(law, plant.as_mut(), seed)?;
+        let raw = raw_of(&ep, self.dt, self.nonfinite_is_bad);
+        let o = combine(self.objective, &[raw], &unforced[..1]);
+        let settle = ep.settle_ticks as usize;
+        let t = ep.traces.ok_or(CampaignError::Internal(
+            "traces asked of a worker built without",
+        ))?;
+        Ok((o, t, settle))
+    }
+
+    pub fn dt(&self) -> f64 {
+        self.dt
+    }
+}
+
+fn episode_config(cfg: &CampaignConfig, plant: &dyn Plant, traces: bool) -> EpisodeConfig {
+    let own = plant.own_cost_steps();
+    EpisodeConfig {
+        settle: cfg.settle_time(),
+        duration: cfg.t_eval(),
+        inputs: cfg.inputs.clone(),
+        probe_costs: own.is_none(),
+        traces,
+        ..EpisodeConfig::default()
+    }
+}
+
+fn raw_of(ep: &Episode, dt: f64, nonfinite_is_bad: bool) -> Raw {
+    let (k, w) = ep
+        .costs
+        .as_ref()
+        .map_or((f64::NAN, f64::NAN), |c| (c.k, c.w));
+    let c_mu = ep
+        .aux_mean
+        .iter()
+        .find(|(n, _)| n == "c_mu")
+        .map_or(f64::NAN, |(_, v)| *v);
+    let duty = ep.duty_cycle.first().copied().unwrap_or(f64::NAN);
+    let dominant_hz = dominant_frequency(&ep.actuation, dt).unwrap_or(f64::NAN);
+    let bad = !ep.valid || (nonfinite_is_bad && ep.counters.nonfinite > 0);
+    Raw {
+        k,
+        w,
+        own: ep.own_cost.unwrap_or(f64::NAN),
+        c_mu,
+        duty,
+        dominant_hz,
+        bad,
+    }
+}
+
+fn mean(xs: impl Iterator<Item = f64>) -> f64 {
+    let (mut s, mut n) = (0.0, 0usize);
+    for x in xs {
+        s += x;
+        n += 1;
+    }
+    if n == 0 { f64::NAN } else { s / n as f64 }
+}
+
+/// Normalise each condition by its own unforced flow, then average over conditions.
+fn combine(objective: Objective, raws: &[Raw], unforced: &[Unforced]) -> Outcome {
+    let j = match objective.goal() {
+        Some(goal) => mean(raws.iter().zip(unforced).map(|(r, u)| {
+            goal.j(
+                crate::analysis::j_k(r.k, u.k),
+                crate::analysis::j_w(r.w, u.w),
+            )
+        })),
+        None => mean(raws.iter().map(|r| r.own)),
+    };
+    let bad = raws.iter().any(|r| r.bad) || !j.is_finite();
+    let cost = if bad {
+        BAD_COST
+    } else {
+        match objective.goal() {
+            Some(goal) => goal.cost(j),
+            None => j,
+        }
+    };
+    Outcome {
+        j,
+        cost,
+        k: mean(raws.iter().map(|r| r.k)),
+        w: mean(raws.iter().map(|r| r.w)),
+        c_mu: mean(raws.iter().map(|r| r.c_mu)),
+        duty: mean(raws.iter().map(|r| r.duty)),
+        dominant_hz: mean(raws.iter().map(|r| r.dominant_hz)),
+        bad,
+        wall_ns: 0,
+    }
+}
+
+/// A law with a constant output: `b = 0` is the unforced flow (jets off, zero forcing).
+#[derive(Clone, Copy, Debug)]
+pub struct ConstantLaw {
+    pub n_inputs: usize,
+    pub value: f64,
+}
+
+impl Law for ConstantLaw {
+    fn n_inputs(&self) -> usize {
+        self.n_inputs
+    }
+    fn n_outputs(&self) -> usize {
+        1
+    }
+    fn eval(&self, _inputs: &[f64], outputs: &mut [f64]) {
+        outputs[0] = self.value;
+    }
+}

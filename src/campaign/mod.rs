@@ -1,0 +1,65 @@
+//! Campaigns: the MLC loop of the paper (§3.3). A config becomes a campaign; each generation
+//! re-measures the references, evaluates every individual (JIT-compiled, simulated plants in
+//! parallel), normalises J, re-evaluates the best and breeds; everything goes through the store,
+//! and a killed campaign resumes from its last committed evaluation with identical results.
+//! Imports every layer below; nothing below imports it.
+
+pub mod config;
+mod evaluate;
+pub mod openloop;
+mod plants;
+pub mod presets;
+mod run;
+pub mod summary;
+
+use thiserror::Error;
+
+pub use config::{CampaignConfig, ConfigError, Objective, PlantKind, Violation, Violations};
+pub use evaluate::{ConstantLaw, Outcome, Unforced, Worker};
+pub use run::{
+    Event, RunEnd, RunOptions, create, expected_evaluations, find_unfinished, j_of_cost, run,
+};
+pub use summary::{Summary, summary};
+
+/// Version of the code that computes results, independent of git: a hash of the crate's sources
+/// taken at build time (`build.rs`), so a resumed campaign can tell when the code changed.
+pub const CODE_VERSION: &str = env!("MLC_CODE_VERSION");
+
+/// Why a campaign could not run.
+#[derive(Debug, Error)]
+pub enum CampaignError {
+    #[error(transparent)]
+    Config(#[from] Violations),
+    #[error("the stored config of campaign {id} does not parse: {source}")]
+    StoredConfig { id: i64, source: serde_json::Error },
+    #[error("encoding the config: {0}")]
+    Json(serde_json::Error),
+    #[error("store: {0}")]
+    Store(#[from] crate::store::StoreError),
+    #[error("GP: {0}")]
+    Gp(#[from] crate::gp::ConfigErrors),
+    #[error("GP engine: {0}")]
+    Tell(#[from] crate::gp::TellError),
+    #[error("JIT: {0}")]
+    Jit(#[from] crate::jit::JitError),
+    #[error("control loop: {0}")]
+    Rt(#[from] crate::rt::RtError),
+    #[error("plant: {0}")]
+    Plant(String),
+    #[error("thread pool: {0}")]
+    Pool(#[from] rayon::ThreadPoolBuildError),
+    #[error("evaluation worker: {0}")]
+    Worker(String),
+    #[error("no campaign with id {0}")]
+    NoCampaign(i64),
+    #[error("campaign {0} has no complete generation yet")]
+    NothingYet(i64),
+    #[error("campaign {id}, generation {generation}: {what}")]
+    Diverged {
+        id: i64,
+        generation: u32,
+        what: String,
+    },
+    #[error("internal error: {0}")]
+    Internal(&'static str),
+}

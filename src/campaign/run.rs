@@ -1,0 +1,830 @@
+//! The MLC loop of the paper (§3.3), persisted and resumable. Per generation: re-measure the
+//! references (unforced flow; best open-loop forcing), evaluate every individual (JIT batch
+//! compile, simulated plants in parallel on a rayon pool), normalise J with that generation's
+//! references, re-evaluate the best (the GP engine decides which), breed. Every evaluation is
+//! committed to the store in small batches as it arrives, so a `kill -9` loses only the batch in
+//! flight.
+//!
+//! Resume replays: a fresh engine is asked for each batch, the committed results are told back
+//! bit for bit (the exact cost is stored), and only the missing requests are evaluated, with the
+//! seeds the engine derives from (campaign seed, generation, slot, repetition). References are a
+//! function of (config, seed, generation) too, so a resumed campaign ends exactly where an
+//! uninterrupted one does. This module never prints; it reports through [`Event`]s.
+
+use std::collections::HashMap;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex, mpsc};
+use std::time::{Duration, Instant};
+
+use rayon::prelude::*;
+use serde::Serialize;
+
+use crate::gp::random::{Purpose, derive_seed};
+use crate::gp::{Engine, EvalRequest, Expr, GenerationSnapshot, Phase, Progress, RequestId};
+use crate::jit::Compiler;
+use crate::law::{InputLayout, Law};
+use crate::store::{
+    CampaignStatus, EvaluationRow, IndividualRow, NewCampaign, OpenLoopRefRow, ReferenceRow, Store,
+    TraceRole, TraceRow,
+};
+
+use super::CampaignError;
+use super::config::{CampaignConfig, Objective, ReferencePolicy};
+use super::evaluate::{ConstantLaw, Outcome, Unforced, Worker};
+use super::openloop;
+use super::summary::{Summary, summary};
+
+/// Index tags of the seeds the campaign derives itself (the engine's evaluation seeds use
+/// `[generation, slot, repetition]`, never an index this large first).
+const TAG_REFERENCE: u64 = u64::MAX - 1;
+
+/// How a run is driven from outside.
+#[derive(Clone, Debug)]
+pub struct RunOptions {
+    /// Set to stop after the evaluations in flight; the campaign becomes `stopped` and resumes
+    /// later where it left off.
+    pub stop: Arc<AtomicBool>,
+    /// Evaluations per transaction.
+    pub commit_every: usize,
+    /// Longest time an arrived evaluation waits for its commit.
+    pub commit_interval: Duration,
+}
+
+impl Default for RunOptions {
+    fn default() -> Self {
+        RunOptions {
+            stop: Arc::new(AtomicBool::new(false)),
+            commit_every: 16,
+            commit_interval: Duration::from_millis(200),
+        }
+    }
+}
+
+/// What a campaign reports while it runs (for the store's observers, the CLI progress bar and
+/// the web's event stream).
+#[derive(Clone, Debug, PartialEq, Serialize)]
+#[serde(tag = "event", rename_all = "snake_case")]
+pub enum Event {
+    Started {
+        campaign_id: i64,
+        resumed: bool,
+        /// Evaluations already committed (a resume replays them).
+        committed: u64,
+        /// Evaluations of the whole campaign if it runs to N_g.
+        expected: u64,
+        generations: usize,
+    },
+    /// The open-loop map is measured (or was loaded) and its best point chosen.
+    OpenLoopMap {
+        points: usize,
+        f: f64,
+        dc: f64,
+        j: f64,
+        measured: bool,
+    },
+    References {
+        generation: u32,
+        unforced: ReferenceRow,
+        open_loop: Option<OpenLoopRefRow>,
+    },
+    Evaluation {
+        generation: u32,
+        slot: u32,
+        repetition: u32,
+        individual: String,
+        j: f64,
+        cost: f64,
+        bad: bool,
+        /// Told from the store rather than measured now.
+        replayed: bool,
+    },
+    Generation {
+        generation: u32,
+        best: String,
+        best_lisp: String,
+        best_j: f64,
+        median_cost: Option<f64>,
+        bad: usize,
+        replayed: bool,
+    },
+    /// The run ended: `finished`, `converged`, `target reached` or `stopped`.
+    Ended { reason: String },
+}
+
+/// How a run ended.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub enum RunEnd {
+    Finished(Box<Summary>),
+    Stopped,
+}
+
+/// Evaluations of a whole campaign that runs to `N_g`: every appearance plus the
+/// re-evaluations of the best (at most; fewer when too few individuals are good).
+pub fn expected_evaluations(cfg: &CampaignConfig) -> u64 {
+    let gp = &cfg.gp;
+    (1..=gp.generations)
+        .map(|g| {
+            let n = gp.population_size(g);
+            (n + gp.reevaluation.best.min(n) * gp.reevaluation.times) as u64
+        })
+        .sum()
+}
+
+/// Store a new campaign (config as JSON, status `created`); returns its id.
+pub fn create(store: &Store, cfg: &CampaignConfig) -> Result<i64, CampaignError> {
+    cfg.validate()?;
+    let json = serde_json::to_string(cfg).map_err(CampaignError::Json)?;
+    Ok(store.create_campaign(&NewCampaign {
+        name: &cfg.name,
+        config_json: &json,
+        seed: cfg.seed,
+        code_version: super::CODE_VERSION,
+    })?)
+}
+
+/// The newest campaign with exactly this config that has not finished (to resume it), if any.
+pub fn find_unfinished(store: &Store, cfg: &CampaignConfig) -> Result<Option<i64>, CampaignError> {
+    let json = serde_json::to_string(cfg).map_err(CampaignError::Json)?;
+    Ok(store
+        .campaigns()?
+        .into_iter()
+        .find(|c| {
+            c.config_json == json
+                && c.seed == cfg.seed
+                && !matches!(c.status, CampaignStatus::Finished)
+        })
+        .map(|c| c.id))
+}
+
+/// Run (or resume) campaign `id` to its end or until `opts.stop` is set.
+pub fn run(
+    store: &mut Store,
+    id: i64,
+    opts: &RunOptions,
+    on_event: &mut dyn FnMut(&Event),
+) -> Result<RunEnd, CampaignError> {
+    let started = Instant::now();
+    let row = store.campaign(id)?.ok_or(CampaignError::NoCampaign(id))?;
+    let cfg: CampaignConfig = serde_json::from_str(&row.config_json)
+        .map_err(|e| CampaignError::StoredConfig { id, source: e })?;
+    cfg.validate()?;
+    if row.status == CampaignStatus::Finished {
+        return Ok(RunEnd::Finished(Box::new(summary(
+            store,
+            id,
+            started.elapsed(),
+        )?)));
+    }
+    store.set_status(id, CampaignStatus::Running, None)?;
+    let result = Runner::new(store, id, cfg, opts)?.run(on_event);
+    match &result {
+        Ok(RunEnd::Stopped) => store.set_status(id, CampaignStatus::Stopped, None)?,
+        Ok(RunEnd::Finished(_)) => {}
+        Err(e) => {
+            // Best effort: the error itself is what the caller needs to see.
+            let _ = store.set_status(id, CampaignStatus::Failed, Some(&e.to_string()));
+        }
+    }
+    match result? {
+        RunEnd::Stopped => {
+            on_event(&Event::Ended {
+                reason: "stopped".into(),
+            });
+            Ok(RunEnd::Stopped)
+        }
+        RunEnd::Finished(_) => Ok(RunEnd::Finished(Box::new(summary(
+            store,
+            id,
+            started.elapsed(),
+        )?))),
+    }
+}
+
+/// References of one generation as the evaluations need them.
+#[derive(Clone, Debug)]
+struct GenRefs {
+    generation: u32,
+    unforced: Vec<Unforced>,
+}
+
+/// Workers are built once per thread and lent out per rayon task.
+struct Workers {
+    cfg: CampaignConfig,
+    idle: Mutex<Vec<Worker>>,
+}
+
+struct Lease<'w> {
+    pool: &'w Workers,
+    worker: Option<Result<Worker, CampaignError>>,
+}
+
+impl Workers {
+    fn lease(&self) -> Lease<'_> {
+        let idle = self.idle.lock().ok().and_then(|mut v| v.pop());
+        Lease {
+            pool: self,
+            worker: Some(idle.map_or_else(|| Worker::new(&self.cfg, false), Ok)),
+        }
+    }
+}
+
+impl Drop for Lease<'_> {
+    fn drop(&mut self) {
+        if let Some(Ok(w)) = self.worker.take()
+            && let Ok(mut v) = self.pool.idle.lock()
+        {
+            v.push(w);
+        }
+    }
+}
+
+struct Runner<'s> {
+    store: &'s mut Store,
+    id: i64,
+    cfg: CampaignConfig,
+    opts: &'s RunOptions,
+    pool: rayon::ThreadPool,
+    compiler: Compiler,
+    layout: InputLayout,
+    /// A worker with traces on, for references and the figures of each generation's best.
+    tracer: Worker,
+    refs: Option<GenRefs>,
+    /// Best J per completed generation (for the convergence rule).
+    history: Vec<f64>,
+    open_loop: Option<(f64, f64)>,
+}
+
+impl<'s> Runner<'s> {
+    fn new(
+        store: &'s mut Store,
+        id: i64,
+        cfg: CampaignConfig,
+        opts: &'s RunOptions,
+    ) -> Result<Runner<'s>, CampaignError> {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(cfg.parallelism)
+            .build()?;
+        let tracer = Worker::new(&cfg, true)?;
+        let layout = cfg.gp_config().inputs;
+        Ok(Runner {
+            store,
+            id,
+            opts,
+            pool,
+            compiler: Compiler::new()?,
+            layout,
+            tracer,
+            refs: None,
+            history: Vec::new(),
+            open_loop: None,
+            cfg,
+        })
+    }
+
+    fn stopping(&self) -> bool {
+        self.opts.stop.load(Ordering::Relaxed)
+    }
+
+    fn run(mut self, on_event: &mut dyn FnMut(&Event)) -> Result<RunEnd, CampaignError> {
+        let committed = self.store.evaluation_count(self.id)?;
+        on_event(&Event::Started {
+            campaign_id: self.id,
+            resumed: committed > 0 || !self.store.generations(self.id)?.is_empty(),
+            committed,
+            expected: expected_evaluations(&self.cfg),
+            generations: self.cfg.gp.generations,
+        });
+        self.open_loop = openloop::reference_forcing(
+            self.store,
+            self.id,
+            &self.cfg,
+            &self.pool,
+            &self.opts.stop,
+            on_event,
+        )?;
+        if self.stopping() {
+            return Ok(RunEnd::Stopped);
+        }
+        let workers = Workers {
+            cfg: self.cfg.clone(),
+            idle: Mutex::new(Vec::new()),
+        };
+        let mut engine = Engine::new(self.cfg.gp_config())?;
+        loop {
+            if self.stopping() {
+                return Ok(RunEnd::Stopped);
+            }
+            let requests = engine.ask();
+            if requests.is_empty() {
+                break;
+            }
+            let g = engine.generation() as u32;
+            if engine.phase() == Phase::Evaluation {
+                let snap = engine.snapshot();
+                self.store
+                    .insert_individuals(self.id, &individual_rows(&snap))?;
+            }
+            let stored: HashMap<(u32, u32), EvaluationRow> = self
+                .store
+                .evaluations_in_generation(self.id, g)?
+                .into_iter()
+                .map(|e| ((e.slot, e.repetition), e))
+                .collect();
+            let (done, todo): (Vec<&EvalRequest>, Vec<&EvalRequest>) = requests
+                .iter()
+                .partition(|r| stored.contains_key(&(r.id.slot, r.id.repetition)));
+            let have_generation_row = self.store.generation(self.id, g)?.is_some();
+            if !todo.is_empty() || !have_generation_row {
+                self.ensure_references(g, have_generation_row, on_event)?;
+            }
+            let mut progress = None;
+            if !done.is_empty() {
+                let mut told = Vec::with_capacity(done.len());
+                for r in &done {
+                    let e = &stored[&(r.id.slot, r.id.repetition)];
+                    if e.seed != r.seed || e.individual != r.individual.0 {
+                        return Err(CampaignError::Diverged {
+                            id: self.id,
+                            generation: g,
+                            what: format!(
+                                "stored evaluation {} does not match the engine's request",
+                                r.id
+                            ),
+                        });
+                    }
+                    told.push((r.id, e.cost));
+                    on_event(&Event::Evaluation {
+                        generation: g,
+                        slot: r.id.slot,
+                        repetition: r.id.repetition,
+                        individual: r.individual.to_string(),
+                        j: e.j,
+                        cost: e.cost,
+                        bad: e.bad,
+                        replayed: true,
+                    });
+                }
+                progress = Some(engine.tell(told)?);
+            }
+            if !todo.is_empty() {
+                let refs = self
+                    .refs
+                    .clone()
+                    .ok_or(CampaignError::Internal("references missing"))?;
+                let results = self.evaluate_batch(&workers, &todo, &refs, on_event)?;
+                let complete = results.len() == todo.len();
+                if !results.is_empty() {
+                    progress = Some(engine.tell(results)?);
+                }
+                if !complete {
+                    return Ok(RunEnd::Stopped);
+                }
+            }
+            if let Some(Progress::GenerationComplete { generation, .. }) = progress {
+                let snap = engine.snapshot();
+                if let Some(reason) =
+                    self.complete_generation(generation as u32, &snap, on_event)?
+                {
+                    return self.finish(&reason, on_event);
+                }
+            }
+        }
+        self.finish("finished", on_event)
+    }
+
+    fn finish(
+        &mut self,
+        reason: &str,
+        on_event: &mut dyn FnMut(&Event),
+    ) -> Result<RunEnd, CampaignError> {
+        let message = (reason != "finished").then_some(reason);
+        self.store
+            .set_status(self.id, CampaignStatus::Finished, message)?;
+        on_event(&Event::Ended {
+            reason: reason.into(),
+        });
+        Ok(RunEnd::Finished(Box::new(summary(
+            self.store,
+            self.id,
+            Duration::ZERO,
+        )?)))
+    }
+
+    /// Seeds of generation `g`'s reference runs (generation 1's under the `once` policy).
+    fn reference_seed(&self, g: u32, which: u64) -> u64 {
+        let g = match self.cfg.references.policy {
+            ReferencePolicy::EveryGeneration => g,
+            ReferencePolicy::Once => 1,
+        };
+        derive_seed(
+            self.cfg.seed,
+            Purpose::Evaluation,
+            &[TAG_REFERENCE, u64::from(g), which],
+        )
+    }
+
+    /// Measure generation `g`'s references, or re-measure and check them against the stored row
+    /// when a resume has evaluations left to do in `g`.
+    fn ensure_references(
+        &mut self,
+        g: u32,
+        stored: bool,
+        on_event: &mut dyn FnMut(&Event),
+    ) -> Result<(), CampaignError> {
+        if self.refs.as_ref().is_some_and(|r| r.generation == g) {
+            return Ok(());
+        }
+        let keep_traces = g == 1 && self.cfg.trace_seconds > 0.0;
+        let zero = ConstantLaw {
+            n_inputs: self.layout.len(),
+            value: 0.0,
+        };
+        let seed_u = self.reference_seed(g, 0);
+        let unforced = match (self.cfg.references.policy, &self.refs) {
+            // Under `once`, later generations reuse generation 1's measurement.
+            (ReferencePolicy::Once, Some(prev)) => prev.unforced.clone(),
+            _ => self.tracer.unforced(&zero, seed_u)?,
+        };
+        let unforced_row = reference_row(self.cfg.goal, seed_u, &unforced);
+        if keep_traces && !stored {
+            self.store_trace(1, TraceRole::Unforced, &zero, seed_u, &unforced)?;
+        }
+        let open_loop = match self.open_loop {
+            None => None,
+            Some((f, dc)) => {
+                let seed_o = self.reference_seed(g, 1);
+                let law = openloop::forcing_law(&self.cfg, f, dc)?;
+                let o = openloop::measure(&self.cfg, law.as_ref(), f, seed_o, &unforced)?;
+                if keep_traces && !stored {
+                    openloop::store_trace(
+                        self.store,
+                        self.id,
+                        &self.cfg,
+                        law.as_ref(),
+                        f,
+                        seed_o,
+                        &unforced,
+                    )?;
+                }
+                Some(OpenLoopRefRow {
+                    f,
+                    dc,
+                    measured: ReferenceRow {
+                        seed: seed_o,
+                        j: o.j,
+                        k: o.k,
+                        w: o.w,
+                    },
+                })
+            }
+        };
+        if stored {
+            let row = self
+                .store
+                .generation(self.id, g)?
+                .ok_or(CampaignError::Internal("generation row vanished"))?;
+            if !same_reference(&row.unforced, &unforced_row)
+                || row
+                    .open_loop
+                    .map(|o| (o.f, o.dc, o.measured.seed, o.measured.j.to_bits()))
+                    != open_loop.map(|o| (o.f, o.dc, o.measured.seed, o.measured.j.to_bits()))
+            {
+                return Err(CampaignError::Diverged {
+                    id: self.id,
+                    generation: g,
+                    what: "re-measured references differ from the stored ones (did the code or \
+                           the plant change?)"
+                        .into(),
+                });
+            }
+        } else {
+            self.store
+                .begin_generation(self.id, g, &unforced_row, open_loop.as_ref())?;
+        }
+        on_event(&Event::References {
+            generation: g,
+            unforced: unforced_row,
+            open_loop,
+        });
+        self.refs = Some(GenRefs {
+            generation: g,
+            unforced,
+        });
+        Ok(())
+    }
+
+    fn store_trace(
+        &mut self,
+        g: u32,
+        role: TraceRole,
+        law: &dyn Law,
+        seed: u64,
+        unforced: &[Unforced],
+    ) -> Result<(), CampaignError> {
+        let (_, traces, settle) = self.tracer.traced(law, seed, unforced)?;
+        let row = trace_row(
+            g,
+            role,
+            seed,
+            self.tracer.dt(),
+            self.cfg.trace_seconds,
+            &traces,
+            settle,
+        );
+        self.store.put_trace(self.id, &row)?;
+        Ok(())
+    }
+
+    /// Evaluate `todo` in parallel, committing as results arrive. Returns the (request, cost)
+    /// pairs of what was evaluated: all of `todo` unless a stop was requested.
+    fn evaluate_batch(
+        &mut self,
+        workers: &Workers,
+        todo: &[&EvalRequest],
+        refs: &GenRefs,
+        on_event: &mut dyn FnMut(&Event),
+    ) -> Result<Vec<(RequestId, f64)>, CampaignError> {
+        let exprs: Vec<Expr> = todo.iter().map(|r| r.expr.clone()).collect();
+        let laws = self.compiler.compile_batch(&exprs, &self.layout)?;
+        let abort = AtomicBool::new(false);
+        let stop = &self.opts.stop;
+        let (tx, rx) = mpsc::channel::<(usize, Result<Outcome, CampaignError>)>();
+        let mut results = Vec::with_capacity(todo.len());
+        let mut pending: Vec<EvaluationRow> = Vec::new();
+        let (store, id) = (&mut *self.store, self.id);
+        let (commit_every, interval) = (self.opts.commit_every.max(1), self.opts.commit_interval);
+        let pool = &self.pool;
+        let unforced = &refs.unforced;
+        let laws = &laws;
+        let abort_ref = &abort;
+        std::thread::scope(|s| -> Result<(), CampaignError> {
+            s.spawn(move || {
+                pool.install(|| {
+                    (0..todo.len()).into_par_iter().for_each_init(
+                        || workers.lease(),
+                        |lease, i| {
+                            if stop.load(Ordering::Relaxed) || abort_ref.load(Ordering::Relaxed) {
+                                return;
+                            }
+                            let out = match lease.worker.as_mut() {
+                                Some(Ok(w)) => w.evaluate(&laws[i], todo[i].seed, unforced),
+                                Some(Err(e)) => Err(CampaignError::Worker(e.to_string())),
+                                None => Err(CampaignError::Internal("empty lease")),
+                            };
+                            // The receiver only goes away on abort.
+                            let _ = tx.send((i, out));
+                        },
+                    );
+                });
+            });
+            let mut last_commit = Instant::now();
+            let mut flush = |pending: &mut Vec<EvaluationRow>,
+                             last: &mut Instant|
+             -> Result<(), CampaignError> {
+                if !pending.is_empty() {
+                    store.insert_evaluations(id, pending)?;
+                    pending.clear();
+                }
+                *last = Instant::now();
+                Ok(())
+            };
+            let outcome = (|| -> Result<(), CampaignError> {
+                loop {
+                    match rx.recv_timeout(interval) {
+                        Ok((i, out)) => {
+                            let o = out?;
+                            let r = todo[i];
+                            pending.push(evaluation_row(r, &o));
+                            results.push((r.id, o.cost));
+                            on_event(&Event::Evaluation {
+                                generation: r.id.generation,
+                                slot: r.id.slot,
+                                repetition: r.id.repetition,
+                                individual: r.individual.to_string(),
+                                j: o.j,
+                                cost: o.cost,
+                                bad: o.bad,
+                                replayed: false,
+                            });
+                            if pending.len() >= commit_every || last_commit.elapsed() >= interval {
+                                flush(&mut pending, &mut last_commit)?;
+                            }
+                        }
+                        Err(mpsc::RecvTimeoutError::Timeout) => {
+                            flush(&mut pending, &mut last_commit)?;
+                        }
+                        Err(mpsc::RecvTimeoutError::Disconnected) => break,
+                    }
+                }
+                flush(&mut pending, &mut last_commit)
+            })();
+            if outcome.is_err() {
+                abort_ref.store(true, Ordering::Relaxed);
+            }
+            outcome
+        })?;
+        Ok(results)
+    }
+
+    /// Persist a completed generation (best, statistics, the best's trace) unless a previous
+    /// run did; apply the stop rules. Returns the reason to stop early, if any.
+    fn complete_generation(
+        &mut self,
+        g: u32,
+        snap: &GenerationSnapshot,
+        on_event: &mut dyn FnMut(&Event),
+    ) -> Result<Option<String>, CampaignError> {
+        let best = snap.best.as_ref().ok_or(CampaignError::Internal(
+            "a complete generation without a best",
+        ))?;
+        let cost = best.cost.unwrap_or(f64::NAN);
+        let best_j = j_of_cost(self.cfg.goal, cost);
+        let row = self.store.generation(self.id, g)?;
+        let replayed = row.as_ref().is_some_and(|r| r.complete);
+        if !replayed {
+            if self.cfg.trace_seconds > 0.0 {
+                let refs = self
+                    .refs
+                    .clone()
+                    .ok_or(CampaignError::Internal("references missing"))?;
+                let law = self.compiler.compile(
+                    &Expr::parse_with_layout(&best.lisp, &self.layout)
+                        .map_err(|e| CampaignError::Worker(e.to_string()))?,
+                    &self.layout,
+                )?;
+                let seed = best.evaluations.first().map_or(0, |e| e.seed);
+                self.store_trace(g, TraceRole::Best, &law, seed, &refs.unforced)?;
+            }
+            let stats = serde_json::json!({
+                "cost": snap.stats,
+                "breeding": snap.breeding,
+            });
+            self.store
+                .complete_generation(self.id, g, best.id.0, best_j, &stats.to_string())?;
+        }
+        on_event(&Event::Generation {
+            generation: g,
+            best: best.id.to_string(),
+            best_lisp: best.lisp.clone(),
+            best_j,
+            median_cost: snap.stats.median,
+            bad: snap.stats.bad,
+            replayed,
+        });
+        self.history.push(cost);
+        Ok(self.stop_reason())
+    }
+
+    /// The convergence rules, from the history of best costs alone (so a resume stops at the
+    /// same generation).
+    fn stop_reason(&self) -> Option<String> {
+        let rule = &self.cfg.stop;
+        let last = *self.history.last()?;
+        if let Some(target) = rule.target_j {
+            let reached = match self.cfg.goal {
+                o if o.is_max() => j_of_cost(o, last) >= target,
+                _ => last <= target,
+            };
+            if reached {
+                return Some(format!(
+                    "target reached at generation {}",
+                    self.history.len()
+                ));
+            }
+        }
+        if let Some(p) = rule.patience
+            && self.history.len() > p
+        {
+            let before = self.history[self.history.len() - 1 - p];
+            if last > before * (1.0 - rule.min_improvement) || last >= before {
+                return Some(format!(
+                    "converged at generation {}: no improvement in {p} generations",
+                    self.history.len()
+                ));
+            }
+        }
+        None
+    }
+}
+
+/// The unforced reference as stored: means over the flow conditions; J is the goal's figure of
+/// the unforced flow itself (1 for K/W goals, the own cost for verification plants).
+fn reference_row(goal: Objective, seed: u64, unforced: &[Unforced]) -> ReferenceRow {
+    let n = unforced.len().max(1) as f64;
+    let k = unforced.iter().map(|u| u.k).sum::<f64>() / n;
+    let w = unforced.iter().map(|u| u.w).sum::<f64>() / n;
+    let j = match goal.goal() {
+        Some(g) => {
+            unforced
+                .iter()
+                .map(|u| {
+                    g.j(
+                        crate::analysis::j_k(u.k, u.k),
+                        crate::analysis::j_w(u.w, u.w),
+                    )
+                })
+                .sum::<f64>()
+                / n
+        }
+        None => unforced.iter().map(|u| u.own).sum::<f64>() / n,
+    };
+    ReferenceRow { seed, j, k, w }
+}
+
+fn same_reference(a: &ReferenceRow, b: &ReferenceRow) -> bool {
+    let bits = |r: &ReferenceRow| (r.seed, r.j.to_bits(), r.k.to_bits(), r.w.to_bits());
+    // NaN (no K/W on a verification plant) is stored as NULL and read back as the canonical NaN.
+    let canon = |r: &ReferenceRow| ReferenceRow {
+        seed: r.seed,
+        j: if r.j.is_nan() { f64::NAN } else { r.j },
+        k: if r.k.is_nan() { f64::NAN } else { r.k },
+        w: if r.w.is_nan() { f64::NAN } else { r.w },
+    };
+    bits(&canon(a)) == bits(&canon(b))
+}
+
+/// The figure of merit a GP cost stands for.
+pub fn j_of_cost(goal: Objective, cost: f64) -> f64 {
+    match goal.goal() {
+        Some(g) if cost < crate::gp::BAD_COST => g.j_of_cost(cost),
+        Some(_) => f64::NAN,
+        None => cost,
+    }
+}
+
+fn evaluation_row(r: &EvalRequest, o: &Outcome) -> EvaluationRow {
+    EvaluationRow {
+        individual: r.individual.0,
+        generation: r.id.generation,
+        slot: r.id.slot,
+        repetition: r.id.repetition,
+        seed: r.seed,
+        cost: o.cost,
+        j: o.j,
+        k: o.k,
+        w: o.w,
+        c_mu: o.c_mu,
+        duty: o.duty,
+        dominant_hz: o.dominant_hz,
+        bad: o.bad,
+        wall_ns: o.wall_ns,
+    }
+}
+
+fn individual_rows(snap: &GenerationSnapshot) -> Vec<IndividualRow> {
+    snap.individuals
+        .iter()
+        .map(|v| IndividualRow {
+            hash: v.id.0,
+            lisp: v.lisp.clone(),
+            depth: v.depth,
+            size: v.size as u32,
+            parent_a: v.parents.first().map(|p| p.0),
+            parent_b: v.parents.get(1).map(|p| p.0),
+            operation: v.operation.name().to_string(),
+            first_generation: v.first_generation as u32,
+        })
+        .collect()
+}
+
+/// The last `seconds` of the scoring window: the command, then every sensor.
+pub(crate) fn trace_row(
+    g: u32,
+    role: TraceRole,
+    seed: u64,
+    dt: f64,
+    seconds: f64,
+    t: &crate::rt::Traces,
+    settle: usize,
+) -> TraceRow {
+    let ticks = t.commands.len() / t.n_actuators.max(1);
+    let scored = ticks.saturating_sub(settle);
+    let n = ((seconds / dt).round() as usize)
+        .clamp(1, scored.max(1))
+        .min(ticks);
+    let from = ticks - n;
+    let mut channels = Vec::with_capacity(t.n_actuators + t.n_sensors);
+    let mut data = Vec::with_capacity(n * (t.n_actuators + t.n_sensors));
+    for a in 0..t.n_actuators {
+        channels.push(if t.n_actuators == 1 {
+            "b".to_string()
+        } else {
+            format!("b{a}")
+        });
+        data.extend((from..ticks).map(|k| t.commands[k * t.n_actuators + a] as f32));
+    }
+    for s in 0..t.n_sensors {
+        channels.push(format!("u{s}"));
+        // sensors[k + 1] is what the plant answered to command k.
+        data.extend((from..ticks).map(|k| t.sensors[(k + 1) * t.n_sensors + s] as f32));
+    }
+    TraceRow {
+        generation: g,
+        role,
+        seed,
+        dt,
+        channels,
+        n_samples: n,
+        data,
+    }
+}

@@ -1,0 +1,131 @@
+//! The end-of-campaign summary (the paper's Table 3 columns), computed from the store alone so
+//! it is the same for a campaign that just finished, one resumed after a crash, and one read
+//! back later. It never runs anything.
+
+use std::time::Duration;
+
+use serde::Serialize;
+
+use crate::gp::Expr;
+use crate::store::Store;
+
+use super::CampaignError;
+
+/// The best law of a campaign and the statistics of all its evaluations.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct BestSummary {
+    pub lisp: String,
+    pub infix: String,
+    /// The estimator's J of the last generation (cumulative mean of the costs, as GP ranked it).
+    pub j: f64,
+    /// Mean of J over every good evaluation of this law (all generations).
+    pub j_mean: f64,
+    /// Standard deviation of those J about their mean (the paper's "rms").
+    pub j_rms: f64,
+    pub evaluations: usize,
+}
+
+/// The open-loop reference: its forcing and J over every generation's re-measurement.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct OpenLoopSummary {
+    pub f: f64,
+    pub dc: f64,
+    /// J at the first measurement (generation 1).
+    pub j: f64,
+    pub j_mean: f64,
+    pub j_rms: f64,
+}
+
+/// `{"campaign_id", "best": {..}, "open_loop": {..} | null, "dominant_hz", "duty", "c_mu",
+/// "wall_s"}`: the JSON the CLI prints with `--json`.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Summary {
+    pub campaign_id: i64,
+    pub best: BestSummary,
+    pub open_loop: Option<OpenLoopSummary>,
+    /// Dominant actuation frequency of the best law (mean over its evaluations), Hz.
+    pub dominant_hz: f64,
+    /// Duty cycle of the best law (mean over its evaluations).
+    pub duty: f64,
+    /// Momentum coefficient of the best law (mean over its evaluations).
+    pub c_mu: f64,
+    /// Wall time of this run (a resumed run counts from its restart).
+    pub wall_s: f64,
+}
+
+/// Mean and standard deviation of the finite values.
+pub fn mean_rms(xs: impl IntoIterator<Item = f64>) -> (f64, f64) {
+    let v: Vec<f64> = xs.into_iter().filter(|x| x.is_finite()).collect();
+    if v.is_empty() {
+        return (f64::NAN, f64::NAN);
+    }
+    let n = v.len() as f64;
+    let m = v.iter().sum::<f64>() / n;
+    let var = v.iter().map(|x| (x - m) * (x - m)).sum::<f64>() / n;
+    (m, var.sqrt())
+}
+
+fn mean(xs: impl IntoIterator<Item = f64>) -> f64 {
+    mean_rms(xs).0
+}
+
+/// The summary of campaign `id` from its stored rows (its last complete generation's best).
+pub fn summary(store: &Store, id: i64, wall: Duration) -> Result<Summary, CampaignError> {
+    let gens = store.generations(id)?;
+    let last = gens
+        .iter()
+        .rev()
+        .find(|g| g.complete)
+        .ok_or(CampaignError::NothingYet(id))?;
+    let hash = last.best.ok_or(CampaignError::NothingYet(id))?;
+    let ind = store
+        .individual(id, hash)?
+        .ok_or(CampaignError::Internal("best individual not stored"))?;
+    let evals = store.evaluations_of(id, hash)?;
+    let good: Vec<_> = evals.iter().filter(|e| !e.bad).collect();
+    let (j_mean, j_rms) = mean_rms(good.iter().map(|e| e.j));
+    let infix = Expr::parse(&ind.lisp)
+        .map(|e| e.to_infix())
+        .unwrap_or_else(|_| ind.lisp.clone());
+    let open_loop = gens.first().and_then(|g0| g0.open_loop).map(|o| {
+        let (m, r) = mean_rms(
+            gens.iter()
+                .filter_map(|g| g.open_loop.map(|o| o.measured.j)),
+        );
+        OpenLoopSummary {
+            f: o.f,
+            dc: o.dc,
+            j: o.measured.j,
+            j_mean: m,
+            j_rms: r,
+        }
+    });
+    Ok(Summary {
+        campaign_id: id,
+        best: BestSummary {
+            lisp: ind.lisp,
+            infix,
+            j: last.best_j,
+            j_mean,
+            j_rms,
+            evaluations: evals.len(),
+        },
+        open_loop,
+        dominant_hz: mean(good.iter().map(|e| e.dominant_hz)),
+        duty: mean(good.iter().map(|e| e.duty)),
+        c_mu: mean(good.iter().map(|e| e.c_mu)),
+        wall_s: wall.as_secs_f64(),
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn mean_rms_ignores_non_finite() {
+        let (m, r) = mean_rms([1.0, 3.0, f64::NAN, f64::INFINITY]);
+        assert_eq!((m, r), (2.0, 1.0));
+        assert!(mean_rms([]).0.is_nan());
+    }
+}
