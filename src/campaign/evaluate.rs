@@ -44,14 +44,22 @@ pub struct Outcome {
 
 /// A raw measurement of one condition before normalisation.
 #[derive(Clone, Copy, Debug)]
-struct Raw {
-    k: f64,
-    w: f64,
-    own: f64,
-    c_mu: f64,
-    duty: f64,
-    dominant_hz: f64,
-    bad: bool,
+pub(super) struct Raw {
+    pub k: f64,
+    pub w: f64,
+    pub own: f64,
+    pub c_mu: f64,
+    pub duty: f64,
+    pub dominant_hz: f64,
+    pub bad: bool,
+}
+
+/// One condition of a worker: its plant, its runner, and how to get C_mu from the aux record.
+struct Condition {
+    plant: Box<dyn Plant>,
+    runner: EpisodeRunner,
+    /// (index of the mass-flow aux signal, C_mu per kg/s), for plants with jets.
+    c_mu: Option<(usize, f64)>,
 }
 
 /// One thread's plants and runners.
@@ -59,7 +67,7 @@ pub struct Worker {
     objective: Objective,
     nonfinite_is_bad: bool,
     dt: f64,
-    conditions: Vec<(Box<dyn Plant>, EpisodeRunner)>,
+    conditions: Vec<Condition>,
 }
 
 impl Worker {
@@ -67,12 +75,24 @@ impl Worker {
     pub fn new(cfg: &CampaignConfig, traces: bool) -> Result<Worker, CampaignError> {
         let mut conditions = Vec::new();
         for c in 0..plants::n_conditions(cfg) {
-            let plant = plants::build(cfg, c)?;
+            let built = plants::build(cfg, c)?;
+            let plant = built.plant;
             let ep = episode_config(cfg, plant.as_ref(), traces);
             let runner = EpisodeRunner::new(plant.as_ref(), ep)?;
-            conditions.push((plant, runner));
+            let c_mu = built.c_mu_per_kg_s.and_then(|scale| {
+                plant
+                    .aux_names()
+                    .iter()
+                    .position(|n| *n == plants::MASS_FLOW_AUX)
+                    .map(|i| (i, scale))
+            });
+            conditions.push(Condition {
+                plant,
+                runner,
+                c_mu,
+            });
         }
-        let dt = conditions.first().map_or(1e-3, |(p, _)| p.dt());
+        let dt = conditions.first().map_or(1e-3, |c| c.plant.dt());
         Ok(Worker {
             objective: cfg.goal,
             nonfinite_is_bad: cfg.nonfinite_is_bad,
@@ -84,9 +104,9 @@ impl Worker {
     /// Run `law` on every condition with `seed`.
     fn raw(&mut self, law: &dyn Law, seed: u64) -> Result<Vec<Raw>, CampaignError> {
         let mut out = Vec::with_capacity(self.conditions.len());
-        for (plant, runner) in &mut self.conditions {
-            let ep = runner.run(law, plant.as_mut(), seed)?;
-            out.push(raw_of(&ep, self.dt, self.nonfinite_is_bad));
+        for c in &mut self.conditions {
+            let ep = c.runner.run(law, c.plant.as_mut(), seed)?;
+            out.push(raw_of(&ep, self.dt, self.nonfinite_is_bad, c.c_mu));
         }
         Ok(out)
     }
@@ -126,12 +146,12 @@ impl Worker {
         seed: u64,
         unforced: &[Unforced],
     ) -> Result<(Outcome, Traces, usize), CampaignError> {
-        let (plant, runner) = self
+        let c = self
             .conditions
             .first_mut()
             .ok_or(CampaignError::Internal("a worker without a plant"))?;
-        let ep = runner.run(law, plant.as_mut(), seed)?;
-        let raw = raw_of(&ep, self.dt, self.nonfinite_is_bad);
+        let ep = c.runner.run(law, c.plant.as_mut(), seed)?;
+        let raw = raw_of(&ep, self.dt, self.nonfinite_is_bad, c.c_mu);
         let o = combine(self.objective, &[raw], &unforced[..1]);
         let settle = ep.settle_ticks as usize;
         let t = ep.traces.ok_or(CampaignError::Internal(
@@ -157,16 +177,15 @@ fn episode_config(cfg: &CampaignConfig, plant: &dyn Plant, traces: bool) -> Epis
     }
 }
 
-fn raw_of(ep: &Episode, dt: f64, nonfinite_is_bad: bool) -> Raw {
+fn raw_of(ep: &Episode, dt: f64, nonfinite_is_bad: bool, c_mu: Option<(usize, f64)>) -> Raw {
     let (k, w) = ep
         .costs
         .as_ref()
         .map_or((f64::NAN, f64::NAN), |c| (c.k, c.w));
-    let c_mu = ep
-        .aux_mean
-        .iter()
-        .find(|(n, _)| n == "c_mu")
-        .map_or(f64::NAN, |(_, v)| *v);
+    // C_mu is linear in the jets' mass flow, so the mean mass flow gives the mean C_mu.
+    let c_mu = c_mu
+        .and_then(|(i, scale)| ep.aux_mean.get(i).map(|(_, m)| m * scale))
+        .unwrap_or(f64::NAN);
     let duty = ep.duty_cycle.first().copied().unwrap_or(f64::NAN);
     let dominant_hz = dominant_frequency(&ep.actuation, dt).unwrap_or(f64::NAN);
     let bad = !ep.valid || (nonfinite_is_bad && ep.counters.nonfinite > 0);
@@ -191,7 +210,7 @@ fn mean(xs: impl Iterator<Item = f64>) -> f64 {
 }
 
 /// Normalise each condition by its own unforced flow, then average over conditions.
-fn combine(objective: Objective, raws: &[Raw], unforced: &[Unforced]) -> Outcome {
+pub(super) fn combine(objective: Objective, raws: &[Raw], unforced: &[Unforced]) -> Outcome {
     let j = match objective.goal() {
         Some(goal) => mean(raws.iter().zip(unforced).map(|(r, u)| {
             goal.j(

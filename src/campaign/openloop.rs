@@ -4,7 +4,6 @@
 
 use std::sync::atomic::AtomicBool;
 
-use crate::law::Law;
 use crate::store::Store;
 
 use super::CampaignError;
@@ -31,20 +30,10 @@ pub fn reference_forcing(
     }
 }
 
-pub fn forcing_law(
+pub fn measure(
     _cfg: &CampaignConfig,
     _f: f64,
     _dc: f64,
-) -> Result<Box<dyn Law>, CampaignError> {
-    Err(CampaignError::Plant(
-        "open-loop forcing needs the mixing layer".into(),
-    ))
-}
-
-pub fn measure(
-    _cfg: &CampaignConfig,
-    _law: &dyn Law,
-    _f: f64,
     _seed: u64,
     _unforced: &[Unforced],
 ) -> Result<Outcome, CampaignError> {
@@ -57,10 +46,9 @@ pub fn store_trace(
     _store: &mut Store,
     _id: i64,
     _cfg: &CampaignConfig,
-    _law: &dyn Law,
     _f: f64,
+    _dc: f64,
     _seed: u64,
-    _unforced: &[Unforced],
 ) -> Result<(), CampaignError> {
     Err(CampaignError::Plant(
         "open-loop forcing needs the mixing layer".into(),

@@ -8,6 +8,16 @@ use crate::sim::{Gmfm, Lorenz};
 use super::CampaignError;
 use super::config::{CampaignConfig, PlantKind};
 
+/// A plant and what the campaign needs to know about it beyond the Plant contract.
+pub struct BuiltPlant {
+    pub plant: Box<dyn Plant>,
+    /// `C_mu` per kg/s of mean jet mass flow (`C_mu` is linear in it), for plants with jets.
+    pub c_mu_per_kg_s: Option<f64>,
+}
+
+/// Name of the aux signal that carries the jets' mass flow.
+pub const MASS_FLOW_AUX: &str = "mass_flow_kg_s";
+
 /// Number of flow conditions a law is scored over (1 for the verification plants).
 pub fn n_conditions(cfg: &CampaignConfig) -> usize {
     match cfg.plant {
@@ -17,10 +27,16 @@ pub fn n_conditions(cfg: &CampaignConfig) -> usize {
 }
 
 /// The plant of condition `condition` (an index into the config's flow conditions).
-pub fn build(cfg: &CampaignConfig, condition: usize) -> Result<Box<dyn Plant>, CampaignError> {
+pub fn build(cfg: &CampaignConfig, condition: usize) -> Result<BuiltPlant, CampaignError> {
     match cfg.plant {
-        PlantKind::Gmfm => Ok(Box::new(Gmfm::new())),
-        PlantKind::Lorenz => Ok(Box::new(Lorenz::new())),
+        PlantKind::Gmfm => Ok(BuiltPlant {
+            plant: Box::new(Gmfm::new()),
+            c_mu_per_kg_s: None,
+        }),
+        PlantKind::Lorenz => Ok(BuiltPlant {
+            plant: Box::new(Lorenz::new()),
+            c_mu_per_kg_s: None,
+        }),
         PlantKind::MixingLayer => {
             let _ = condition;
             Err(CampaignError::Internal(

@@ -335,7 +335,13 @@ impl<'s> Runner<'s> {
                 .partition(|r| stored.contains_key(&(r.id.slot, r.id.repetition)));
             let have_generation_row = self.store.generation(self.id, g)?.is_some();
             if !todo.is_empty() || !have_generation_row {
+                let t0 = Instant::now();
                 self.ensure_references(g, have_generation_row, on_event)?;
+                tracing::debug!(
+                    generation = g,
+                    ms = t0.elapsed().as_secs_f64() * 1e3,
+                    "references"
+                );
             }
             let mut progress = None;
             if !done.is_empty() {
@@ -453,18 +459,9 @@ impl<'s> Runner<'s> {
             None => None,
             Some((f, dc)) => {
                 let seed_o = self.reference_seed(g, 1);
-                let law = openloop::forcing_law(&self.cfg, f, dc)?;
-                let o = openloop::measure(&self.cfg, law.as_ref(), f, seed_o, &unforced)?;
+                let o = openloop::measure(&self.cfg, f, dc, seed_o, &unforced)?;
                 if keep_traces && !stored {
-                    openloop::store_trace(
-                        self.store,
-                        self.id,
-                        &self.cfg,
-                        law.as_ref(),
-                        f,
-                        seed_o,
-                        &unforced,
-                    )?;
+                    openloop::store_trace(self.store, self.id, &self.cfg, f, dc, seed_o)?;
                 }
                 Some(OpenLoopRefRow {
                     f,
@@ -535,6 +532,28 @@ impl<'s> Runner<'s> {
         Ok(())
     }
 
+    /// Compile a batch of laws: one module per worker thread's share, in parallel (a large first
+    /// generation would otherwise compile on one core while the other waits).
+    fn compile(&self, exprs: &[Expr]) -> Result<Vec<crate::jit::CompiledLaw>, CampaignError> {
+        let threads = self.pool.current_num_threads().max(1);
+        if exprs.len() < 64 || threads == 1 {
+            return Ok(self.compiler.compile_batch(exprs, &self.layout)?);
+        }
+        let chunk = exprs.len().div_ceil(threads);
+        let (compiler, layout) = (&self.compiler, &self.layout);
+        let parts: Vec<Result<Vec<_>, _>> = self.pool.install(|| {
+            exprs
+                .par_chunks(chunk)
+                .map(|c| compiler.compile_batch(c, layout))
+                .collect()
+        });
+        let mut laws = Vec::with_capacity(exprs.len());
+        for p in parts {
+            laws.extend(p?);
+        }
+        Ok(laws)
+    }
+
     /// Evaluate `todo` in parallel, committing as results arrive. Returns the (request, cost)
     /// pairs of what was evaluated: all of `todo` unless a stop was requested.
     fn evaluate_batch(
@@ -544,8 +563,10 @@ impl<'s> Runner<'s> {
         refs: &GenRefs,
         on_event: &mut dyn FnMut(&Event),
     ) -> Result<Vec<(RequestId, f64)>, CampaignError> {
+        let t0 = Instant::now();
         let exprs: Vec<Expr> = todo.iter().map(|r| r.expr.clone()).collect();
-        let laws = self.compiler.compile_batch(&exprs, &self.layout)?;
+        let laws = self.compile(&exprs)?;
+        let compile = t0.elapsed();
         let abort = AtomicBool::new(false);
         let stop = &self.opts.stop;
         let (tx, rx) = mpsc::channel::<(usize, Result<Outcome, CampaignError>)>();
@@ -623,6 +644,12 @@ impl<'s> Runner<'s> {
             }
             outcome
         })?;
+        tracing::debug!(
+            laws = todo.len(),
+            compile_ms = compile.as_secs_f64() * 1e3,
+            total_ms = t0.elapsed().as_secs_f64() * 1e3,
+            "evaluated a batch"
+        );
         Ok(results)
     }
 
@@ -634,6 +661,7 @@ impl<'s> Runner<'s> {
         snap: &GenerationSnapshot,
         on_event: &mut dyn FnMut(&Event),
     ) -> Result<Option<String>, CampaignError> {
+        let t0 = Instant::now();
         let best = snap.best.as_ref().ok_or(CampaignError::Internal(
             "a complete generation without a best",
         ))?;
@@ -672,6 +700,11 @@ impl<'s> Runner<'s> {
             replayed,
         });
         self.history.push(cost);
+        tracing::debug!(
+            generation = g,
+            ms = t0.elapsed().as_secs_f64() * 1e3,
+            "generation stored"
+        );
         Ok(self.stop_reason())
     }
 
