@@ -76,9 +76,6 @@ pub struct CustomFlow {
     pub u2: f64,
     /// Momentum thickness of the upper boundary layer at the trailing edge, mm.
     pub theta_mm: f64,
-    /// Turbulent (true) or laminar boundary layer.
-    #[serde(default)]
-    pub turbulent: bool,
 }
 
 /// Gain setting of the plenum-pressure PI controller.

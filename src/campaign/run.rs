@@ -175,6 +175,16 @@ pub fn run(
             started.elapsed(),
         )?)));
     }
+    if row.code_version != super::CODE_VERSION {
+        // A resume with other code may measure differently; the reference check below stops
+        // it if it does.
+        tracing::warn!(
+            campaign = id,
+            stored = %row.code_version,
+            running = super::CODE_VERSION,
+            "resuming a campaign created by other code"
+        );
+    }
     store.set_status(id, CampaignStatus::Running, None)?;
     let result = Runner::new(store, id, cfg, opts)?.run(on_event);
     match &result {
