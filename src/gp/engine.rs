@@ -30,6 +30,10 @@ use crate::gp::random::{Fingerprinter, Purpose, derive_seed, stream};
 use crate::gp::select;
 use crate::gp::variation::Variation;
 
+/// Consecutive redraws of a duplicate before it is accepted (only a tiny law space, e.g. depth 1,
+/// gets there; counted in [`BreedStats::duplicates_accepted`]).
+pub const MAX_DUPLICATE_REDRAWS: usize = 1000;
+
 /// One evaluation the campaign must run.
 #[derive(Clone, Debug, PartialEq)]
 pub struct EvalRequest {
@@ -62,6 +66,15 @@ pub enum Progress {
     GenerationComplete { generation: usize, last: bool },
 }
 
+/// A request of the current batch; the law is taken from its slot when asked.
+#[derive(Clone, Copy, Debug)]
+struct Pending {
+    id: RequestId,
+    individual: IndividualId,
+    seed: u64,
+    phase: Phase,
+}
+
 #[derive(Clone, Debug)]
 struct Slot {
     id: IndividualId,
@@ -82,8 +95,8 @@ pub struct Engine {
     slots: Vec<Slot>,
     /// Slot indices best first (valid once the generation's evaluations are in).
     ranking: Vec<usize>,
-    /// The current batch of requests and their results.
-    batch: Vec<EvalRequest>,
+    /// The current batch of requests (without their laws, which stay in `slots`) and results.
+    batch: Vec<Pending>,
     results: BTreeMap<RequestId, Option<f64>>,
     breeding: BreedStats,
 }
@@ -157,7 +170,13 @@ impl Engine {
         self.batch
             .iter()
             .filter(|r| matches!(self.results.get(&r.id), Some(None)))
-            .cloned()
+            .map(|r| EvalRequest {
+                id: r.id,
+                individual: r.individual,
+                expr: self.slots[r.id.slot as usize].expr.clone(),
+                seed: r.seed,
+                phase: r.phase,
+            })
             .collect()
     }
 
@@ -290,7 +309,7 @@ impl Engine {
                 attempts += 1;
                 let fp = self.fingerprinter.as_ref().map(|f| f.fingerprint(&e));
                 let duplicate = seen.contains(&id) || fp.is_some_and(|h| behaviours.contains(&h));
-                if !duplicate || attempts >= 1000 {
+                if !duplicate || attempts >= MAX_DUPLICATE_REDRAWS {
                     if duplicate {
                         stats.duplicates_accepted += 1;
                     }
@@ -322,16 +341,15 @@ impl Engine {
         self.ranking.clear();
     }
 
-    fn request(&self, slot: usize, repetition: u32, phase: Phase) -> EvalRequest {
+    fn request(&self, slot: usize, repetition: u32, phase: Phase) -> Pending {
         let id = RequestId {
             generation: self.generation as u32,
             slot: slot as u32,
             repetition,
         };
-        EvalRequest {
+        Pending {
             id,
             individual: self.slots[slot].id,
-            expr: self.slots[slot].expr.clone(),
             seed: derive_seed(
                 self.config.seed,
                 Purpose::Evaluation,
@@ -341,7 +359,7 @@ impl Engine {
         }
     }
 
-    fn start_batch(&mut self, batch: Vec<EvalRequest>, phase: Phase) {
+    fn start_batch(&mut self, batch: Vec<Pending>, phase: Phase) {
         self.results = batch.iter().map(|r| (r.id, None)).collect();
         self.batch = batch;
         self.phase = phase;
@@ -378,7 +396,7 @@ impl Engine {
             return 0;
         }
         chosen.sort_unstable();
-        let batch: Vec<EvalRequest> = chosen
+        let batch: Vec<Pending> = chosen
             .iter()
             .flat_map(|&s| (1..=r.times as u32).map(move |k| (s, k)))
             .map(|(s, k)| self.request(s, k, Phase::Reevaluation))
@@ -454,7 +472,7 @@ impl Engine {
                         .map(|f| f.fingerprint(&child.expr));
                     let duplicate =
                         seen.contains(&child.id) || fp.is_some_and(|h| behaviours.contains(&h));
-                    if duplicate && redraws < self.config.retries {
+                    if duplicate && redraws < MAX_DUPLICATE_REDRAWS {
                         redraws += 1;
                         stats.duplicate_redraws += 1;
                         continue;
@@ -500,7 +518,14 @@ impl Engine {
         } else if x < p.replication + p.crossover {
             stats.crossover_draws += 1;
             let a = select::tournament(rng, positions, t);
-            let b = select::tournament(rng, positions, t);
+            // Two different slots, as OpenMLC (a few tries: a population of one has no second).
+            let mut b = select::tournament(rng, positions, t);
+            for _ in 0..self.config.retries {
+                if b != a {
+                    break;
+                }
+                b = select::tournament(rng, positions, t);
+            }
             let (pa, pb) = (&self.slots[a], &self.slots[b]);
             match self.variation.crossover(rng, &pa.expr, &pb.expr) {
                 Some((ca, cb)) => {
