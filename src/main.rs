@@ -24,6 +24,10 @@ enum Command {
     Export(cmd::campaign::ExportArgs),
     /// List the named campaign configs (the paper's experiments).
     Presets(cmd::campaign::PresetsArgs),
+    /// Evaluate one LISP law with the JIT and the interpreter side by side.
+    Eval(cmd::eval::EvalArgs),
+    /// Measure JIT vs interpreter call time and compile time.
+    Bench(cmd::bench::BenchArgs),
 }
 
 fn main() -> Result<()> {
@@ -36,5 +40,7 @@ fn main() -> Result<()> {
         Command::Run(a) => cmd::campaign::run(a),
         Command::Export(a) => cmd::campaign::export(a),
         Command::Presets(a) => cmd::campaign::presets(a),
+        Command::Eval(args) => cmd::eval::run(args),
+        Command::Bench(args) => cmd::bench::run(args),
     }
 }

@@ -1,2 +1,5 @@
 //! Subcommand implementations: parse arguments into library calls, print tables or JSON.
+
+pub mod bench;
 pub mod campaign;
+pub mod eval;
