@@ -28,6 +28,10 @@ enum Command {
     Eval(cmd::eval::EvalArgs),
     /// Measure JIT vs interpreter call time and compile time.
     Bench(cmd::bench::BenchArgs),
+    /// Open-loop map of the simulated mixing layer: J_K, J_W, C_mu over frequency x duty cycle.
+    Map(cmd::map::MapArgs),
+    /// Rerun the calibration search of the mixing-layer constants (LS, x = 200 mm) and report.
+    Calibrate(cmd::calibrate::CalibrateArgs),
 }
 
 fn main() -> Result<()> {
@@ -42,5 +46,7 @@ fn main() -> Result<()> {
         Command::Presets(a) => cmd::campaign::presets(a),
         Command::Eval(args) => cmd::eval::run(args),
         Command::Bench(args) => cmd::bench::run(args),
+        Command::Map(a) => cmd::map::run(a),
+        Command::Calibrate(a) => cmd::calibrate::run(a),
     }
 }

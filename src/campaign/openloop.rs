@@ -1,56 +1,193 @@
-//! The open-loop reference: periodic on/off forcing at (f, dc), the f x dc map the campaign runs
-//! (or is given), and its best point for the goal. Stores the map through the store; never
-//! touches GP.
+//! The open-loop reference: periodic on/off forcing at (f, dc) with the exact on-fraction per
+//! valve sub-step (the sim's `Forcing`), the f x dc map the campaign runs (or is given), its
+//! best point for the goal, and the reference's measurement each generation, normalised by that
+//! generation's unforced flow. Stores the map through the store; never touches GP.
 
-use std::sync::atomic::AtomicBool;
+use std::sync::atomic::{AtomicBool, Ordering};
 
-use crate::store::Store;
+use crate::analysis::CostSpec;
+use crate::gp::random::{Purpose, derive_seed};
+use crate::plant::Plant;
+use crate::sim::mixing_layer::{MlConstants, NP, SUBSTEPS};
+use crate::sim::openloop::{Forcing, open_loop_map, run_openloop};
+use crate::store::{OpenLoopPointRow, Store, TraceRole, TraceRow};
 
 use super::CampaignError;
 use super::config::{CampaignConfig, OpenLoopSource};
-use super::evaluate::{Outcome, Unforced};
+use super::evaluate::{Outcome, Raw, Unforced, combine};
+use super::plants;
 use super::run::Event;
 
-/// The forcing (f, dc) of the open-loop reference, running and storing the map if the config
-/// asks for one and the store has none yet.
-pub fn reference_forcing(
-    _store: &mut Store,
-    _id: i64,
-    cfg: &CampaignConfig,
-    _pool: &rayon::ThreadPool,
-    _stop: &AtomicBool,
-    _on_event: &mut dyn FnMut(&Event),
-) -> Result<Option<(f64, f64)>, CampaignError> {
-    match &cfg.references.open_loop {
-        OpenLoopSource::None => Ok(None),
-        OpenLoopSource::Given { f, dc } => Ok(Some((*f, *dc))),
-        OpenLoopSource::Map(_) => Err(CampaignError::Plant(
-            "open-loop map needs the mixing layer".into(),
-        )),
+/// Seed tag of the open-loop map (see `run::TAG_REFERENCE`).
+const TAG_MAP: u64 = u64::MAX - 2;
+
+fn spec(cfg: &CampaignConfig) -> CostSpec {
+    CostSpec {
+        dt: cfg.plant.dt(),
+        tau: cfg.inputs.tau,
+        settle: cfg.settle_time(),
+        t_eval: cfg.t_eval(),
     }
 }
 
-pub fn measure(
-    _cfg: &CampaignConfig,
-    _f: f64,
-    _dc: f64,
-    _seed: u64,
-    _unforced: &[Unforced],
-) -> Result<Outcome, CampaignError> {
-    Err(CampaignError::Plant(
-        "open-loop forcing needs the mixing layer".into(),
-    ))
+fn sim_err(e: impl std::fmt::Display) -> CampaignError {
+    CampaignError::Plant(e.to_string())
 }
 
+/// The forcing (f, dc) of the open-loop reference: given, or the best point of the campaign's
+/// map for its goal, running and storing the map first if the store has none yet.
+pub fn reference_forcing(
+    store: &mut Store,
+    id: i64,
+    cfg: &CampaignConfig,
+    pool: &rayon::ThreadPool,
+    stop: &AtomicBool,
+    on_event: &mut dyn FnMut(&Event),
+) -> Result<Option<(f64, f64)>, CampaignError> {
+    let grid = match &cfg.references.open_loop {
+        OpenLoopSource::None => return Ok(None),
+        OpenLoopSource::Given { f, dc } => return Ok(Some((*f, *dc))),
+        OpenLoopSource::Map(grid) => grid,
+    };
+    let goal = cfg.goal.goal().ok_or(CampaignError::Internal(
+        "an open-loop map needs a K or W goal",
+    ))?;
+    let mut points = store.open_loop_map(id)?;
+    let measured = points.is_empty();
+    if measured {
+        if stop.load(Ordering::Relaxed) {
+            return Ok(None);
+        }
+        let seed = derive_seed(cfg.seed, Purpose::Evaluation, &[TAG_MAP]);
+        let freqs = grid.frequency_list();
+        let n = plants::n_conditions(cfg);
+        let mut maps = Vec::with_capacity(n);
+        for c in 0..n {
+            let ml = plants::ml_config(cfg, c)?;
+            // The sim's map runs its points with rayon: inside our pool it uses our threads.
+            let map = pool
+                .install(|| {
+                    open_loop_map(
+                        ml,
+                        MlConstants::default(),
+                        seed,
+                        &freqs,
+                        &grid.duty_cycles,
+                        spec(cfg),
+                    )
+                })
+                .map_err(sim_err)?;
+            maps.push(map);
+        }
+        let nf = n as f64;
+        points = (0..maps[0].points.len())
+            .map(|i| {
+                let avg = |f: &dyn Fn(&crate::sim::openloop::OpenLoopMap) -> f64| {
+                    maps.iter().map(f).sum::<f64>() / nf
+                };
+                let p = maps[0].points[i];
+                let j_k = avg(&|m| m.points[i].j_k);
+                let j_w = avg(&|m| m.points[i].j_w);
+                OpenLoopPointRow {
+                    f: p.f,
+                    dc: p.dc,
+                    seed,
+                    j: goal.j(j_k, j_w),
+                    j_k,
+                    j_w,
+                    k: avg(&|m| m.points[i].j_k * m.k_u),
+                    w: avg(&|m| m.points[i].j_w * m.w_u),
+                    c_mu: avg(&|m| m.points[i].c_mu),
+                }
+            })
+            .collect();
+        store.put_open_loop_map(id, &points)?;
+    }
+    let best = points
+        .iter()
+        .min_by(|a, b| goal.cost(a.j).total_cmp(&goal.cost(b.j)))
+        .ok_or(CampaignError::Internal("an empty open-loop map"))?;
+    on_event(&Event::OpenLoopMap {
+        points: points.len(),
+        f: best.f,
+        dc: best.dc,
+        j: best.j,
+        measured,
+    });
+    Ok(Some((best.f, best.dc)))
+}
+
+/// Measure the open-loop forcing (f, dc) with `seed` on every condition, normalised by
+/// `unforced`.
+pub fn measure(
+    cfg: &CampaignConfig,
+    f: f64,
+    dc: f64,
+    seed: u64,
+    unforced: &[Unforced],
+) -> Result<Outcome, CampaignError> {
+    let mut raws = Vec::with_capacity(unforced.len());
+    for c in 0..plants::n_conditions(cfg) {
+        let mut plant = plants::mixing_layer(cfg, c)?;
+        let r = run_openloop(&mut plant, Forcing::Periodic { f, dc }, seed, spec(cfg))
+            .map_err(sim_err)?;
+        raws.push(Raw {
+            k: r.k,
+            w: r.w,
+            own: f64::NAN,
+            c_mu: r.c_mu,
+            duty: r.duty,
+            dominant_hz: f,
+            bad: false,
+        });
+    }
+    Ok(combine(cfg.goal, &raws, unforced))
+}
+
+/// Store the last `cfg.trace_seconds` of the open-loop reference's run (first condition): the
+/// commanded on-fraction, then every probe.
 pub fn store_trace(
-    _store: &mut Store,
-    _id: i64,
-    _cfg: &CampaignConfig,
-    _f: f64,
-    _dc: f64,
-    _seed: u64,
+    store: &mut Store,
+    id: i64,
+    cfg: &CampaignConfig,
+    f: f64,
+    dc: f64,
+    seed: u64,
 ) -> Result<(), CampaignError> {
-    Err(CampaignError::Plant(
-        "open-loop forcing needs the mixing layer".into(),
-    ))
+    let mut plant = plants::mixing_layer(cfg, 0)?;
+    let forcing = Forcing::Periodic { f, dc };
+    let spec = spec(cfg);
+    let total = spec.total_ticks();
+    let n = ((cfg.trace_seconds / spec.dt).round() as usize).clamp(1, spec.eval_ticks());
+    let from = total - n;
+    let mut s = [0.0; NP];
+    plant.reset(seed, &mut s).map_err(sim_err)?;
+    let mut frac = [0.0; SUBSTEPS];
+    let mut data = vec![0.0f32; n * (NP + 1)];
+    for tick in 0..total {
+        forcing.fractions(tick, spec.dt, &mut frac);
+        plant.step_fractions(&frac, &mut s);
+        if tick >= from {
+            let i = tick - from;
+            data[i] = (frac.iter().sum::<f64>() / SUBSTEPS as f64) as f32;
+            for (p, &u) in s.iter().enumerate() {
+                data[(p + 1) * n + i] = u as f32;
+            }
+        }
+    }
+    let mut channels = vec!["b".to_string()];
+    channels.extend((0..NP).map(|p| format!("u{p}")));
+    store.put_trace(
+        id,
+        &TraceRow {
+            generation: 1,
+            role: TraceRole::OpenLoop,
+            seed,
+            dt: spec.dt,
+            channels,
+            n_samples: n,
+            data,
+        },
+    )?;
+    Ok(())
 }
