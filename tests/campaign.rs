@@ -255,3 +255,64 @@ fn mean_field_campaign_beats_the_unforced_flow_by_far() {
         assert!(t.n_samples > 0);
     }
 }
+
+#[test]
+fn small_mixing_layer_campaign_stores_map_references_and_traces_and_resumes_exactly() {
+    let dir = TempDir::new("ml");
+    let cfg = presets::get("maxw-ls-200-small").unwrap();
+    let (id, reference, s) = run_fresh(&dir.path("ref.db"), &cfg);
+    let store = Store::open(dir.path("ref.db"), Durability::Normal).unwrap();
+
+    let map = store.open_loop_map(id).unwrap();
+    assert_eq!(
+        map.len(),
+        8,
+        "the preset's coarse map has 8 frequencies at dc 50 %"
+    );
+    assert!(
+        map.iter()
+            .all(|p| p.dc == 0.5 && p.j_w.is_finite() && p.c_mu > 0.0)
+    );
+    let best_point = map.iter().max_by(|a, b| a.j_w.total_cmp(&b.j_w)).unwrap();
+    let o = s.open_loop.as_ref().expect("an open-loop reference");
+    assert_eq!((o.f, o.dc), (best_point.f, best_point.dc));
+
+    let gens = store.generations(id).unwrap();
+    assert_eq!(gens.len(), 3);
+    for g in &gens {
+        // The unforced flow normalised by itself.
+        assert_eq!(g.unforced.j, 1.0);
+        assert!(g.unforced.k > 0.0 && g.unforced.w > 0.0);
+        // Each generation re-measures with its own seed.
+        let ol = g.open_loop.unwrap();
+        assert!(ol.measured.j.is_finite() && ol.measured.j > 0.0);
+    }
+    assert_ne!(gens[0].unforced.seed, gens[1].unforced.seed);
+    for role in [
+        mlc::store::TraceRole::Unforced,
+        mlc::store::TraceRole::OpenLoop,
+        mlc::store::TraceRole::Best,
+    ] {
+        let t = store.trace(id, 1, role).unwrap().unwrap();
+        assert_eq!(t.channels.len(), 22, "{role:?}: the command and 21 probes");
+        assert_eq!(t.n_samples, 1000, "{role:?}: the last second at 1 kHz");
+    }
+    assert!(s.c_mu.is_finite() && s.c_mu >= 0.0);
+    assert!(s.best.j.is_finite() && s.best.j > 0.0);
+
+    // Stop in generation 2, resume: the noisy plant's rows are reproduced exactly.
+    let mut store = Store::open(dir.path("s.db"), Durability::Normal).unwrap();
+    let id = campaign::create(&store, &cfg).unwrap();
+    let opts = RunOptions::default();
+    let stop = opts.stop.clone();
+    let end = campaign::run(&mut store, id, &opts, &mut |e| {
+        if let campaign::Event::Evaluation { generation: 2, .. } = e {
+            stop.store(true, std::sync::atomic::Ordering::SeqCst);
+        }
+    })
+    .unwrap();
+    assert_eq!(end, RunEnd::Stopped);
+    let end = campaign::run(&mut store, id, &RunOptions::default(), &mut |_| {}).unwrap();
+    assert!(matches!(end, RunEnd::Finished(_)));
+    assert_eq!(store.content_hash(id).unwrap(), reference);
+}
