@@ -58,6 +58,7 @@ pub fn reference_forcing(
         if stop.load(Ordering::Relaxed) {
             return Ok(None);
         }
+        let t0 = std::time::Instant::now();
         let seed = derive_seed(cfg.seed, Purpose::Evaluation, &[TAG_MAP]);
         let freqs = grid.frequency_list();
         let n = plants::n_conditions(cfg);
@@ -102,6 +103,11 @@ pub fn reference_forcing(
             })
             .collect();
         store.put_open_loop_map(id, &points)?;
+        tracing::debug!(
+            points = points.len(),
+            ms = t0.elapsed().as_secs_f64() * 1e3,
+            "open-loop map"
+        );
     }
     let best = points
         .iter()
