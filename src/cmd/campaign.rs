@@ -156,6 +156,8 @@ pub fn run(args: RunArgs) -> Result<()> {
             .map_err(|e| anyhow::anyhow!("progress bar template: {e}"))?
             .progress_chars("=> "),
         );
+        b.set_prefix("starting");
+        b.set_message("best J -");
         b
     };
     let mut n_g = 0usize;
