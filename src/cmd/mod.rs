@@ -4,4 +4,8 @@ pub mod bench;
 pub mod calibrate;
 pub mod campaign;
 pub mod eval;
+pub mod law;
+pub mod loop_cmd;
 pub mod map;
+pub mod plant_args;
+pub mod rig_sim;

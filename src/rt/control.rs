@@ -263,6 +263,25 @@ impl Default for EpisodeConfig {
 }
 
 impl EpisodeConfig {
+    /// The evaluation a plant defines: for a plant with its own cost (verification plants) the
+    /// steps its cost is defined over, no settle, laws reading raw states and no probe costs;
+    /// otherwise the paper's settle + T ([`Default`]).
+    pub fn for_plant<P: Plant + ?Sized>(plant: &P) -> EpisodeConfig {
+        match plant.own_cost_steps() {
+            Some(n) => EpisodeConfig {
+                settle: 0.0,
+                duration: n.max(1) as f64 * plant.dt(),
+                inputs: InputConfig {
+                    raw_sensors: true,
+                    ..Default::default()
+                },
+                probe_costs: false,
+                ..Default::default()
+            },
+            None => EpisodeConfig::default(),
+        }
+    }
+
     fn cost_spec(&self, dt: f64) -> CostSpec {
         CostSpec {
             dt,
@@ -362,10 +381,7 @@ impl EpisodeRunner {
         } else {
             None
         };
-        let period_ns = match cfg.pacing {
-            Pacing::WallClock { period_ns, .. } => period_ns,
-            Pacing::AsFastAsPossible => (dt * 1e9).round() as u64,
-        };
+        let period_ns = cfg.pacing.period_ns();
         let aux_names: Vec<String> = plant.aux_names().iter().map(|s| s.to_string()).collect();
         Ok(EpisodeRunner {
             settle_ticks: spec.settle_ticks() as u64,
@@ -495,6 +511,41 @@ impl EpisodeRunner {
     }
 }
 
+/// The unforced reference: a law whose outputs map to the plant's safe command every tick (jets
+/// off, zero forcing), for normalising J by an unforced run with the same seed and stepping.
+#[derive(Clone, Debug)]
+pub struct Unforced {
+    n_inputs: usize,
+    values: Vec<f64>,
+}
+
+impl Unforced {
+    /// For `plant`, with `n_inputs` matching the loop's layout.
+    pub fn for_plant<P: Plant + ?Sized>(plant: &P, n_inputs: usize) -> Unforced {
+        let mut values = vec![0.0; plant.n_actuators()];
+        plant.safe_command(&mut values);
+        if plant.actuator_kind() == ActuatorKind::OnOff {
+            // Heaviside: anything <= 0 is off, whatever the safe command is
+            values
+                .iter_mut()
+                .for_each(|v| *v = if *v > 0.5 { 1.0 } else { -1.0 });
+        }
+        Unforced { n_inputs, values }
+    }
+}
+
+impl Law for Unforced {
+    fn n_inputs(&self) -> usize {
+        self.n_inputs
+    }
+    fn n_outputs(&self) -> usize {
+        self.values.len()
+    }
+    fn eval(&self, _inputs: &[f64], outputs: &mut [f64]) {
+        outputs[..self.values.len()].copy_from_slice(&self.values);
+    }
+}
+
 /// Evaluate one law on one plant with one seed (builds a runner; campaigns should keep one
 /// [`EpisodeRunner`] per thread instead).
 pub fn run_episode<L, P>(
@@ -526,6 +577,46 @@ mod tests {
         fn eval(&self, _: &[f64], out: &mut [f64]) {
             out.copy_from_slice(&self.0);
         }
+    }
+
+    #[test]
+    fn unforced_sends_the_safe_command() {
+        for kind in [
+            ActuatorKind::OnOff,
+            ActuatorKind::Continuous {
+                min: -1.0,
+                max: 1.0,
+            },
+        ] {
+            let mut plant = Oscillator::new(kind);
+            let cfg = EpisodeConfig {
+                settle: 0.0,
+                duration: 0.05,
+                traces: true,
+                ..Default::default()
+            };
+            let u = Unforced::for_plant(&plant, 3);
+            let ep = run_episode(&u, &mut plant, &cfg, 1).unwrap();
+            assert!(ep.traces.unwrap().commands.iter().all(|&c| c == 0.0));
+            assert_eq!(ep.counters.safe_ticks, 0);
+        }
+    }
+
+    #[test]
+    fn verification_plants_run_the_steps_their_cost_is_defined_over() {
+        use crate::plant::Plant;
+        let mut g = crate::sim::Gmfm::new();
+        let cfg = EpisodeConfig::for_plant(&g);
+        assert!(cfg.inputs.raw_sensors && !cfg.probe_costs);
+        let layout = cfg.inputs.layout(g.feedback_sensors().len(), 1);
+        let zero = Unforced::for_plant(&g, layout.len());
+        let ep = run_episode(&zero, &mut g, &cfg, 0).unwrap();
+        assert_eq!(Some(ep.ticks as usize), g.own_cost_steps());
+        // PLANT.md: b = 0 gives J = 0.100
+        let j = ep.own_cost.unwrap();
+        assert!((j - 0.1).abs() < 0.005, "J = {j}");
+        let osc = Oscillator::new(ActuatorKind::OnOff);
+        assert_eq!(EpisodeConfig::for_plant(&osc), EpisodeConfig::default());
     }
 
     #[test]
