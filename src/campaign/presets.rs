@@ -146,6 +146,8 @@ fn gmfm_small() -> CampaignConfig {
     // The fast oscillator turns at 10 rad/s: sin(2 pi f t) with f = 10 / (2 pi) lets GP find
     // the periodic forcing that starves the slow mode (PLANT.md: b = 0.2 cos 10t gives 0.0041).
     c.inputs.harmonics_hz = vec![10.0 / (2.0 * std::f64::consts::PI)];
+    // The model's states a1..a4 as they are (xMLC's GMFM), not fluctuations about a mean.
+    c.inputs.raw_sensors = true;
     c.references.open_loop = OpenLoopSource::None;
     c.gp.generations = 10;
     c.gp.population = PopulationSizes::FirstRest(FirstRest {
