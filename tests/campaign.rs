@@ -316,3 +316,38 @@ fn small_mixing_layer_campaign_stores_map_references_and_traces_and_resumes_exac
     assert!(matches!(end, RunEnd::Finished(_)));
     assert_eq!(store.content_hash(id).unwrap(), reference);
 }
+
+#[test]
+fn resume_between_the_last_commit_and_the_generation_row_completes_it_identically() {
+    // A kill can land after a generation's last evaluation is committed but before the
+    // generation is marked complete (best, statistics, trace). Recreate that state by hand.
+    let dir = TempDir::new("window");
+    let cfg = small_gmfm(2, 40, 20, 21);
+    let db = dir.path("w.db");
+    let (id, reference, summary) = run_fresh(&db, &cfg);
+    {
+        let conn = rusqlite::Connection::open(&db).unwrap();
+        conn.execute_batch(
+            "UPDATE generations SET complete = 0, best_individual_id = NULL, best_j = NULL, \
+             statistics_json = NULL WHERE generation = 2; \
+             DELETE FROM traces WHERE generation = 2; \
+             UPDATE campaigns SET status = 'running';",
+        )
+        .unwrap();
+    }
+    let mut store = Store::open(&db, Durability::Normal).unwrap();
+    assert_ne!(store.content_hash(id).unwrap(), reference);
+    let before = store.evaluation_count(id).unwrap();
+    let RunEnd::Finished(s) =
+        campaign::run(&mut store, id, &RunOptions::default(), &mut |_| {}).unwrap()
+    else {
+        panic!("resume did not finish");
+    };
+    assert_eq!(
+        store.evaluation_count(id).unwrap(),
+        before,
+        "nothing is re-evaluated"
+    );
+    assert_eq!(store.content_hash(id).unwrap(), reference);
+    assert_eq!(s.best.lisp, summary.best.lisp);
+}

@@ -29,7 +29,7 @@ use crate::store::{
 };
 
 use super::CampaignError;
-use super::config::{CampaignConfig, Objective, ReferencePolicy};
+use super::config::{CampaignConfig, Objective, ReferencePolicy, StopRule};
 use super::evaluate::{ConstantLaw, Outcome, Unforced, Worker};
 use super::openloop;
 use super::summary::{Summary, summary};
@@ -681,6 +681,9 @@ impl<'s> Runner<'s> {
         let replayed = row.as_ref().is_some_and(|r| r.complete);
         if !replayed {
             if self.cfg.trace_seconds > 0.0 {
+                // A resume may land here with every evaluation of `g` committed and nothing
+                // measured yet: the references (checked against the stored row) come first.
+                self.ensure_references(g, row.is_some(), on_event)?;
                 let refs = self
                     .refs
                     .clone()
@@ -718,36 +721,38 @@ impl<'s> Runner<'s> {
         Ok(self.stop_reason())
     }
 
-    /// The convergence rules, from the history of best costs alone (so a resume stops at the
-    /// same generation).
     fn stop_reason(&self) -> Option<String> {
-        let rule = &self.cfg.stop;
-        let last = *self.history.last()?;
-        if let Some(target) = rule.target_j {
-            let reached = match self.cfg.goal {
-                o if o.is_max() => j_of_cost(o, last) >= target,
-                _ => last <= target,
-            };
-            if reached {
-                return Some(format!(
-                    "target reached at generation {}",
-                    self.history.len()
-                ));
-            }
-        }
-        if let Some(p) = rule.patience
-            && self.history.len() > p
-        {
-            let before = self.history[self.history.len() - 1 - p];
-            if last > before * (1.0 - rule.min_improvement) || last >= before {
-                return Some(format!(
-                    "converged at generation {}: no improvement in {p} generations",
-                    self.history.len()
-                ));
-            }
-        }
-        None
+        stop_reason(&self.cfg.stop, self.cfg.goal, &self.history)
     }
+}
+
+/// The stop rules, from the history of each generation's best cost alone (so a resume stops at
+/// the same generation): the best J reached `target_j`, or the best cost has not improved by
+/// the relative `min_improvement` over the last `patience` generations.
+fn stop_reason(rule: &StopRule, goal: Objective, history: &[f64]) -> Option<String> {
+    let last = *history.last()?;
+    let g = history.len();
+    if let Some(target) = rule.target_j {
+        let reached = if goal.is_max() {
+            j_of_cost(goal, last) >= target
+        } else {
+            last <= target
+        };
+        if reached {
+            return Some(format!("target reached at generation {g}"));
+        }
+    }
+    if let Some(p) = rule.patience
+        && g > p
+    {
+        let before = history[g - 1 - p];
+        if last >= before * (1.0 - rule.min_improvement) {
+            return Some(format!(
+                "converged at generation {g}: no improvement in {p} generations"
+            ));
+        }
+    }
+    None
 }
 
 /// The unforced reference as stored: means over the flow conditions; J is the goal's figure of
@@ -772,6 +777,40 @@ fn reference_row(goal: Objective, seed: u64, unforced: &[Unforced]) -> Reference
         None => unforced.iter().map(|u| u.own).sum::<f64>() / n,
     };
     ReferenceRow { seed, j, k, w }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn stop_rules() {
+        let rule = |patience, min_improvement, target_j| StopRule {
+            patience,
+            min_improvement,
+            target_j,
+        };
+        let none = rule(None, 0.0, None);
+        assert_eq!(stop_reason(&none, Objective::MaxW, &[1.0, 0.5]), None);
+        assert_eq!(stop_reason(&none, Objective::MaxW, &[]), None);
+        // Costs 1/J: J = 2 then 2.5 reaches a target of 2.5 at generation 2.
+        let t = rule(None, 0.0, Some(2.5));
+        assert_eq!(stop_reason(&t, Objective::MaxW, &[0.5]), None);
+        assert!(stop_reason(&t, Objective::MaxW, &[0.5, 0.4]).is_some());
+        // A minimised cost reaches its target from above.
+        let t = rule(None, 0.0, Some(0.01));
+        assert!(stop_reason(&t, Objective::PlantCost, &[0.1, 0.02]).is_none());
+        assert!(stop_reason(&t, Objective::PlantCost, &[0.1, 0.009]).is_some());
+        // Patience 2: no improvement over two generations stops; a small one does not unless
+        // it is below min_improvement.
+        let p = rule(Some(2), 0.0, None);
+        assert!(stop_reason(&p, Objective::MinK, &[1.0, 0.9]).is_none());
+        assert!(stop_reason(&p, Objective::MinK, &[1.0, 0.9, 0.9, 0.9]).is_some());
+        assert!(stop_reason(&p, Objective::MinK, &[1.0, 0.9, 0.9, 0.89]).is_none());
+        let p = rule(Some(2), 0.05, None);
+        assert!(stop_reason(&p, Objective::MinK, &[1.0, 0.9, 0.9, 0.89]).is_some());
+        assert!(stop_reason(&p, Objective::MinK, &[1.0, 0.9, 0.9, 0.8]).is_none());
+    }
 }
 
 fn same_reference(a: &ReferenceRow, b: &ReferenceRow) -> bool {
