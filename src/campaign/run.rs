@@ -779,40 +779,6 @@ fn reference_row(goal: Objective, seed: u64, unforced: &[Unforced]) -> Reference
     ReferenceRow { seed, j, k, w }
 }
 
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn stop_rules() {
-        let rule = |patience, min_improvement, target_j| StopRule {
-            patience,
-            min_improvement,
-            target_j,
-        };
-        let none = rule(None, 0.0, None);
-        assert_eq!(stop_reason(&none, Objective::MaxW, &[1.0, 0.5]), None);
-        assert_eq!(stop_reason(&none, Objective::MaxW, &[]), None);
-        // Costs 1/J: J = 2 then 2.5 reaches a target of 2.5 at generation 2.
-        let t = rule(None, 0.0, Some(2.5));
-        assert_eq!(stop_reason(&t, Objective::MaxW, &[0.5]), None);
-        assert!(stop_reason(&t, Objective::MaxW, &[0.5, 0.4]).is_some());
-        // A minimised cost reaches its target from above.
-        let t = rule(None, 0.0, Some(0.01));
-        assert!(stop_reason(&t, Objective::PlantCost, &[0.1, 0.02]).is_none());
-        assert!(stop_reason(&t, Objective::PlantCost, &[0.1, 0.009]).is_some());
-        // Patience 2: no improvement over two generations stops; a small one does not unless
-        // it is below min_improvement.
-        let p = rule(Some(2), 0.0, None);
-        assert!(stop_reason(&p, Objective::MinK, &[1.0, 0.9]).is_none());
-        assert!(stop_reason(&p, Objective::MinK, &[1.0, 0.9, 0.9, 0.9]).is_some());
-        assert!(stop_reason(&p, Objective::MinK, &[1.0, 0.9, 0.9, 0.89]).is_none());
-        let p = rule(Some(2), 0.05, None);
-        assert!(stop_reason(&p, Objective::MinK, &[1.0, 0.9, 0.9, 0.89]).is_some());
-        assert!(stop_reason(&p, Objective::MinK, &[1.0, 0.9, 0.9, 0.8]).is_none());
-    }
-}
-
 fn same_reference(a: &ReferenceRow, b: &ReferenceRow) -> bool {
     let bits = |r: &ReferenceRow| (r.seed, r.j.to_bits(), r.k.to_bits(), r.w.to_bits());
     // NaN (no K/W on a verification plant) is stored as NULL and read back as the canonical NaN.
@@ -908,5 +874,39 @@ pub(crate) fn trace_row(
         channels,
         n_samples: n,
         data,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn stop_rules() {
+        let rule = |patience, min_improvement, target_j| StopRule {
+            patience,
+            min_improvement,
+            target_j,
+        };
+        let none = rule(None, 0.0, None);
+        assert_eq!(stop_reason(&none, Objective::MaxW, &[1.0, 0.5]), None);
+        assert_eq!(stop_reason(&none, Objective::MaxW, &[]), None);
+        // Costs 1/J: J = 2 then 2.5 reaches a target of 2.5 at generation 2.
+        let t = rule(None, 0.0, Some(2.5));
+        assert_eq!(stop_reason(&t, Objective::MaxW, &[0.5]), None);
+        assert!(stop_reason(&t, Objective::MaxW, &[0.5, 0.4]).is_some());
+        // A minimised cost reaches its target from above.
+        let t = rule(None, 0.0, Some(0.01));
+        assert!(stop_reason(&t, Objective::PlantCost, &[0.1, 0.02]).is_none());
+        assert!(stop_reason(&t, Objective::PlantCost, &[0.1, 0.009]).is_some());
+        // Patience 2: no improvement over two generations stops; a small one does not unless
+        // it is below min_improvement.
+        let p = rule(Some(2), 0.0, None);
+        assert!(stop_reason(&p, Objective::MinK, &[1.0, 0.9]).is_none());
+        assert!(stop_reason(&p, Objective::MinK, &[1.0, 0.9, 0.9, 0.9]).is_some());
+        assert!(stop_reason(&p, Objective::MinK, &[1.0, 0.9, 0.9, 0.89]).is_none());
+        let p = rule(Some(2), 0.05, None);
+        assert!(stop_reason(&p, Objective::MinK, &[1.0, 0.9, 0.9, 0.89]).is_some());
+        assert!(stop_reason(&p, Objective::MinK, &[1.0, 0.9, 0.9, 0.8]).is_none());
     }
 }
