@@ -106,6 +106,8 @@ impl Drop for Rig {
 fn rig_sim(extra: &[&str]) -> (Rig, SocketAddr) {
     let mut child = Command::new(env!("CARGO_BIN_EXE_mlc"))
         .args(["rig-sim", "--listen", "127.0.0.1:0", "--spin-us", "50"])
+        // host stalls of tens of ms happen here; the rig's watchdog is not under test
+        .args(["--watchdog-periods", "500"])
         .args(extra)
         .stdout(Stdio::piped())
         .spawn()
@@ -138,12 +140,14 @@ fn loop_against_rig_sim_process_then_the_rig_is_killed() {
         "1",
         "--rig-timeout-ms",
         "500",
+        "--no-rt",
         "--json",
     ]));
     assert_eq!(v["ticks"], 1000);
     assert_eq!(v["valid"], true, "{v}");
     assert_eq!(v["rig"]["accepted"], 1001);
     assert_eq!(v["rig"]["malformed"], 0);
+    assert_eq!(v["granted"]["requested"], false);
 
     // the same rig, now from this process; kill it mid-run
     let mut plant = RigPlant::connect(

@@ -20,16 +20,27 @@ fn localhost() -> SocketAddr {
     "127.0.0.1:0".parse().unwrap()
 }
 
-fn server_cfg() -> RigServerConfig {
+/// A rig that spins little (the machine is shared) and, unless a test is about the watchdog,
+/// tolerates half a second of controller silence: host stalls of tens of ms happen on this VM
+/// and are not what these tests check.
+fn server_cfg(watchdog_periods: u32) -> RigServerConfig {
     RigServerConfig {
-        spin_ns: 50_000, // the machine is shared: spin little
+        spin_ns: 50_000,
+        watchdog_periods,
         ..Default::default()
     }
 }
 
-fn start_server(kind: ActuatorKind) -> (SocketAddr, Arc<AtomicBool>, JoinHandle<RigServerStats>) {
-    let mut server =
-        RigServer::bind(localhost(), Box::new(Oscillator::new(kind)), server_cfg()).unwrap();
+fn start_server(
+    kind: ActuatorKind,
+    watchdog_periods: u32,
+) -> (SocketAddr, Arc<AtomicBool>, JoinHandle<RigServerStats>) {
+    let mut server = RigServer::bind(
+        localhost(),
+        Box::new(Oscillator::new(kind)),
+        server_cfg(watchdog_periods),
+    )
+    .unwrap();
     let addr = server.local_addr().unwrap();
     let stop = Arc::new(AtomicBool::new(false));
     let stop2 = stop.clone();
@@ -54,7 +65,7 @@ fn rig_cfg() -> RigConfig {
 
 #[test]
 fn loop_runs_against_a_real_time_rig_and_both_sides_count_the_frames() {
-    let (addr, stop, server) = start_server(ActuatorKind::OnOff);
+    let (addr, stop, server) = start_server(ActuatorKind::OnOff, 500);
     let mut rig = RigPlant::connect(addr, rig_cfg()).unwrap();
     assert_eq!(rig.n_sensors(), 5);
     assert_eq!(rig.feedback_sensors(), &[0, 2, 4]);
@@ -153,10 +164,13 @@ impl FakeController {
 
 #[test]
 fn rig_rejects_malformed_stale_duplicate_out_of_order_and_future_frames() {
-    let (addr, stop, server) = start_server(ActuatorKind::Continuous {
-        min: -1.0,
-        max: 1.0,
-    });
+    let (addr, stop, server) = start_server(
+        ActuatorKind::Continuous {
+            min: -1.0,
+            max: 1.0,
+        },
+        20,
+    );
     let mut c = FakeController::new(addr);
     c.send(Kind::Hello, 0, 0, &[]);
     let (h, v) = c.recv();
@@ -317,7 +331,7 @@ fn controller_rejects_malformed_stale_duplicate_and_out_of_order_frames_and_time
 
 #[test]
 fn killed_rig_means_safe_command_counted_faults_and_an_invalid_evaluation() {
-    let (addr, stop, server) = start_server(ActuatorKind::OnOff);
+    let (addr, stop, server) = start_server(ActuatorKind::OnOff, 500);
     let mut rig = RigPlant::connect(
         addr,
         RigConfig {
@@ -354,4 +368,115 @@ fn killed_rig_means_safe_command_counted_faults_and_an_invalid_evaluation() {
         "jets on, then safe (off)"
     );
     assert!(s.steps > 0 && s.steps < 1000);
+}
+
+#[test]
+fn hot_swaps_on_a_live_rig() {
+    use mlc::law::Law;
+    use mlc::rt::{LiveConfig, LiveLoop, Pacing};
+    let (addr, stop, server) = start_server(ActuatorKind::OnOff, 500);
+    let rig = RigPlant::connect(addr, rig_cfg()).unwrap();
+    let cfg = EpisodeConfig::default();
+    let layout = cfg.inputs.layout(3, 1);
+    let make = |t: &str| -> Box<dyn Law> {
+        Box::new(Interpreter::new(&Expr::parse(t).unwrap(), &layout).unwrap())
+    };
+    let live_cfg = LiveConfig {
+        pacing: Pacing::ByPlant {
+            period_ns: 1_000_000,
+        },
+        settle: 0.01,
+        duration: 0.02,
+        ..Default::default()
+    };
+    let mut live = LiveLoop::start(rig, make("(- S0 S2)"), live_cfg).unwrap();
+    let mut back = 0;
+    for k in 0..20 {
+        // each law runs ~40 rig periods before the next comes
+        let t = live.ticks();
+        while live.ticks() < t + 40 {
+            std::thread::sleep(Duration::from_millis(2));
+        }
+        let law = make(if k % 2 == 0 { "(* -1 S1)" } else { "(- S0 S2)" });
+        live.swap(law).unwrap();
+        while let Some(r) = live.try_retired() {
+            assert_eq!(r.segment.faults, 0, "{:?}", r.segment);
+            assert!(
+                r.segment.k.is_some(),
+                "scored after settle + T: {:?}",
+                r.segment
+            );
+            back += 1;
+        }
+    }
+    let report = live.stop();
+    stop.store(true, Ordering::Relaxed);
+    let s = server.join().unwrap();
+    assert_eq!(report.swaps, 20);
+    assert_eq!(back + report.laws.len(), 21);
+    assert_eq!(report.counters.faults(), 0);
+    // the loop ticked once per rig frame it took
+    assert!(s.accepted >= report.ticks - 1 && s.accepted <= report.ticks);
+}
+
+#[test]
+fn a_rig_in_its_safe_state_fails_the_step_but_delivers_the_sensors() {
+    let rig_sock = UdpSocket::bind(localhost()).unwrap();
+    rig_sock
+        .set_read_timeout(Some(Duration::from_secs(5)))
+        .unwrap();
+    let addr = rig_sock.local_addr().unwrap();
+    let script = std::thread::spawn(move || {
+        let mut buf = [0u8; MAX_FRAME];
+        let mut out = [0u8; MAX_FRAME];
+        let mut send = |to, kind, epoch, seq, fl, values: &[f64]| {
+            let h = Header {
+                kind,
+                n_values: values.len() as u16,
+                epoch,
+                flags: fl,
+                seq,
+                time_ns: 0,
+            };
+            let n = protocol::encode(&h, values, &mut out);
+            rig_sock.send_to(&out[..n], to).unwrap();
+        };
+        let mut epoch = 0;
+        for step in 0..4 {
+            let (n, from) = rig_sock.recv_from(&mut buf).unwrap();
+            let h = protocol::decode(&buf[..n]).unwrap().header;
+            match (step, h.kind) {
+                (0, Kind::Hello) => {
+                    let d = Description {
+                        dt: 1e-3,
+                        n_sensors: 1,
+                        n_actuators: 1,
+                        continuous: None,
+                        feedback: vec![0],
+                        probes: vec![0],
+                        safe: vec![0.0],
+                    };
+                    send(from, Kind::Describe, 0, 0, 0, &d.to_values());
+                }
+                (1, Kind::Reset) => {
+                    epoch = h.epoch;
+                    send(from, Kind::Sensors, epoch, 0, 0, &[1.0]);
+                }
+                (2, Kind::Actuation) => {
+                    send(from, Kind::Sensors, epoch, 1, flags::RIG_SAFE, &[2.0])
+                }
+                (3, Kind::Actuation) => send(from, Kind::Sensors, epoch, 2, 0, &[3.0]),
+                other => panic!("unexpected {other:?}"),
+            }
+        }
+    });
+    let mut rig = RigPlant::connect(addr, rig_cfg()).unwrap();
+    let mut s = [0.0];
+    rig.reset(0, &mut s).unwrap();
+    assert_eq!(rig.step(&[1.0], &mut s), Err(PlantFault::Timeout));
+    assert_eq!(s, [2.0]);
+    assert_eq!(rig.step(&[0.0], &mut s), Ok(()));
+    assert_eq!(s, [3.0]);
+    script.join().unwrap();
+    assert_eq!(rig.stats().rig_safe, 1);
 }
