@@ -104,6 +104,8 @@ pub enum Event {
         best_lisp: String,
         best_j: f64,
         median_cost: Option<f64>,
+        /// The median's figure of merit.
+        median_j: Option<f64>,
         bad: usize,
         replayed: bool,
     },
@@ -696,8 +698,31 @@ impl<'s> Runner<'s> {
                 let seed = best.evaluations.first().map_or(0, |e| e.seed);
                 self.store_trace(g, TraceRole::Best, &law, seed, &refs.unforced)?;
             }
+            // The same quartiles as figures of merit (for the cost-history plot): J is monotonic
+            // in the cost, so the quartiles carry over (reversed for the Max goals).
+            let goal = self.cfg.goal;
+            let j = |c: Option<f64>| c.map(|c| j_of_cost(goal, c));
+            let st = &snap.stats;
+            let (lo, hi) = if goal.is_max() {
+                (st.worst, st.best)
+            } else {
+                (st.best, st.worst)
+            };
+            let (q1, q3) = if goal.is_max() {
+                (st.q3, st.q1)
+            } else {
+                (st.q1, st.q3)
+            };
             let stats = serde_json::json!({
                 "cost": snap.stats,
+                "j": {
+                    "best": j(st.best),
+                    "q1": j(q1),
+                    "median": j(st.median),
+                    "q3": j(q3),
+                    "min": j(lo),
+                    "max": j(hi),
+                },
                 "breeding": snap.breeding,
             });
             self.store
@@ -709,6 +734,7 @@ impl<'s> Runner<'s> {
             best_lisp: best.lisp.clone(),
             best_j,
             median_cost: snap.stats.median,
+            median_j: snap.stats.median.map(|c| j_of_cost(self.cfg.goal, c)),
             bad: snap.stats.bad,
             replayed,
         });
