@@ -124,14 +124,27 @@ fn stop_request_then_resume_matches_an_uninterrupted_run() {
     assert_eq!(end, RunEnd::Stopped);
     let committed = store.evaluation_count(id).unwrap();
     assert!(committed >= 70 && committed < campaign::expected_evaluations(&cfg));
-    let RunEnd::Finished(s) =
-        campaign::run(&mut store, id, &RunOptions::default(), &mut |_| {}).unwrap()
+    // The same config with another thread count finds the stopped campaign, and resuming it on
+    // one thread changes nothing.
+    let mut other_threads = cfg.clone();
+    other_threads.parallelism = 1;
+    assert_eq!(
+        campaign::find_unfinished(&store, &other_threads).unwrap(),
+        Some(id)
+    );
+    let one_thread = RunOptions {
+        parallelism: Some(1),
+        ..RunOptions::default()
+    };
+    let RunEnd::Finished(s) = campaign::run(&mut store, id, &one_thread, &mut |_| {}).unwrap()
     else {
         panic!("resume did not finish");
     };
     assert_eq!(store.content_hash(id).unwrap(), reference);
     assert_eq!(s.best.lisp, ref_summary.best.lisp);
     assert_eq!(s.best.j.to_bits(), ref_summary.best.j.to_bits());
+    // Finished campaigns are not resumed.
+    assert_eq!(campaign::find_unfinished(&store, &cfg).unwrap(), None);
 }
 
 #[test]

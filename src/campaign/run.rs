@@ -48,6 +48,9 @@ pub struct RunOptions {
     pub commit_every: usize,
     /// Longest time an arrived evaluation waits for its commit.
     pub commit_interval: Duration,
+    /// Worker threads for this run instead of the stored config's (results do not depend on
+    /// it, so a resume may use another machine's cores).
+    pub parallelism: Option<usize>,
 }
 
 impl Default for RunOptions {
@@ -56,6 +59,7 @@ impl Default for RunOptions {
             stop: Arc::new(AtomicBool::new(false)),
             commit_every: 16,
             commit_interval: Duration::from_millis(200),
+            parallelism: None,
         }
     }
 }
@@ -144,17 +148,19 @@ pub fn create(store: &Store, cfg: &CampaignConfig) -> Result<i64, CampaignError>
     })?)
 }
 
-/// The newest campaign with exactly this config that has not finished (to resume it), if any.
+/// The newest campaign with this config (up to `parallelism`, which changes no result) that has
+/// not finished, to resume it, if any.
 pub fn find_unfinished(store: &Store, cfg: &CampaignConfig) -> Result<Option<i64>, CampaignError> {
-    let json = serde_json::to_string(cfg).map_err(CampaignError::Json)?;
+    let same = |c: &crate::store::CampaignRow| {
+        serde_json::from_str::<CampaignConfig>(&c.config_json).is_ok_and(|mut stored| {
+            stored.parallelism = cfg.parallelism;
+            stored == *cfg
+        })
+    };
     Ok(store
         .campaigns()?
         .into_iter()
-        .find(|c| {
-            c.config_json == json
-                && c.seed == cfg.seed
-                && !matches!(c.status, CampaignStatus::Finished)
-        })
+        .find(|c| c.seed == cfg.seed && !matches!(c.status, CampaignStatus::Finished) && same(c))
         .map(|c| c.id))
 }
 
@@ -274,7 +280,7 @@ impl<'s> Runner<'s> {
         opts: &'s RunOptions,
     ) -> Result<Runner<'s>, CampaignError> {
         let pool = rayon::ThreadPoolBuilder::new()
-            .num_threads(cfg.parallelism)
+            .num_threads(opts.parallelism.unwrap_or(cfg.parallelism))
             .build()?;
         let tracer = Worker::new(&cfg, true)?;
         let layout = cfg.gp_config().inputs;

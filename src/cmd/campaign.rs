@@ -109,7 +109,15 @@ fn load_config(args: &RunArgs) -> Result<CampaignConfig> {
     } else if let Some(path) = &args.config {
         let text =
             std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
-        CampaignConfig::from_json(&text).with_context(|| format!("in {}", path.display()))?
+        let mut cfg =
+            CampaignConfig::from_json(&text).with_context(|| format!("in {}", path.display()))?;
+        if cfg.name.is_empty() {
+            cfg.name = path
+                .file_stem()
+                .map(|s| s.to_string_lossy().into_owned())
+                .unwrap_or_default();
+        }
+        cfg
     } else {
         bail!("give --preset NAME, --config FILE or --resume ID");
     };
@@ -124,6 +132,14 @@ fn load_config(args: &RunArgs) -> Result<CampaignConfig> {
 }
 
 pub fn run(args: RunArgs) -> Result<()> {
+    if let Some(p) = args.parallelism
+        && p > campaign::config::MAX_PARALLELISM
+    {
+        bail!(
+            "--parallelism must be between 0 (every core) and {}, got {p}",
+            campaign::config::MAX_PARALLELISM
+        );
+    }
     let mut store = Store::open(&args.db, Durability::Normal)
         .with_context(|| format!("opening {}", args.db.display()))?;
     let id = match args.resume {
@@ -143,6 +159,7 @@ pub fn run(args: RunArgs) -> Result<()> {
     };
     let opts = RunOptions {
         stop: stop_on_sigint(),
+        parallelism: args.parallelism,
         ..RunOptions::default()
     };
     let bar = if args.quiet || !std::io::stderr().is_terminal() {
