@@ -28,7 +28,13 @@ pub struct CalibrateArgs {
 fn print_report(r: &CalibrationReport) {
     let ok = |b: bool| if b { "ok" } else { "MISSED" };
     println!("{:<44} {:>10}   {:<22}", "quantity", "model", "target");
-    let rows: [(&str, String, &str, bool); 9] = [
+    let rows: [(&str, String, &str, bool); 10] = [
+        (
+            "unforced spectrum peak at x = 10 mm (Hz)",
+            format!("{:.1}", r.te_peak_hz),
+            "~90",
+            (70.0..=110.0).contains(&r.te_peak_hz),
+        ),
         (
             "unforced u' rms at the centre (m/s)",
             format!("{:.3}", r.centre_rms),

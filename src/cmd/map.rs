@@ -13,7 +13,7 @@ pub struct MapArgs {
     #[arg(long, default_value = "ls")]
     pub flow: String,
     /// Rake station downstream of the trailing edge, in mm (> 0).
-    #[arg(long, default_value_t = 200.0)]
+    #[arg(long, default_value_t = 200.0, allow_hyphen_values = true)]
     pub x: f64,
     /// Noise seed (the same for every point and the unforced reference).
     #[arg(long, default_value_t = 1)]

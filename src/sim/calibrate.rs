@@ -56,6 +56,10 @@ pub struct CalibrationReport {
     pub c_mu_50: f64,
     /// Weighted squared distance to the targets (0 = all met).
     pub loss: f64,
+    /// Dominant frequency (Hz) of the unforced centre probe 10 mm behind the trailing edge
+    /// (target ~90 Hz; reported, not part of the loss).
+    #[serde(default)]
+    pub te_peak_hz: f64,
 }
 
 fn outside(v: f64, lo: f64, hi: f64) -> f64 {
@@ -112,6 +116,7 @@ impl CalibrationReport {
             jw_min,
             c_mu_50,
             loss: terms.iter().map(|t| t * t).sum(),
+            te_peak_hz: f64::NAN,
         }
     }
 }
@@ -127,7 +132,39 @@ pub fn evaluate(
     let u = run_openloop(&mut p, Forcing::Unforced, seed, spec)?;
     let centre = u.profile[super::mixing_layer::NP / 2].sqrt();
     let map = open_loop_map(cfg, c, seed, &coarse_frequencies(), &MAP_DUTY, spec)?;
-    Ok((CalibrationReport::from_map(&map, centre), map))
+    let mut rep = CalibrationReport::from_map(&map, centre);
+    rep.te_peak_hz = trailing_edge_peak(c, seed)?;
+    Ok((rep, map))
+}
+
+/// Peak of the unforced centre probe's spectrum at x = 10 mm (LS): Welch average of eight
+/// 1024-sample periodograms (8 s), bins below 5 Hz ignored.
+pub fn trailing_edge_peak(c: MlConstants, seed: u64) -> Result<f64, OpenLoopError> {
+    use crate::plant::Plant;
+    let mut p = MixingLayer::with_constants(
+        MlConfig::new(super::mixing_layer::FlowCondition::ls(), 0.01),
+        c,
+        RigConstants::default(),
+    )?;
+    let mut s = [0.0; super::mixing_layer::NP];
+    p.reset(seed, &mut s).ok();
+    let mut avg = vec![0.0; 513];
+    let mut freq = Vec::new();
+    for _ in 0..8 {
+        let rec: Vec<f64> = (0..1024)
+            .map(|_| {
+                p.step(&[0.0], &mut s).ok();
+                s[super::mixing_layer::NP / 2]
+            })
+            .collect();
+        let sp = crate::analysis::spectrum(&rec, 1e-3);
+        avg.iter_mut().zip(&sp.power).for_each(|(a, v)| *a += v);
+        freq = sp.freq;
+    }
+    let best = (0..avg.len())
+        .filter(|&k| freq[k] >= 5.0)
+        .max_by(|&a, &b| avg[a].total_cmp(&avg[b]));
+    Ok(best.map(|k| freq[k]).unwrap_or(f64::NAN))
 }
 
 /// A searched constant: accessor and bounds (log-scaled when `log`).
@@ -169,7 +206,7 @@ fn knobs() -> Vec<Knob> {
         knob!(kappa_sup, 0.0, 5.0, false),
         knob!(eps0, 0.02, 10.0, true),
         knob!(s_r, 0.02, 3.0, true),
-        knob!(eta, 0.002, 0.5, true),
+        knob!(eta, 0.002, 5.0, true),
         knob!(kappa_b, 1e-5, 0.05, true),
         knob!(q_band, 1.0, 3.0, false),
         knob!(c_u, 0.3, 2.0, true),

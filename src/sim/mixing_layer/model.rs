@@ -91,43 +91,71 @@ pub struct MlConstants {
 }
 
 impl MlConstants {
-    /// The hand-set starting point of the calibration search (before any fitting), from the
-    /// literature ranges in docs/plant.md.
+    /// The starting point of the shipped calibration search: literature-range values, refined
+    /// by exploratory searches on earlier versions of this model (docs/plant.md, section 3).
     pub fn initial_guess() -> Self {
         MlConstants {
             c_spread: 0.03,
-            kappa_g: 0.099,
+            kappa_g: 0.107,
             s_neutral: 2.5,
-            mu: 0.842,
-            kappa_nu: 0.42,
-            kappa_p: 0.412,
-            pairing_phase: 0.552,
-            kappa_th: 1.96,
-            chi: 0.3,
-            c_eps: 0.102,
-            kt_eq: 0.03,
-            kappa_sup: 3.0,
-            eps0: 0.193,
-            s_r: 0.0742,
-            eta: 0.05,
+            mu: 0.53,
+            kappa_nu: 0.484,
+            kappa_p: 0.467,
+            pairing_phase: 2.29,
+            kappa_th: 3.7,
+            chi: 0.0992,
+            c_eps: 0.361,
+            kt_eq: 0.0271,
+            kappa_sup: 2.81,
+            eps0: 0.127,
+            s_r: 0.0228,
+            eta: 0.00587,
             kt_lam: 0.0001,
             kt_turb: 0.001,
-            kappa_b: 0.0232,
-            q_band: 2.88,
-            c_u: 0.859,
+            kappa_b: 0.0297,
+            q_band: 3.0,
+            c_u: 1.32,
             sigma_meas: 0.02,
             env_sigma: 0.35,
             env_tau: 1.0,
-            core: 0.0202,
+            core: 0.119,
             kappa_q: 0.0,
         }
     }
 }
 
 impl Default for MlConstants {
-    /// The shipped calibration (output of `mlc calibrate` from [`MlConstants::initial_guess`]).
+    /// The shipped calibration: the output of `mlc calibrate` (the search of
+    /// [`crate::sim::calibrate::SHIPPED_SEARCH`] from [`MlConstants::initial_guess`]), exact.
+    #[allow(clippy::excessive_precision)]
     fn default() -> Self {
-        Self::initial_guess()
+        MlConstants {
+            c_spread: 0.03,
+            kappa_g: 0.10818453868870101,
+            s_neutral: 2.5,
+            mu: 0.45744560199737433,
+            kappa_nu: 0.47570302997688196,
+            kappa_p: 0.5009197171880069,
+            pairing_phase: 2.3039222505260346,
+            kappa_th: 3.819746973919726,
+            chi: 0.10168418802817662,
+            c_eps: 0.3721523806352467,
+            kt_eq: 0.027937970182099536,
+            kappa_sup: 2.98359734766791,
+            eps0: 0.12260994705035899,
+            s_r: 0.023748822687228124,
+            eta: 0.006276018523610254,
+            kt_lam: 0.0001,
+            kt_turb: 0.001,
+            kappa_b: 0.02576124349779819,
+            q_band: 3.0,
+            c_u: 1.3324003001351277,
+            sigma_meas: 0.02,
+            env_sigma: 0.35,
+            env_tau: 1.0,
+            core: 0.1125255961112572,
+            kappa_q: 0.0,
+        }
     }
 }
 

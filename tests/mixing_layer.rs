@@ -1,0 +1,206 @@
+//! The mixing-layer surrogate against its contract: determinism per seed, safe handling of bad
+//! input, the calibration table at LS x = 200 mm (coarse map), and the physical scalings of the
+//! optimum forcing frequency with station and speed.
+
+use mlc::analysis::CostSpec;
+use mlc::plant::Plant;
+use mlc::sim::calibrate::evaluate;
+use mlc::sim::mixing_layer::{FlowCondition, FlowError, MixingLayer, MlConfig, MlConstants};
+use mlc::sim::openloop::{Forcing, OpenLoopMap, map_frequencies, open_loop_map, run_openloop};
+
+fn trace(seed: u64, n: usize) -> Vec<f64> {
+    let mut p = MixingLayer::new(MlConfig::ls200()).unwrap();
+    let mut s = [0.0; 21];
+    let mut out = Vec::with_capacity(n * 21);
+    p.reset(seed, &mut s).unwrap();
+    for t in 0..n {
+        let b = if (t / 40).is_multiple_of(2) {
+            1.0
+        } else {
+            -1.0
+        };
+        p.step(&[b], &mut s).unwrap();
+        out.extend_from_slice(&s);
+    }
+    out
+}
+
+#[test]
+fn same_seed_same_bits_different_seed_differs() {
+    let a = trace(7, 3000);
+    let b = trace(7, 3000);
+    assert!(a.iter().zip(&b).all(|(x, y)| x.to_bits() == y.to_bits()));
+    let c = trace(8, 3000);
+    let differ = a.iter().zip(&c).filter(|(x, y)| x != y).count();
+    assert!(
+        differ > a.len() / 4,
+        "only {differ} of {} samples differ",
+        a.len()
+    );
+    // A reset restores the warm state: a second run on the same plant repeats the first.
+    let mut p = MixingLayer::new(MlConfig::ls200()).unwrap();
+    let mut s = [0.0; 21];
+    let mut r = [Vec::new(), Vec::new()];
+    for run in &mut r {
+        p.reset(3, &mut s).unwrap();
+        for t in 0..500 {
+            p.step(&[(t % 3) as f64], &mut s).unwrap();
+            run.extend_from_slice(&s);
+        }
+    }
+    assert_eq!(r[0], r[1]);
+}
+
+#[test]
+fn sensors_are_quantised_and_plausible() {
+    let t = trace(1, 2000);
+    for &u in &t {
+        let q = (u / 0.05).round() * 0.05;
+        assert!((u - q).abs() < 1e-9, "{u} not on the 0.05 m/s grid");
+        assert!((0.0..7.0).contains(&u), "{u}");
+    }
+    // Outer probes see the free streams (U2 at the bottom, U1 at the top).
+    let n = t.len() / 21;
+    let mean = |i: usize| (0..n).map(|k| t[k * 21 + i]).sum::<f64>() / n as f64;
+    assert!((mean(0) - 1.3).abs() < 0.15, "{}", mean(0));
+    assert!((mean(20) - 4.7).abs() < 0.15, "{}", mean(20));
+}
+
+#[test]
+fn bad_input_is_rejected_or_safe() {
+    assert!(matches!(
+        FlowCondition::by_name("supersonic"),
+        Err(FlowError::UnknownFlow(_))
+    ));
+    for x in [0.0, -0.2, f64::NAN, f64::INFINITY] {
+        let e = MixingLayer::new(MlConfig::new(FlowCondition::ls(), x)).unwrap_err();
+        assert!(e.to_string().contains("x ="), "{e}");
+    }
+    // NaN actuation = jets off, bit for bit.
+    let mut a = MixingLayer::new(MlConfig::ls200()).unwrap();
+    let mut b = a.clone();
+    let (mut sa, mut sb) = ([0.0; 21], [0.0; 21]);
+    a.reset(5, &mut sa).unwrap();
+    b.reset(5, &mut sb).unwrap();
+    for _ in 0..300 {
+        a.step(&[f64::NAN], &mut sa).unwrap();
+        b.step(&[0.0], &mut sb).unwrap();
+        assert_eq!(sa, sb);
+    }
+    assert!(
+        run_openloop(
+            &mut a,
+            Forcing::Periodic {
+                f: f64::NAN,
+                dc: 0.5
+            },
+            1,
+            CostSpec::default()
+        )
+        .is_err()
+    );
+}
+
+#[test]
+fn seeds_spread_the_cost_by_a_few_percent() {
+    let mut p = MixingLayer::new(MlConfig::ls200()).unwrap();
+    let ks: Vec<f64> = (0..8)
+        .map(|seed| {
+            run_openloop(
+                &mut p,
+                Forcing::Periodic { f: 12.0, dc: 0.7 },
+                seed,
+                CostSpec::default(),
+            )
+            .unwrap()
+            .k
+        })
+        .collect();
+    let m = ks.iter().sum::<f64>() / ks.len() as f64;
+    let rms = (ks.iter().map(|k| (k - m) * (k - m)).sum::<f64>() / ks.len() as f64).sqrt();
+    let rel = rms / m;
+    eprintln!("K over 8 seeds: mean {m:.4}, rms/mean {rel:.3}");
+    assert!(rel > 0.015 && rel < 0.08, "relative spread {rel}");
+}
+
+/// Centroid (in log f) of the J_W gain over a dc-50 % map: a smooth measure of the optimum
+/// frequency that does not jump with the band grid.
+fn optimum_frequency(map: &OpenLoopMap) -> f64 {
+    let (mut s, mut w) = (0.0, 0.0);
+    for p in &map.points {
+        let g = (p.j_w - 1.0).max(0.0).powi(2);
+        s += g * p.f.ln();
+        w += g;
+    }
+    (s / w).exp()
+}
+
+fn map_at(flow: FlowCondition, x: f64) -> OpenLoopMap {
+    let all = map_frequencies();
+    let freqs: Vec<f64> = all.iter().step_by(2).copied().collect();
+    let spec = CostSpec {
+        t_eval: 5.0,
+        ..CostSpec::default()
+    };
+    open_loop_map(
+        MlConfig::new(flow, x),
+        MlConstants::default(),
+        1,
+        &freqs,
+        &[0.5],
+        spec,
+    )
+    .unwrap()
+}
+
+#[test]
+fn optimum_frequency_scales_with_theta_and_speed() {
+    let ls200 = optimum_frequency(&map_at(FlowCondition::ls(), 0.2));
+    let ls500 = optimum_frequency(&map_at(FlowCondition::ls(), 0.5));
+    let hs200 = optimum_frequency(&map_at(FlowCondition::hs(), 0.2));
+    let theta =
+        |f: FlowCondition, x: f64| f.theta0() + MlConstants::default().c_spread * f.lambda() * x;
+    // Downstream: down roughly like 1/theta(x).
+    let expect_x = theta(FlowCondition::ls(), 0.2) / theta(FlowCondition::ls(), 0.5);
+    let r_x = ls500 / ls200;
+    assert!(
+        r_x < 1.0 && r_x > 0.5 * expect_x && r_x < 1.6 * expect_x,
+        "x: {ls200} -> {ls500} Hz, ratio {r_x} vs {expect_x}"
+    );
+    // Faster: up roughly like Uc/theta.
+    let (ls, hs) = (FlowCondition::ls(), FlowCondition::hs());
+    let expect_u = (hs.uc() / theta(hs, 0.2)) / (ls.uc() / theta(ls, 0.2));
+    let r_u = hs200 / ls200;
+    eprintln!(
+        "optimum: LS200 {ls200:.1} Hz, LS500 {ls500:.1} Hz ({r_x:.2} vs {expect_x:.2}), HS200 {hs200:.1} Hz ({r_u:.2} vs {expect_u:.2})"
+    );
+    assert!(
+        r_u > 1.0 && r_u > expect_u / 1.6 && r_u < expect_u * 1.6,
+        "speed: {ls200} -> {hs200} Hz, ratio {r_u} vs {expect_u}"
+    );
+}
+
+/// PLANT.md's table at LS x = 200 mm on the coarse calibration map. Targets the shipped
+/// calibration meets are asserted at the target; the ones it misses (docs/plant.md, section 3)
+/// are asserted at what it reaches, so a regression in them still fails.
+#[test]
+fn calibration_targets_hold_at_ls_200() {
+    let (r, _) = evaluate(MlConstants::default(), 1).unwrap();
+    let msg = format!("{r:#?}");
+    // Met.
+    assert!(
+        (10.0..=14.0).contains(&r.jk_max_f) && r.jk_max_dc == 0.7,
+        "{msg}"
+    );
+    assert_eq!(r.jw_max_dc, 0.5, "{msg}");
+    assert!(r.jw_min > 1.0, "{msg}");
+    assert!((0.22..=0.28).contains(&r.c_mu_50), "{msg}");
+    // Close (target in brackets).
+    assert!((0.5..=0.75).contains(&r.centre_rms), "[0.5-0.7] {msg}");
+    assert!((1.9..=2.3).contains(&r.jw_max), "[2.1-2.3] {msg}");
+    assert!((19.0..=24.0).contains(&r.jw_max_f), "[19-23 Hz] {msg}");
+    assert!((2.2..=2.55).contains(&r.jk_max), "[2.2-2.45] {msg}");
+    // Missed: high-frequency suppression is too weak (J_K ~1 instead of ~0.7 above 75 Hz).
+    assert!(r.jk_above_75_max < 1.05, "[< 1] {msg}");
+    assert!(r.jk_min < 1.0, "[~0.7] {msg}");
+}
