@@ -8,6 +8,10 @@ use thiserror::Error;
 /// Strouhal number of the locally most amplified frequency, `f theta / Uc` (Ho & Huerre 1984).
 pub const ST_MAX: f64 = 0.032;
 
+/// The paper's two rake stations (m downstream of the trailing edge).
+pub const X200: f64 = 0.2;
+pub const X500: f64 = 0.5;
+
 /// Invalid flow condition or plant configuration.
 #[derive(Clone, Debug, PartialEq, Error)]
 pub enum FlowError {
@@ -184,7 +188,7 @@ impl MlConfig {
     }
     /// LS at x = 200 mm, nominal actuation (the calibration condition).
     pub fn ls200() -> Self {
-        Self::new(FlowCondition::ls(), 0.2)
+        Self::new(FlowCondition::ls(), X200)
     }
     /// The high-gain experiment: PI ten times more sensitive, 25 mbar.
     pub fn high_gain(mut self) -> Self {

@@ -13,7 +13,7 @@ pub mod flow;
 pub mod model;
 
 pub use actuator::{RigConstants, SUBSTEPS};
-pub use flow::{FlowCondition, FlowError, MlConfig, PiSetting};
+pub use flow::{FlowCondition, FlowError, MlConfig, PiSetting, X200, X500};
 pub use model::{MlConstants, NB, NP};
 
 use crate::plant::{ActuatorKind, Plant, PlantFault};
