@@ -6,9 +6,11 @@
 //! against a plant; [`store`] keeps rows; `campaign` ties them together.
 
 pub mod analysis;
+pub mod campaign;
 pub mod gp;
 pub mod jit;
 pub mod law;
 pub mod plant;
 pub mod rt;
 pub mod sim;
+pub mod store;

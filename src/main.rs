@@ -18,6 +18,12 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
+    /// Run (or resume) a campaign: the MLC loop on a plant, persisted in SQLite.
+    Run(cmd::campaign::RunArgs),
+    /// Export a stored campaign as JSON or CSV.
+    Export(cmd::campaign::ExportArgs),
+    /// List the named campaign configs (the paper's experiments).
+    Presets(cmd::campaign::PresetsArgs),
     /// Evaluate one LISP law with the JIT and the interpreter side by side.
     Eval(cmd::eval::EvalArgs),
     /// Measure JIT vs interpreter call time and compile time (`bench gp`: GP breeding time).
@@ -41,6 +47,9 @@ fn main() -> Result<()> {
         .init();
     let cli = Cli::parse();
     match cli.command {
+        Command::Run(a) => cmd::campaign::run(a),
+        Command::Export(a) => cmd::campaign::export(a),
+        Command::Presets(a) => cmd::campaign::presets(a),
         Command::Eval(args) => cmd::eval::run(args),
         Command::Bench(args) => cmd::bench::run(args),
         Command::Law(args) => cmd::law::run(args),

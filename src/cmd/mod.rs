@@ -3,6 +3,7 @@
 pub mod bench;
 pub mod bench_gp;
 pub mod calibrate;
+pub mod campaign;
 pub mod eval;
 pub mod law;
 pub mod loop_cmd;

@@ -1,0 +1,78 @@
+//! Building the campaign's plants from its config: one plant per flow condition, as trait
+//! objects so a worker can hold any of them. The only place that maps config names to sim types;
+//! it must never hold state of its own.
+
+use crate::plant::Plant;
+use crate::sim::mixing_layer::{self as ml, MixingLayer, MlConfig, PiSetting};
+use crate::sim::{Gmfm, Lorenz};
+
+use super::CampaignError;
+use super::config::{CampaignConfig, FlowCondition, PiGain, PlantKind};
+
+/// A plant and what the campaign needs to know about it beyond the Plant contract.
+pub struct BuiltPlant {
+    pub plant: Box<dyn Plant>,
+    /// `C_mu` per kg/s of mean jet mass flow (`C_mu` is linear in it), for plants with jets.
+    pub c_mu_per_kg_s: Option<f64>,
+}
+
+/// Name of the aux signal that carries the jets' mass flow.
+pub const MASS_FLOW_AUX: &str = "mass_flow_kg_s";
+
+/// Number of flow conditions a law is scored over (1 for the verification plants).
+pub fn n_conditions(cfg: &CampaignConfig) -> usize {
+    match cfg.plant {
+        PlantKind::MixingLayer => cfg.mixing_layer.flow.len(),
+        PlantKind::Gmfm | PlantKind::Lorenz => 1,
+    }
+}
+
+/// The sim config of the mixing layer for condition `condition`.
+pub fn ml_config(cfg: &CampaignConfig, condition: usize) -> Result<MlConfig, CampaignError> {
+    let m = &cfg.mixing_layer;
+    let flow = match m.flow.get(condition) {
+        Some(FlowCondition::Ls) => ml::FlowCondition::ls(),
+        Some(FlowCondition::Hs) => ml::FlowCondition::hs(),
+        Some(FlowCondition::Custom(c)) => ml::FlowCondition::custom(c.u1, c.u2, c.theta_mm * 1e-3)
+            .map_err(|e| CampaignError::Plant(e.to_string()))?,
+        None => return Err(CampaignError::Internal("flow condition index out of range")),
+    };
+    let out = MlConfig {
+        flow,
+        x: m.station_mm * 1e-3,
+        pi: match m.pi {
+            PiGain::Nominal => PiSetting::Nominal,
+            PiGain::HighGain => PiSetting::HighGain,
+        },
+        p_set: m.plenum_mbar * 100.0,
+    };
+    out.validate()
+        .map_err(|e| CampaignError::Plant(e.to_string()))?;
+    Ok(out)
+}
+
+/// The mixing layer of condition `condition`.
+pub fn mixing_layer(cfg: &CampaignConfig, condition: usize) -> Result<MixingLayer, CampaignError> {
+    MixingLayer::new(ml_config(cfg, condition)?).map_err(|e| CampaignError::Plant(e.to_string()))
+}
+
+/// The plant of condition `condition` (an index into the config's flow conditions).
+pub fn build(cfg: &CampaignConfig, condition: usize) -> Result<BuiltPlant, CampaignError> {
+    Ok(match cfg.plant {
+        PlantKind::Gmfm => BuiltPlant {
+            plant: Box::new(Gmfm::new()),
+            c_mu_per_kg_s: None,
+        },
+        PlantKind::Lorenz => BuiltPlant {
+            plant: Box::new(Lorenz::new()),
+            c_mu_per_kg_s: None,
+        },
+        PlantKind::MixingLayer => {
+            let p = mixing_layer(cfg, condition)?;
+            BuiltPlant {
+                c_mu_per_kg_s: Some(p.c_mu_of(1.0)),
+                plant: Box::new(p),
+            }
+        }
+    })
+}
