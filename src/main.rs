@@ -1,5 +1,7 @@
 //! The `mlc` command line: a thin layer over the library. Each subcommand lives in `cmd/`.
 
+use std::process::ExitCode;
+
 use anyhow::Result;
 use clap::{Parser, Subcommand};
 
@@ -40,12 +42,22 @@ enum Command {
     Calibrate(cmd::calibrate::CalibrateArgs),
 }
 
-fn main() -> Result<()> {
+fn main() -> ExitCode {
     tracing_subscriber::fmt()
         .with_env_filter(tracing_subscriber::EnvFilter::from_default_env())
         .with_writer(std::io::stderr)
         .init();
-    let cli = Cli::parse();
+    // Errors are messages for the user, with their causes; never a backtrace.
+    match dispatch(Cli::parse()) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+fn dispatch(cli: Cli) -> Result<()> {
     match cli.command {
         Command::Run(a) => cmd::campaign::run(a),
         Command::Export(a) => cmd::campaign::export(a),
