@@ -83,6 +83,9 @@ pub struct Actuator {
     m_open: f64,
     a_close: f64,
     m_close: f64,
+    /// Powers a^0..a^SUBSTEPS of the relaxation factors (closed-form sub-steps).
+    pow_open: [f64; SUBSTEPS + 1],
+    pow_close: [f64; SUBSTEPS + 1],
     /// Valve opening in [0, 1].
     pub v: f64,
     /// Plenum pressure (Pa).
@@ -124,6 +127,8 @@ impl Actuator {
             m_open,
             a_close,
             m_close,
+            pow_open: std::array::from_fn(|k| a_open.powi(k as i32)),
+            pow_close: std::array::from_fn(|k| a_close.powi(k as i32)),
             v: 0.0,
             p: p_set,
             integ: 0.0,
@@ -171,12 +176,28 @@ impl Actuator {
         let pr = self.p.max(0.0) / self.p_nom;
         let mut vsum = 0.0;
         let c0 = frac[0];
-        if frac.iter().all(|&c| c == c0) && (self.v - c0).abs() < 1e-9 {
-            // Settled valve under a constant command (most periods of an on/off law): exact
-            // to 1e-9 of the opening, and skips the serial sub-step chain.
+        if frac.iter().all(|&c| c == c0) && (self.v - c0).abs() < 1e-6 {
+            // Settled valve under a constant command (most periods of an on/off law; reached
+            // ~14 ms after a switch): snaps the last 1e-6 of the opening, skips the serial
+            // sub-step chain.
             self.v = c0;
             q.iter_mut().for_each(|qk| *qk = c0 * pr);
             vsum = c0 * SUBSTEPS as f64;
+        } else if frac.iter().all(|&c| c == c0) && (0.0..=1.0).contains(&c0) {
+            // One command for the whole period: the valve relaxes monotonically towards it, so
+            // the sub-steps have a closed form (independent, vectorisable) instead of a chain.
+            let (pw, m) = if c0 > self.v {
+                (&self.pow_open, self.m_open)
+            } else {
+                (&self.pow_close, self.m_close)
+            };
+            let d = self.v - c0;
+            for k in 0..SUBSTEPS {
+                let vm = c0 + d * pw[k] * m;
+                vsum += vm;
+                q[k] = vm * pr;
+            }
+            self.v = c0 + d * pw[SUBSTEPS];
         } else {
             self.substeps(frac, pr, q, &mut vsum);
         }

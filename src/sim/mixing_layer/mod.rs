@@ -293,7 +293,7 @@ impl MixingLayer {
                 st.zr[m] * st.zpr[m] + st.zi[m] * st.zpi[m],
                 st.zi[m] * st.zpr[m] - st.zr[m] * st.zpi[m],
             );
-            freq[m] = b.atan2(a).abs() / (2.0 * std::f64::consts::PI * self.dt);
+            freq[m] = model::abs_atan2(b, a) / (2.0 * std::f64::consts::PI * self.dt);
         }
         let kt_in = g.kt0 + g.c.kappa_b * st.q_mean;
         let (theta, kt) = g.march(&mut re, &mut im, kt_in, st.q_mean, &freq, st.env);

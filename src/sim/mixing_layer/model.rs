@@ -131,29 +131,29 @@ impl Default for MlConstants {
     fn default() -> Self {
         MlConstants {
             c_spread: 0.03,
-            kappa_g: 0.10818453868870101,
+            kappa_g: 0.10838014908245328,
             s_neutral: 2.5,
-            mu: 0.45744560199737433,
-            kappa_nu: 0.47570302997688196,
-            kappa_p: 0.5009197171880069,
-            pairing_phase: 2.3039222505260346,
-            kappa_th: 3.819746973919726,
-            chi: 0.10168418802817662,
-            c_eps: 0.3721523806352467,
-            kt_eq: 0.027937970182099536,
-            kappa_sup: 2.98359734766791,
-            eps0: 0.12260994705035899,
-            s_r: 0.023748822687228124,
-            eta: 0.006276018523610254,
+            mu: 0.43564909873651264,
+            kappa_nu: 0.4851867007239596,
+            kappa_p: 0.48597558328365237,
+            pairing_phase: 2.3032032542330354,
+            kappa_th: 3.947689125838226,
+            chi: 0.0982570627452533,
+            c_eps: 0.37175111439477604,
+            kt_eq: 0.02785358248409301,
+            kappa_sup: 2.9445617910081667,
+            eps0: 0.1241128791989951,
+            s_r: 0.02420709392072192,
+            eta: 0.006110525027813769,
             kt_lam: 0.0001,
             kt_turb: 0.001,
-            kappa_b: 0.02576124349779819,
-            q_band: 3.0,
+            kappa_b: 0.026321724517552006,
+            q_band: 2.99999886292846,
             c_u: 1.3324003001351277,
             sigma_meas: 0.02,
             env_sigma: 0.35,
             env_tau: 1.0,
-            core: 0.1125255961112572,
+            core: 0.10680773443371464,
             kappa_q: 0.0,
         }
     }
@@ -190,6 +190,26 @@ pub fn fast_tanh(x: f64) -> f64 {
     let p = x * (135135.0 + x2 * (17325.0 + x2 * (378.0 + x2)));
     let q = 135135.0 + x2 * (62370.0 + x2 * (3150.0 + 28.0 * x2));
     (p / q).clamp(-1.0, 1.0)
+}
+
+/// `|atan2(y, x)|` in [0, pi] by octant reduction and a degree-9 odd polynomial (error < 2e-5
+/// rad): the bands' phase advance per period, without a libm call.
+#[inline(always)]
+pub fn abs_atan2(y: f64, x: f64) -> f64 {
+    let (ay, ax) = (y.abs(), x.abs());
+    let (lo, hi) = if ay < ax { (ay, ax) } else { (ax, ay) };
+    if hi == 0.0 {
+        return 0.0;
+    }
+    let t = lo / hi;
+    let t2 = t * t;
+    let a = t * (0.99986 + t2 * (-0.3302995 + t2 * (0.180141 + t2 * (-0.085133 + t2 * 0.0208351))));
+    let a = if ay > ax {
+        std::f64::consts::FRAC_PI_2 - a
+    } else {
+        a
+    };
+    if x < 0.0 { std::f64::consts::PI - a } else { a }
 }
 
 /// Fixed geometry of one (flow, station): band frequencies, filters, march grid, probe shapes.
@@ -395,6 +415,12 @@ mod tests {
         assert!(growth_shape(2.5, 2.5).abs() < 1e-12);
         assert!(growth_shape(0.0, 2.5).abs() < 1e-12);
         assert!(growth_shape(4.0, 2.5) < 0.0);
+        for k in 0..64 {
+            let ang = -3.1 + 0.1 * k as f64;
+            let (y, x) = (ang.sin() * 2.5, ang.cos() * 2.5);
+            assert!((abs_atan2(y, x) - y.atan2(x).abs()).abs() < 2e-5, "{ang}");
+        }
+        assert_eq!(abs_atan2(0.0, 0.0), 0.0);
         for x in [-6.0f64, -2.0, -0.3, 0.0, 0.7, 3.0, 10.0] {
             let tol = if x.abs() < 3.0 { 1e-6 } else { 2e-4 };
             assert!((fast_tanh(x) - f64::tanh(x)).abs() < tol, "{x}");
