@@ -112,9 +112,19 @@ pub fn all() -> Vec<Preset> {
 
     v.push(Preset {
         name: "gmfm",
-        description: "Mean-field model (verification): 10 generations of 200 then 50, harmonic \
-                      input at the fast frequency",
+        description: "Mean-field model (verification): 10 generations of 200 then 50, feedback \
+                      of a1..a4 only",
         config: gmfm_small(),
+    });
+    let mut harmonic = gmfm_small();
+    harmonic.name = "gmfm-harmonic".into();
+    // The fast oscillator turns at 10 rad/s: sin(2 pi f t) with f = 10 / (2 pi) lets GP build
+    // the periodic forcing that starves the slow mode (PLANT.md: b = 0.2 cos 10t gives 0.0041).
+    harmonic.inputs.harmonics_hz = vec![10.0 / (2.0 * std::f64::consts::PI)];
+    v.push(Preset {
+        name: "gmfm-harmonic",
+        description: "Mean-field model with a harmonic input at the fast frequency besides a1..a4",
+        config: harmonic,
     });
     v.push(Preset {
         name: "maxw-ls-200-small",
@@ -135,7 +145,9 @@ pub fn names() -> Vec<&'static str> {
     all().into_iter().map(|p| p.name).collect()
 }
 
-/// A small mean-field campaign: cheap (an evaluation is 5000 RK4 steps) and able to beat b = 0.
+/// A small mean-field campaign: cheap (an evaluation is 5000 RK4 steps). With feedback of the
+/// states only, GP must find a nonlinear law that excites the fast mode (b = K a4 cannot: a3 = a4
+/// = 0 is invariant), which is the point of this verification problem.
 fn gmfm_small() -> CampaignConfig {
     let mut c = CampaignConfig {
         name: "gmfm".into(),
@@ -143,9 +155,6 @@ fn gmfm_small() -> CampaignConfig {
         goal: Objective::PlantCost,
         ..CampaignConfig::default()
     };
-    // The fast oscillator turns at 10 rad/s: sin(2 pi f t) with f = 10 / (2 pi) lets GP find
-    // the periodic forcing that starves the slow mode (PLANT.md: b = 0.2 cos 10t gives 0.0041).
-    c.inputs.harmonics_hz = vec![10.0 / (2.0 * std::f64::consts::PI)];
     // The model's states a1..a4 as they are (xMLC's GMFM), not fluctuations about a mean.
     c.inputs.raw_sensors = true;
     c.references.open_loop = OpenLoopSource::None;
