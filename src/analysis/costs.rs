@@ -81,7 +81,11 @@ impl CostSpec {
 /// Causal moving mean over the last `window` samples of `n` channels (fewer while filling).
 ///
 /// Ring buffer plus running sums; the sums are recomputed exactly at every wrap so rounding
-/// cannot drift over long runs (amortised O(1) per sample).
+/// cannot drift over long runs (amortised O(1) per sample). The re-summation walks the ring in
+/// memory order (all channels of a sample, then the next sample): each channel still adds its
+/// samples oldest first, so the sums are the same as a per-channel pass, but the channels are
+/// independent chains and the ring is read once, sequentially, instead of once per channel with
+/// a stride (which made the wrap the dominant cost of the whole mean).
 #[derive(Clone, Debug)]
 pub struct MovingMean {
     n: usize,
@@ -110,8 +114,9 @@ impl MovingMean {
     pub fn n_channels(&self) -> usize {
         self.n
     }
+    /// Forget every sample. The ring is not zeroed: slots are only read once written again
+    /// (`push` treats the slots of a filling window as zero), so a new episode costs O(n).
     pub fn clear(&mut self) {
-        self.ring.iter_mut().for_each(|v| *v = 0.0);
         self.sum.iter_mut().for_each(|v| *v = 0.0);
         self.mean.iter_mut().for_each(|v| *v = 0.0);
         self.pos = 0;
@@ -119,29 +124,52 @@ impl MovingMean {
     }
     /// Push one sample of every channel (`x.len() == n_channels()`; extra values are ignored)
     /// and return the means including it.
+    #[inline]
     pub fn push(&mut self, x: &[f64]) -> &[f64] {
         debug_assert!(x.len() >= self.n);
-        let slot = &mut self.ring[self.pos * self.n..(self.pos + 1) * self.n];
-        for ((s, old), &v) in self.sum.iter_mut().zip(slot.iter_mut()).zip(x) {
-            *s += v - *old;
-            *old = v;
+        let n = self.n;
+        let slot = &mut self.ring[self.pos * n..(self.pos + 1) * n];
+        let x = &x[..n];
+        if self.filled < self.window {
+            // the slot holds a previous episode's sample: it leaves nothing (as a zero would)
+            for ((s, old), &v) in self.sum.iter_mut().zip(slot.iter_mut()).zip(x) {
+                *s += v - 0.0;
+                *old = v;
+            }
+            self.filled += 1;
+        } else {
+            for ((s, old), &v) in self.sum.iter_mut().zip(slot.iter_mut()).zip(x) {
+                *s += v - *old;
+                *old = v;
+            }
         }
         self.pos += 1;
-        if self.filled < self.window {
-            self.filled += 1;
-        }
         if self.pos == self.window {
             self.pos = 0;
-            // Exact re-summation once per window keeps the running sums drift-free.
-            for (c, s) in self.sum.iter_mut().enumerate() {
-                *s = (0..self.window).map(|k| self.ring[k * self.n + c]).sum();
-            }
+            self.resum();
         }
         let inv = 1.0 / self.filled as f64;
         for (m, s) in self.mean.iter_mut().zip(&self.sum) {
             *m = s * inv;
         }
         &self.mean
+    }
+    /// Exact re-summation once per window keeps the running sums drift-free. Only called when
+    /// the ring is full (the first wrap fills it), so every slot is this episode's. Each sum
+    /// starts at -0.0 and adds its channel's samples oldest slot first, as `Iterator::sum`
+    /// would over that channel alone.
+    #[cold]
+    fn resum(&mut self) {
+        let n = self.n;
+        if n == 0 {
+            return;
+        }
+        self.sum.iter_mut().for_each(|s| *s = -0.0);
+        for row in self.ring.chunks_exact(n) {
+            for (s, &v) in self.sum.iter_mut().zip(row) {
+                *s += v;
+            }
+        }
     }
     /// Means after the last push.
     pub fn means(&self) -> &[f64] {
@@ -401,6 +429,75 @@ mod tests {
             mm.push(&[1.0 / 3.0]);
         }
         assert_eq!(mm.means()[0], (1.0f64 / 3.0 * 3.0) / 3.0);
+    }
+
+    /// The straightforward form of the moving mean (zeroed ring, one strided pass per channel
+    /// at each wrap): the optimised one must give the same bits, across episodes too.
+    struct ReferenceMean {
+        n: usize,
+        window: usize,
+        ring: Vec<f64>,
+        sum: Vec<f64>,
+        pos: usize,
+        filled: usize,
+    }
+
+    impl ReferenceMean {
+        fn push(&mut self, x: &[f64]) -> Vec<f64> {
+            let slot = &mut self.ring[self.pos * self.n..(self.pos + 1) * self.n];
+            for ((s, old), &v) in self.sum.iter_mut().zip(slot.iter_mut()).zip(x) {
+                *s += v - *old;
+                *old = v;
+            }
+            self.pos += 1;
+            if self.filled < self.window {
+                self.filled += 1;
+            }
+            if self.pos == self.window {
+                self.pos = 0;
+                for (c, s) in self.sum.iter_mut().enumerate() {
+                    *s = (0..self.window).map(|k| self.ring[k * self.n + c]).sum();
+                }
+            }
+            self.sum
+                .iter()
+                .map(|s| s * (1.0 / self.filled as f64))
+                .collect()
+        }
+    }
+
+    #[test]
+    fn moving_mean_matches_the_straightforward_form_bit_for_bit() {
+        use rand::{RngExt, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+        for (n, window) in [(1, 1), (3, 7), (21, 50), (7, 64)] {
+            let mut mm = MovingMean::new(n, window);
+            for episode in 0..3 {
+                let mut r = ReferenceMean {
+                    n,
+                    window,
+                    ring: vec![0.0; n * window],
+                    sum: vec![0.0; n],
+                    pos: 0,
+                    filled: 0,
+                };
+                mm.clear();
+                // episodes of different lengths leave the ring part-stale for the next one
+                for _ in 0..(5 * window + 3 * episode + 1) {
+                    let x: Vec<f64> = (0..n)
+                        .map(|c| 3.0 * c as f64 + rng.random_range(-1.0..1.0))
+                        .collect();
+                    let want = r.push(&x);
+                    let got = mm.push(&x);
+                    let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+                    assert_eq!(bits(got), bits(&want), "n {n} window {window}");
+                }
+            }
+        }
+        let mut empty = MovingMean::new(0, 4);
+        for _ in 0..9 {
+            assert!(empty.push(&[]).is_empty());
+        }
     }
 
     #[test]
