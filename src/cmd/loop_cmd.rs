@@ -151,6 +151,8 @@ pub fn run(args: LoopArgs) -> Result<()> {
         pacing,
         probe_costs: !plant.cost_probes().is_empty() && plant.own_cost_steps().is_none(),
         traces: false,
+        // `mlc loop` is the timing diagnostic: every tick is timed, paced or not
+        timing_stride: 1,
     };
     let mut runner = EpisodeRunner::new(&*plant, cfg)?;
     let law = build_law(&args.law, &runner.layout(), args.interp)?;

@@ -150,9 +150,13 @@ impl Loop {
             &self.command,
             &mut self.inputs,
         );
-        let t0 = now_ns();
-        law.eval(&self.inputs, &mut self.outputs);
-        timing.law_called(now_ns().saturating_sub(t0));
+        if timing.law_timed() {
+            let t0 = now_ns();
+            law.eval(&self.inputs, &mut self.outputs);
+            timing.law_called(now_ns().saturating_sub(t0));
+        } else {
+            law.eval(&self.inputs, &mut self.outputs);
+        }
 
         let nonfinite = self.outputs.iter().any(|b| !b.is_finite());
         if nonfinite {
@@ -246,7 +250,17 @@ pub struct EpisodeConfig {
     pub probe_costs: bool,
     /// Keep full sensor and actuation traces (for tests and figures; costs memory, not time).
     pub traces: bool,
+    /// Unpaced runs read the clock on every `timing_stride`-th tick only: that tick's start,
+    /// its law call and the next tick's start (so its tick time), plus the last tick's start
+    /// for the wall time. 1 times every tick. Paced runs always time every tick (their period
+    /// error is the point). At ~20 ns a read, three reads per tick were a tenth of a simulated
+    /// tick; the sampled figures are the same distribution, from fewer ticks (`calls`,
+    /// `periods` in the report say how many).
+    pub timing_stride: u64,
 }
+
+/// Default [`EpisodeConfig::timing_stride`]: ~190 timed ticks per 12 s evaluation.
+pub const TIMING_STRIDE: u64 = 64;
 
 impl Default for EpisodeConfig {
     /// The paper's evaluation: 2 s settle (one moving-mean window), T = 10 s, as fast as possible.
@@ -258,6 +272,7 @@ impl Default for EpisodeConfig {
             pacing: Pacing::AsFastAsPossible,
             probe_costs: true,
             traces: false,
+            timing_stride: TIMING_STRIDE,
         }
     }
 }
@@ -302,6 +317,9 @@ impl EpisodeConfig {
                 "finite and > 0 s",
             ));
         }
+        if self.timing_stride == 0 {
+            return Err(RtError::config("timing_stride", 0, ">= 1 tick"));
+        }
         Ok(())
     }
 }
@@ -341,7 +359,8 @@ pub struct Episode {
     /// The command sent at every tick of the scoring window, tick-major (for spectra, C_mu).
     #[serde(skip)]
     pub actuation: Vec<f64>,
-    /// Each aux signal over the scoring window, tick-major.
+    /// Each aux signal over the scoring window, tick-major; kept only with
+    /// [`EpisodeConfig::traces`] (empty otherwise: the means are summed as the run goes).
     #[serde(skip)]
     pub aux: Vec<f64>,
     #[serde(skip)]
@@ -365,6 +384,8 @@ pub struct EpisodeRunner {
     probes: Vec<usize>,
     probe_buf: Vec<f64>,
     aux_buf: Vec<f64>,
+    /// Running sums of the aux signals over the scoring window.
+    aux_sum: Vec<f64>,
     aux_names: Vec<String>,
     timing: TimingStats,
     settle_ticks: u64,
@@ -397,6 +418,7 @@ impl EpisodeRunner {
             eval_ticks: spec.eval_ticks() as u64,
             probe_buf: vec![0.0; probes.len()],
             aux_buf: vec![0.0; aux_names.len()],
+            aux_sum: vec![0.0; aux_names.len()],
             aux_names,
             probes,
             acc,
@@ -432,7 +454,14 @@ impl EpisodeRunner {
         let n_a = plant.n_actuators();
         let n_aux = self.aux_names.len();
         let mut actuation = Vec::with_capacity(self.eval_ticks as usize * n_a);
-        let mut aux = Vec::with_capacity(self.eval_ticks as usize * n_aux);
+        let keep_aux = self.cfg.traces;
+        let mut aux = Vec::with_capacity(if keep_aux {
+            self.eval_ticks as usize * n_aux
+        } else {
+            0
+        });
+        // -0.0 is where `Iterator::sum` starts: the same sums as summing the record afterwards
+        self.aux_sum.iter_mut().for_each(|s| *s = -0.0);
         let mut traces = self.cfg.traces.then(|| {
             let mut t = Traces {
                 n_sensors: n_s,
@@ -445,9 +474,26 @@ impl EpisodeRunner {
         });
         let mut first_fault: Option<(u64, PlantFault)> = None;
         let mut pacer = Pacer::new(self.cfg.pacing);
+        let stride = match self.cfg.pacing {
+            Pacing::AsFastAsPossible => self.cfg.timing_stride.max(1),
+            Pacing::ByPlant { .. } | Pacing::WallClock { .. } => 1,
+        };
+        // position of tick k in the sampling stride (0 = a timed tick)
+        let mut phase = 0u64;
         for k in 0..total {
-            let (start, late) = pacer.wait();
-            self.timing.tick_started(start, late);
+            // a timed tick, the tick after it (closes its period) and the last tick (wall
+            // time) read their start; the others do not touch the clock
+            if phase <= 1 || k + 1 == total {
+                let (start, late) = pacer.wait();
+                self.timing.tick_started(start, late);
+            } else {
+                self.timing.tick_unread();
+            }
+            self.timing.time_law(phase == 0);
+            phase += 1;
+            if phase == stride {
+                phase = 0;
+            }
             let out = self.lp.tick(law, plant, &mut self.timing);
             if let (Some(f), None) = (out.fault, first_fault) {
                 first_fault = Some((k, f));
@@ -462,7 +508,12 @@ impl EpisodeRunner {
                 actuation.extend_from_slice(self.lp.command());
                 if n_aux > 0 {
                     plant.read_aux(&mut self.aux_buf);
-                    aux.extend_from_slice(&self.aux_buf);
+                    for (s, &v) in self.aux_sum.iter_mut().zip(&self.aux_buf) {
+                        *s += v;
+                    }
+                    if keep_aux {
+                        aux.extend_from_slice(&self.aux_buf);
+                    }
                 }
             }
             if let Some(t) = &mut traces {
@@ -485,21 +536,22 @@ impl EpisodeRunner {
                 ),
             ),
         };
-        let duty = (0..n_a)
-            .map(|j| {
-                let col: Vec<f64> = actuation.iter().skip(j).step_by(n_a).copied().collect();
-                duty_cycle(&col)
-            })
-            .collect();
+        let duty = if n_a == 1 {
+            vec![duty_cycle(&actuation)]
+        } else {
+            (0..n_a)
+                .map(|j| {
+                    let col: Vec<f64> = actuation.iter().skip(j).step_by(n_a).copied().collect();
+                    duty_cycle(&col)
+                })
+                .collect()
+        };
         let ticks_scored = (actuation.len() / n_a.max(1)).max(1) as f64;
         let aux_mean = self
             .aux_names
             .iter()
-            .enumerate()
-            .map(|(j, name)| {
-                let s: f64 = aux.iter().skip(j).step_by(n_aux).sum();
-                (name.clone(), s / ticks_scored)
-            })
+            .zip(&self.aux_sum)
+            .map(|(name, s)| (name.clone(), s / ticks_scored))
             .collect();
         Ok(Episode {
             seed,
@@ -695,6 +747,35 @@ mod tests {
         let (jk, _) = on.normalised(&ep).unwrap();
         assert!(jk.is_finite() && jk != 1.0);
         assert!(ep.costs.unwrap().k > 0.0);
+    }
+
+    #[test]
+    fn unpaced_episodes_sample_their_timing_with_the_stride() {
+        let mut plant = Oscillator::new(ActuatorKind::OnOff);
+        let law = Const(vec![1.0]);
+        for (stride, calls, periods) in [(1u64, 300u64, 299u64), (64, 5, 5), (7, 43, 43)] {
+            let cfg = EpisodeConfig {
+                settle: 0.1,
+                duration: 0.2,
+                timing_stride: stride,
+                ..Default::default()
+            };
+            let ep = run_episode(&law, &mut plant, &cfg, 3).unwrap();
+            assert_eq!(ep.ticks, 300);
+            // timed ticks 0, s, 2s, ...; each closes its period at the next tick's start
+            assert_eq!(ep.timing.law_call_ns.calls, calls, "stride {stride}");
+            assert_eq!(ep.timing.periods, periods, "stride {stride}");
+            assert!(ep.timing.wall_s > 0.0);
+        }
+        let bad = EpisodeConfig {
+            timing_stride: 0,
+            ..Default::default()
+        };
+        assert!(
+            EpisodeRunner::new(&plant, bad)
+                .err()
+                .is_some_and(|e| e.to_string().contains("timing_stride"))
+        );
     }
 
     #[test]

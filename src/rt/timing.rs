@@ -18,8 +18,8 @@ pub fn now_ns() -> u64 {
     ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
 }
 
-/// The median cost of one [`now_ns`] read, measured now (1001 back-to-back reads). Each law call
-/// figure includes one such read, since the call is timed between two of them.
+/// The median cost of one [`now_ns`] read, measured now (1001 back-to-back reads, ~20 µs). Each
+/// law call figure includes one such read, since the call is timed between two of them.
 pub fn clock_read_ns() -> u64 {
     let mut d = [0u64; 1001];
     let mut last = now_ns();
@@ -118,7 +118,9 @@ impl Histogram {
     }
 
     pub fn clear(&mut self) {
-        self.counts.iter_mut().for_each(|c| *c = 0);
+        if self.n > 0 {
+            self.counts.iter_mut().for_each(|c| *c = 0);
+        }
         self.n = 0;
         self.max = 0;
         self.sum = 0;
@@ -187,12 +189,15 @@ pub struct LawCallNs {
     pub max: u64,
     /// Cost of one clock read on this machine, contained in each figure above.
     pub clock_read_ns: u64,
+    /// Law calls timed (every tick, or every `timing_stride`-th of a free-running episode).
+    pub calls: u64,
 }
 
 /// What the loop's clock saw over a run.
 #[derive(Clone, Debug, Default, PartialEq, Serialize)]
 pub struct TimingReport {
-    /// Ticks whose period was measured (all but the first).
+    /// Ticks whose period was measured (all but the first; in a free-running episode sampled
+    /// with a stride, the sampled ticks).
     pub periods: u64,
     /// `|t_k - t_{k-1} - period|` over consecutive tick starts (period 0 when as fast as
     /// possible, so this is then the tick time).
@@ -207,14 +212,25 @@ pub struct TimingReport {
 }
 
 /// The loop's timing statistics, preallocated.
+///
+/// By default every tick is measured. A free-running episode may sample instead (see
+/// `EpisodeRunner`): it reports only some tick starts, calls [`TimingStats::tick_unread`] for
+/// the others (so no period is taken across them) and switches the law-call timing off for the
+/// ticks it does not sample ([`TimingStats::time_law`]), because at ~20 ns a clock read is a
+/// tenth of a simulated tick.
 #[derive(Clone, Debug)]
 pub struct TimingStats {
     period_ns: u64,
     last_start: Option<u64>,
     first_start: Option<u64>,
+    /// A tick started without its start being read since `last_start`.
+    gap: bool,
+    /// Whether the loop times the law call of the current tick.
+    law_timed: bool,
     period_error: Histogram,
     lateness: Histogram,
     law_call: Histogram,
+    clock_read_ns: u64,
 }
 
 impl TimingStats {
@@ -223,15 +239,21 @@ impl TimingStats {
             period_ns,
             last_start: None,
             first_start: None,
+            gap: false,
+            law_timed: true,
             period_error: Histogram::new(),
             lateness: Histogram::new(),
             law_call: Histogram::new(),
+            // measured once here, not per report: a report per evaluation would pay ~20 µs
+            clock_read_ns: clock_read_ns(),
         }
     }
 
     pub fn clear(&mut self) {
         self.last_start = None;
         self.first_start = None;
+        self.gap = false;
+        self.law_timed = true;
         self.period_error.clear();
         self.lateness.clear();
         self.law_call.clear();
@@ -239,16 +261,37 @@ impl TimingStats {
 
     #[inline]
     pub fn tick_started(&mut self, t_ns: u64, lateness_ns: Option<u64>) {
-        if let Some(last) = self.last_start {
-            let period = t_ns.saturating_sub(last);
-            self.period_error.record(period.abs_diff(self.period_ns));
-        } else {
-            self.first_start = Some(t_ns);
+        match self.last_start {
+            Some(last) if !self.gap => {
+                let period = t_ns.saturating_sub(last);
+                self.period_error.record(period.abs_diff(self.period_ns));
+            }
+            Some(_) => {}
+            None => self.first_start = Some(t_ns),
         }
+        self.gap = false;
         self.last_start = Some(t_ns);
         if let Some(l) = lateness_ns {
             self.lateness.record(l);
         }
+    }
+
+    /// A tick started whose start time was not read: the next read start closes no period.
+    #[inline]
+    pub fn tick_unread(&mut self) {
+        self.gap = true;
+    }
+
+    /// Whether the law call of the coming tick is to be timed (true unless a sampling loop
+    /// says otherwise).
+    #[inline]
+    pub fn time_law(&mut self, on: bool) {
+        self.law_timed = on;
+    }
+
+    #[inline]
+    pub fn law_timed(&self) -> bool {
+        self.law_timed
     }
 
     #[inline]
@@ -269,7 +312,8 @@ impl TimingStats {
                 p50: self.law_call.quantile(0.5),
                 p99: self.law_call.quantile(0.99),
                 max: self.law_call.max(),
-                clock_read_ns: clock_read_ns(),
+                clock_read_ns: self.clock_read_ns,
+                calls: self.law_call.count(),
             },
             overruns,
             wall_s,
@@ -508,6 +552,30 @@ mod tests {
         assert!((r.period_error_us.max - 10.0).abs() < 0.2);
         assert!(r.period_error_us.p50 > 9.0);
         assert!(r.lateness_us.is_some());
+    }
+
+    #[test]
+    fn unread_ticks_close_no_period() {
+        // starts read at ticks 0, 1 (closes tick 0: 100 ns), then 5, 6 (closes tick 5: 300 ns);
+        // ticks 2-4 unread: no 4-tick "period" from tick 1 to tick 5
+        let mut s = TimingStats::new(0);
+        s.tick_started(1_000, None);
+        s.tick_started(1_100, None);
+        for _ in 2..5 {
+            s.tick_unread();
+        }
+        s.tick_started(1_500, None);
+        s.tick_started(1_800, None);
+        let r = s.report(0);
+        assert_eq!(r.periods, 2);
+        assert!((r.period_error_us.max - 0.3).abs() < 0.01, "{r:?}");
+        assert!((r.wall_s - 800e-9).abs() < 1e-12);
+        assert!(s.law_timed());
+        s.time_law(false);
+        assert!(!s.law_timed());
+        s.clear();
+        assert!(s.law_timed());
+        assert_eq!(s.report(0).periods, 0);
     }
 
     #[test]
