@@ -95,6 +95,11 @@ pub fn spectrum(signal: &[f64], dt: f64) -> Spectrum {
 
 /// Frequency (Hz) of the strongest non-zero bin of `signal`'s spectrum, refined by a parabola
 /// through the peak and its neighbours; `None` for a constant or too-short signal.
+///
+/// The refinement needs two neighbours that are spectrum proper: at bin 1 the lower neighbour
+/// is the DC bin (the mean is removed, what is left there is window leakage, often larger than
+/// the peak, which sent the vertex below zero), and the Nyquist bin has no upper neighbour, so
+/// both edges keep the bin frequency. Elsewhere the vertex is kept within half a bin of the peak.
 pub fn dominant_frequency(signal: &[f64], dt: f64) -> Option<f64> {
     let s = spectrum(signal, dt);
     let (k, &p) = s
@@ -108,11 +113,11 @@ pub fn dominant_frequency(signal: &[f64], dt: f64) -> Option<f64> {
     }
     let df = s.freq.get(1).copied()?;
     let mut f = s.freq[k];
-    if k + 1 < s.power.len() {
+    if k >= 2 && k + 1 < s.power.len() {
         let (a, c) = (s.power[k - 1], s.power[k + 1]);
         let den = a - 2.0 * p + c;
         if den < 0.0 {
-            f += 0.5 * (a - c) / den * df;
+            f += (0.5 * (a - c) / den).clamp(-0.5, 0.5) * df;
         }
     }
     Some(f)
@@ -136,6 +141,34 @@ mod tests {
         // 1.2 kg/m^3, theta 1 mm, span 0.5 m, U1 5 m/s: reference flux 3e-3 kg/s.
         let c = c_mu(&[3e-3, 0.0, 6e-3], 1.2, 1e-3, 0.5, 5.0);
         assert!((c - 1.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn dominant_frequency_at_the_lowest_bin_is_never_negative() {
+        // Jets on for the first 60 ms of a 1 s record, then off (a law that gives up): after
+        // the mean is removed, the Hann window leaves more power at DC than at bin 1, the
+        // strongest non-DC bin; the parabola through DC, bin 1 and bin 2 put the peak at -2.5 Hz.
+        let dt = 1e-3;
+        let n = 1000;
+        let x: Vec<f64> = (0..n).map(|i| if i < 60 { 1.0 } else { 0.0 }).collect();
+        let s = spectrum(&x, dt);
+        let k = (1..s.power.len())
+            .max_by(|&a, &b| s.power[a].total_cmp(&s.power[b]))
+            .unwrap();
+        assert_eq!(k, 1, "the test needs its peak at bin 1");
+        assert!(
+            s.power[0] > s.power[1],
+            "and more power at DC than at the peak"
+        );
+        let f = dominant_frequency(&x, dt).unwrap();
+        assert_eq!(f, s.freq[1], "{f}");
+        // a peak away from the edges is still refined, within half a bin
+        let y: Vec<f64> = (0..n)
+            .map(|i| (2.0 * std::f64::consts::PI * 123.4 * i as f64 * dt).sin())
+            .collect();
+        let f = dominant_frequency(&y, dt).unwrap();
+        assert!((f - 123.4).abs() < 0.2, "{f}");
+        assert!(f != 123.0, "refined");
     }
 
     #[test]
