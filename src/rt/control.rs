@@ -382,6 +382,9 @@ pub struct EpisodeRunner {
     lp: Loop,
     acc: Option<CostAccumulator>,
     probes: Vec<usize>,
+    /// The probes as a range of the sensor vector when they are consecutive (the mixing
+    /// layer's are all of it): fed to the costs in place, without a gather.
+    probe_span: Option<std::ops::Range<usize>>,
     probe_buf: Vec<f64>,
     aux_buf: Vec<f64>,
     /// Running sums of the aux signals over the scoring window.
@@ -417,6 +420,10 @@ impl EpisodeRunner {
             settle_ticks: spec.settle_ticks() as u64,
             eval_ticks: spec.eval_ticks() as u64,
             probe_buf: vec![0.0; probes.len()],
+            probe_span: probes
+                .first()
+                .map(|&a| a..a + probes.len())
+                .filter(|r| probes.iter().copied().eq(r.clone())),
             aux_buf: vec![0.0; aux_names.len()],
             aux_sum: vec![0.0; aux_names.len()],
             aux_names,
@@ -499,10 +506,15 @@ impl EpisodeRunner {
                 first_fault = Some((k, f));
             }
             if let Some(acc) = &mut self.acc {
-                for (b, &i) in self.probe_buf.iter_mut().zip(&self.probes) {
-                    *b = self.lp.sensors()[i];
-                }
-                acc.feed(&self.probe_buf);
+                match &self.probe_span {
+                    Some(r) => acc.feed(&self.lp.sensors()[r.clone()]),
+                    None => {
+                        for (b, &i) in self.probe_buf.iter_mut().zip(&self.probes) {
+                            *b = self.lp.sensors()[i];
+                        }
+                        acc.feed(&self.probe_buf)
+                    }
+                };
             }
             if k >= self.settle_ticks {
                 actuation.extend_from_slice(self.lp.command());
