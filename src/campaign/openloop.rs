@@ -8,7 +8,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use crate::analysis::CostSpec;
 use crate::gp::random::{Purpose, derive_seed};
 use crate::plant::Plant;
-use crate::sim::mixing_layer::{MlConstants, NP, SUBSTEPS};
+use crate::sim::mixing_layer::{MixingLayer, MlConstants, NP, SUBSTEPS};
 use crate::sim::openloop::{Forcing, open_loop_map, run_openloop};
 use crate::store::{OpenLoopPointRow, Store, TraceRole, TraceRow};
 
@@ -123,6 +123,53 @@ pub fn reference_forcing(
     Ok(Some((best.f, best.dc)))
 }
 
+/// The plants the open-loop reference is measured on, one per condition, built once per run:
+/// `reset` restores the warm state, so a kept plant measures exactly what a new one would,
+/// without the 4 s warm-up of a construction each generation.
+pub struct OpenLoopPlants(Vec<MixingLayer>);
+
+impl OpenLoopPlants {
+    pub fn new(cfg: &CampaignConfig) -> Result<OpenLoopPlants, CampaignError> {
+        (0..plants::n_conditions(cfg))
+            .map(|c| plants::mixing_layer(cfg, c))
+            .collect::<Result<_, _>>()
+            .map(OpenLoopPlants)
+    }
+}
+
+/// Measure the open-loop forcing (f, dc) with `seed` on every condition (not yet normalised:
+/// see [`normalise`]).
+pub(super) fn measure_raw(
+    plants: &mut OpenLoopPlants,
+    cfg: &CampaignConfig,
+    f: f64,
+    dc: f64,
+    seed: u64,
+) -> Result<Vec<Raw>, CampaignError> {
+    plants
+        .0
+        .iter_mut()
+        .map(|plant| {
+            let r = run_openloop(plant, Forcing::Periodic { f, dc }, seed, spec(cfg))
+                .map_err(sim_err)?;
+            Ok(Raw {
+                k: r.k,
+                w: r.w,
+                own: f64::NAN,
+                c_mu: r.c_mu,
+                duty: r.duty,
+                dominant_hz: f,
+                bad: false,
+            })
+        })
+        .collect()
+}
+
+/// The open-loop measurement normalised by `unforced` (one entry per condition).
+pub(super) fn normalise(cfg: &CampaignConfig, raws: &[Raw], unforced: &[Unforced]) -> Outcome {
+    combine(cfg.goal, raws, unforced)
+}
+
 /// Measure the open-loop forcing (f, dc) with `seed` on every condition, normalised by
 /// `unforced`.
 pub fn measure(
@@ -132,22 +179,8 @@ pub fn measure(
     seed: u64,
     unforced: &[Unforced],
 ) -> Result<Outcome, CampaignError> {
-    let mut raws = Vec::with_capacity(unforced.len());
-    for c in 0..plants::n_conditions(cfg) {
-        let mut plant = plants::mixing_layer(cfg, c)?;
-        let r = run_openloop(&mut plant, Forcing::Periodic { f, dc }, seed, spec(cfg))
-            .map_err(sim_err)?;
-        raws.push(Raw {
-            k: r.k,
-            w: r.w,
-            own: f64::NAN,
-            c_mu: r.c_mu,
-            duty: r.duty,
-            dominant_hz: f,
-            bad: false,
-        });
-    }
-    Ok(combine(cfg.goal, &raws, unforced))
+    let raws = measure_raw(&mut OpenLoopPlants::new(cfg)?, cfg, f, dc, seed)?;
+    Ok(normalise(cfg, &raws, unforced))
 }
 
 /// Store the last `cfg.trace_seconds` of the open-loop reference's run (first condition): the

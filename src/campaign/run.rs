@@ -266,6 +266,8 @@ struct Runner<'s> {
     layout: InputLayout,
     /// A worker with traces on, for references and the figures of each generation's best.
     tracer: Worker,
+    /// The plants the open-loop reference is measured on (built at its first measurement).
+    open_loop_plants: Option<openloop::OpenLoopPlants>,
     refs: Option<GenRefs>,
     /// Best J per completed generation (for the convergence rule).
     history: Vec<f64>,
@@ -292,6 +294,7 @@ impl<'s> Runner<'s> {
             compiler: Compiler::new()?,
             layout,
             tracer,
+            open_loop_plants: None,
             refs: None,
             history: Vec::new(),
             open_loop: None,
@@ -464,20 +467,46 @@ impl<'s> Runner<'s> {
             value: 0.0,
         };
         let seed_u = self.reference_seed(g, 0);
-        let unforced = match (self.cfg.references.policy, &self.refs) {
+        let seed_o = self.reference_seed(g, 1);
+        if self.open_loop.is_some() && self.open_loop_plants.is_none() {
+            self.open_loop_plants = Some(openloop::OpenLoopPlants::new(&self.cfg)?);
+        }
+        // The unforced run and the open-loop run are independent: one on each core (the
+        // open-loop one is normalised by the unforced one afterwards).
+        let previous = match (self.cfg.references.policy, &self.refs) {
             // Under `once`, later generations reuse generation 1's measurement.
-            (ReferencePolicy::Once, Some(prev)) => prev.unforced.clone(),
-            _ => self.tracer.unforced(&zero, seed_u)?,
+            (ReferencePolicy::Once, Some(prev)) => Some(prev.unforced.clone()),
+            _ => None,
         };
+        let (tracer, plants, cfg, forcing) = (
+            &mut self.tracer,
+            &mut self.open_loop_plants,
+            &self.cfg,
+            self.open_loop,
+        );
+        let (unforced, open_loop_raw) = self.pool.install(|| {
+            rayon::join(
+                || match previous {
+                    Some(u) => Ok(u),
+                    None => tracer.unforced(&zero, seed_u),
+                },
+                || match (forcing, plants.as_mut()) {
+                    (Some((f, dc)), Some(p)) => {
+                        openloop::measure_raw(p, cfg, f, dc, seed_o).map(Some)
+                    }
+                    _ => Ok(None),
+                },
+            )
+        });
+        let (unforced, open_loop_raw) = (unforced?, open_loop_raw?);
         let unforced_row = reference_row(self.cfg.goal, seed_u, &unforced);
         if keep_traces && !stored {
             self.store_trace(1, TraceRole::Unforced, &zero, seed_u, &unforced)?;
         }
-        let open_loop = match self.open_loop {
-            None => None,
-            Some((f, dc)) => {
-                let seed_o = self.reference_seed(g, 1);
-                let o = openloop::measure(&self.cfg, f, dc, seed_o, &unforced)?;
+        let open_loop = match (self.open_loop, open_loop_raw) {
+            (None, _) | (_, None) => None,
+            (Some((f, dc)), Some(raw)) => {
+                let o = openloop::normalise(&self.cfg, &raw, &unforced);
                 if keep_traces && !stored {
                     openloop::store_trace(self.store, self.id, &self.cfg, f, dc, seed_o)?;
                 }
