@@ -245,6 +245,16 @@ impl CostAccumulator {
         self.tick = 0;
         self.counted = 0;
     }
+    /// Push a sample taken before the run's first tick (the loop's reset values) into the
+    /// moving mean only: it counts as no tick. A loop that reads its inputs' moving mean from
+    /// here primes it so that the mean holds every sample from the reset on.
+    pub fn prime(&mut self, u: &[f64]) {
+        self.mm.push(u);
+    }
+    /// The moving mean of each probe after the last `feed` (or `prime`), that tick included.
+    pub fn means(&self) -> &[f64] {
+        self.mm.means()
+    }
     /// Feed one tick of raw probe values (`u.len() == n_probes()`), in probe order. Returns the
     /// fluctuations `u'` of this tick (the moving mean includes the tick), which a loop may hand
     /// to a law. Ticks after the evaluation window still update `u'` but are not accumulated.

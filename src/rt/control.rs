@@ -143,13 +143,56 @@ impl Loop {
         L: Law + ?Sized,
         P: Plant + ?Sized,
     {
-        self.builder.build(
-            self.tick,
-            &self.sensors,
-            &self.feedback,
-            &self.command,
-            &mut self.inputs,
-        );
+        self.tick_inner(law, plant, timing, None)
+    }
+
+    /// [`Loop::tick`] with the moving means of the feedback sensors given (`means[i]` for
+    /// feedback sensor `i`, the current sensor values included), e.g. from a cost accumulator
+    /// that keeps the same mean over the same samples.
+    #[inline]
+    pub fn tick_with_means<L, P>(
+        &mut self,
+        law: &L,
+        plant: &mut P,
+        timing: &mut TimingStats,
+        means: &[f64],
+    ) -> TickOutcome
+    where
+        L: Law + ?Sized,
+        P: Plant + ?Sized,
+    {
+        self.tick_inner(law, plant, timing, Some(means))
+    }
+
+    #[inline(always)]
+    fn tick_inner<L, P>(
+        &mut self,
+        law: &L,
+        plant: &mut P,
+        timing: &mut TimingStats,
+        means: Option<&[f64]>,
+    ) -> TickOutcome
+    where
+        L: Law + ?Sized,
+        P: Plant + ?Sized,
+    {
+        match means {
+            None => self.builder.build(
+                self.tick,
+                &self.sensors,
+                &self.feedback,
+                &self.command,
+                &mut self.inputs,
+            ),
+            Some(m) => self.builder.build_with_means(
+                self.tick,
+                &self.sensors,
+                &self.feedback,
+                m,
+                &self.command,
+                &mut self.inputs,
+            ),
+        }
         if timing.law_timed() {
             let t0 = now_ns();
             law.eval(&self.inputs, &mut self.outputs);
@@ -216,6 +259,12 @@ impl Loop {
     }
     pub fn layout(&self) -> &crate::law::InputLayout {
         self.builder.layout()
+    }
+    pub fn feedback(&self) -> &[usize] {
+        &self.feedback
+    }
+    pub fn builder(&self) -> &InputBuilder {
+        &self.builder
     }
 }
 
@@ -386,6 +435,14 @@ pub struct EpisodeRunner {
     /// layer's are all of it): fed to the costs in place, without a gather.
     probe_span: Option<std::ops::Range<usize>>,
     probe_buf: Vec<f64>,
+    /// One moving mean for inputs and costs: when every feedback sensor is a cost probe with
+    /// the same window, the inputs' u' use the accumulator's mean (primed with the reset
+    /// values, so it holds the same samples the inputs' own mean would): `shared[i]` is the
+    /// probe position of feedback sensor `i`. The costs' mean then also starts at the reset
+    /// sample: the same u' once its window is full (settle >= tau, the paper's case), up to
+    /// rounding of the running sums; with a shorter settle the filling window includes it.
+    shared: Option<Vec<usize>>,
+    fb_means: Vec<f64>,
     aux_buf: Vec<f64>,
     /// Running sums of the aux signals over the scoring window.
     aux_sum: Vec<f64>,
@@ -420,6 +477,19 @@ impl EpisodeRunner {
             settle_ticks: spec.settle_ticks() as u64,
             eval_ticks: spec.eval_ticks() as u64,
             probe_buf: vec![0.0; probes.len()],
+            shared: acc
+                .as_ref()
+                .filter(|a| {
+                    !lp.builder().raw_sensors()
+                        && a.spec().window_ticks() == lp.builder().window_ticks()
+                })
+                .and_then(|_| {
+                    lp.feedback()
+                        .iter()
+                        .map(|f| probes.iter().position(|p| p == f))
+                        .collect::<Option<Vec<usize>>>()
+                }),
+            fb_means: vec![0.0; lp.feedback().len()],
             probe_span: probes
                 .first()
                 .map(|&a| a..a + probes.len())
@@ -454,6 +524,12 @@ impl EpisodeRunner {
         self.lp.reset(plant, seed)?;
         if let Some(acc) = &mut self.acc {
             acc.clear();
+            if self.shared.is_some() {
+                for (b, &i) in self.probe_buf.iter_mut().zip(&self.probes) {
+                    *b = self.lp.sensors()[i];
+                }
+                acc.prime(&self.probe_buf);
+            }
         }
         self.timing.clear();
         let total = self.settle_ticks + self.eval_ticks;
@@ -501,7 +577,17 @@ impl EpisodeRunner {
             if phase == stride {
                 phase = 0;
             }
-            let out = self.lp.tick(law, plant, &mut self.timing);
+            let out = match (&self.shared, &self.acc) {
+                (Some(pos), Some(acc)) => {
+                    let m = acc.means();
+                    for (o, &p) in self.fb_means.iter_mut().zip(pos) {
+                        *o = m[p];
+                    }
+                    self.lp
+                        .tick_with_means(law, plant, &mut self.timing, &self.fb_means)
+                }
+                _ => self.lp.tick(law, plant, &mut self.timing),
+            };
             if let (Some(f), None) = (out.fault, first_fault) {
                 first_fault = Some((k, f));
             }
@@ -788,6 +874,64 @@ mod tests {
                 .err()
                 .is_some_and(|e| e.to_string().contains("timing_stride"))
         );
+    }
+
+    /// u' of S0 minus u' of S2: switches the jets on the fluctuations the inputs see.
+    struct Switch;
+    impl Law for Switch {
+        fn n_inputs(&self) -> usize {
+            3
+        }
+        fn n_outputs(&self) -> usize {
+            1
+        }
+        fn eval(&self, x: &[f64], out: &mut [f64]) {
+            out[0] = x[0] - x[1] + 0.3 * x[2];
+        }
+    }
+
+    #[test]
+    fn inputs_from_the_shared_moving_mean_are_the_inputs_own() {
+        // The oscillator's feedback sensors are cost probes: the runner with costs reads the
+        // inputs' moving mean from the accumulator; without costs the builder keeps its own.
+        // The inputs, hence the whole closed loop, must be the same bits; K the same up to
+        // rounding (the accumulator's mean is fed one sample more at the start).
+        // settle = tau: the scored windows are full, without the reset sample
+        let cfg = |probe_costs| EpisodeConfig {
+            settle: 2.0,
+            duration: 1.0,
+            probe_costs,
+            traces: true,
+            ..Default::default()
+        };
+        let mut plant = Oscillator::new(ActuatorKind::OnOff);
+        let mut shared = EpisodeRunner::new(&plant, cfg(true)).unwrap();
+        assert!(shared.shared.is_some());
+        let mut own = EpisodeRunner::new(&plant, cfg(false)).unwrap();
+        assert!(own.shared.is_none());
+        let a = shared.run(&Switch, &mut plant, 5).unwrap();
+        let b = own.run(&Switch, &mut plant, 5).unwrap();
+        let (ta, tb) = (a.traces.unwrap(), b.traces.unwrap());
+        let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        assert!(
+            ta.commands.iter().any(|&c| c != ta.commands[0]),
+            "the law switches"
+        );
+        assert_eq!(bits(&ta.commands), bits(&tb.commands));
+        assert_eq!(bits(&ta.sensors), bits(&tb.sensors));
+        // K from the record, through the accumulator's own (unprimed) mean
+        let record: Vec<f64> = ta.sensors[5..].to_vec();
+        let spec = CostSpec {
+            dt: 1e-3,
+            tau: 2.0,
+            settle: 2.0,
+            t_eval: 1.0,
+        };
+        let k = crate::analysis::costs_of_record(&record, 5, spec)
+            .unwrap()
+            .k;
+        let ka = a.costs.unwrap().k;
+        assert!((ka - k).abs() <= 1e-12 * k, "{ka} vs {k}");
     }
 
     #[test]

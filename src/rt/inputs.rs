@@ -100,6 +100,7 @@ pub struct InputBuilder {
     dt: f64,
     raw_sensors: bool,
     mean: MovingMean,
+    window: usize,
     /// Raw feedback values of this tick (gathered from the sensor vector).
     raw: Vec<f64>,
     /// `2 pi f_k`.
@@ -123,6 +124,7 @@ impl InputBuilder {
             dt,
             raw_sensors: cfg.raw_sensors,
             mean: MovingMean::new(n_feedback, window),
+            window,
             raw: vec![0.0; n_feedback],
             omega: cfg
                 .harmonics_hz
@@ -159,32 +161,110 @@ impl InputBuilder {
         last_command: &[f64],
         out: &mut [f64],
     ) {
+        self.gather(sensors, feedback);
+        let means = if self.raw_sensors {
+            None
+        } else {
+            Some(self.mean.push(&self.raw))
+        };
+        write_inputs(
+            self.layout,
+            self.dt,
+            &self.omega,
+            self.alpha,
+            &self.raw,
+            means,
+            tick,
+            &mut self.filt,
+            last_command,
+            out,
+        );
+    }
+
+    /// [`InputBuilder::build`] with the moving means of the feedback sensors given (`means[i]`
+    /// for `feedback[i]`, this tick's sample included) instead of kept here: for a loop whose
+    /// cost accumulator already keeps the same mean over the same samples.
+    #[inline]
+    pub fn build_with_means(
+        &mut self,
+        tick: u64,
+        sensors: &[f64],
+        feedback: &[usize],
+        means: &[f64],
+        last_command: &[f64],
+        out: &mut [f64],
+    ) {
+        self.gather(sensors, feedback);
+        let means = (!self.raw_sensors).then_some(means);
+        write_inputs(
+            self.layout,
+            self.dt,
+            &self.omega,
+            self.alpha,
+            &self.raw,
+            means,
+            tick,
+            &mut self.filt,
+            last_command,
+            out,
+        );
+    }
+
+    #[inline]
+    fn gather(&mut self, sensors: &[f64], feedback: &[usize]) {
         for (r, &i) in self.raw.iter_mut().zip(feedback) {
             *r = sensors[i];
         }
-        let n = self.raw.len();
-        let (s, rest) = out.split_at_mut(n);
-        if self.raw_sensors {
-            s.copy_from_slice(&self.raw);
-        } else {
-            let means = self.mean.push(&self.raw);
-            for ((o, &r), &m) in s.iter_mut().zip(&self.raw).zip(means) {
+    }
+
+    /// Whether `S` are the raw sensor values (no moving mean needed).
+    pub fn raw_sensors(&self) -> bool {
+        self.raw_sensors
+    }
+
+    /// Moving-mean window in ticks.
+    pub fn window_ticks(&self) -> usize {
+        self.window
+    }
+}
+
+/// The input vector from the gathered raw feedback values and, for u', their moving means.
+#[allow(clippy::too_many_arguments)]
+#[inline]
+fn write_inputs(
+    layout: InputLayout,
+    dt: f64,
+    omega: &[f64],
+    alpha: f64,
+    raw: &[f64],
+    means: Option<&[f64]>,
+    tick: u64,
+    filt: &mut [f64],
+    last_command: &[f64],
+    out: &mut [f64],
+) {
+    let n = raw.len();
+    let (s, rest) = out.split_at_mut(n);
+    match means {
+        None => s.copy_from_slice(raw),
+        Some(means) => {
+            for ((o, &r), &m) in s.iter_mut().zip(raw).zip(means) {
                 *o = r - m;
             }
         }
-        let (h, rest) = rest.split_at_mut(self.layout.harmonics);
-        // t from the tick count, not a running sum, so phase never drifts
-        let t = tick as f64 * self.dt;
-        for (o, &w) in h.iter_mut().zip(&self.omega) {
-            *o = (w * t).sin();
-        }
-        let (b, f) = rest.split_at_mut(self.layout.last_actuation);
-        b.copy_from_slice(&last_command[..b.len()]);
-        if !f.is_empty() {
-            for ((o, y), &x) in f.iter_mut().zip(self.filt.iter_mut()).zip(&*s) {
-                *y += self.alpha * (x - *y);
-                *o = *y;
-            }
+    }
+    let (h, rest) = rest.split_at_mut(layout.harmonics);
+    // t from the tick count, not a running sum, so phase never drifts
+    let t = tick as f64 * dt;
+    for (o, &w) in h.iter_mut().zip(omega) {
+        *o = (w * t).sin();
+    }
+    let (b, f) = rest.split_at_mut(layout.last_actuation);
+    b.copy_from_slice(&last_command[..b.len()]);
+    if !f.is_empty() {
+        for ((o, y), &x) in f.iter_mut().zip(filt.iter_mut()).zip(&*s) {
+            *y += alpha * (x - *y);
+            *o = *y;
         }
     }
 }
