@@ -143,16 +143,63 @@ impl Loop {
         L: Law + ?Sized,
         P: Plant + ?Sized,
     {
-        self.builder.build(
-            self.tick,
-            &self.sensors,
-            &self.feedback,
-            &self.command,
-            &mut self.inputs,
-        );
-        let t0 = now_ns();
-        law.eval(&self.inputs, &mut self.outputs);
-        timing.law_called(now_ns().saturating_sub(t0));
+        self.tick_inner(law, plant, timing, None)
+    }
+
+    /// [`Loop::tick`] with the moving means of the feedback sensors given (`means[i]` for
+    /// feedback sensor `i`, the current sensor values included), e.g. from a cost accumulator
+    /// that keeps the same mean over the same samples.
+    #[inline]
+    pub fn tick_with_means<L, P>(
+        &mut self,
+        law: &L,
+        plant: &mut P,
+        timing: &mut TimingStats,
+        means: &[f64],
+    ) -> TickOutcome
+    where
+        L: Law + ?Sized,
+        P: Plant + ?Sized,
+    {
+        self.tick_inner(law, plant, timing, Some(means))
+    }
+
+    #[inline(always)]
+    fn tick_inner<L, P>(
+        &mut self,
+        law: &L,
+        plant: &mut P,
+        timing: &mut TimingStats,
+        means: Option<&[f64]>,
+    ) -> TickOutcome
+    where
+        L: Law + ?Sized,
+        P: Plant + ?Sized,
+    {
+        match means {
+            None => self.builder.build(
+                self.tick,
+                &self.sensors,
+                &self.feedback,
+                &self.command,
+                &mut self.inputs,
+            ),
+            Some(m) => self.builder.build_with_means(
+                self.tick,
+                &self.sensors,
+                &self.feedback,
+                m,
+                &self.command,
+                &mut self.inputs,
+            ),
+        }
+        if timing.law_timed() {
+            let t0 = now_ns();
+            law.eval(&self.inputs, &mut self.outputs);
+            timing.law_called(now_ns().saturating_sub(t0));
+        } else {
+            law.eval(&self.inputs, &mut self.outputs);
+        }
 
         let nonfinite = self.outputs.iter().any(|b| !b.is_finite());
         if nonfinite {
@@ -213,6 +260,12 @@ impl Loop {
     pub fn layout(&self) -> &crate::law::InputLayout {
         self.builder.layout()
     }
+    pub fn feedback(&self) -> &[usize] {
+        &self.feedback
+    }
+    pub fn builder(&self) -> &InputBuilder {
+        &self.builder
+    }
 }
 
 /// Map finite law outputs to actuation: Heaviside `b > 0 -> 1` for on/off jets, clamp for a
@@ -246,7 +299,17 @@ pub struct EpisodeConfig {
     pub probe_costs: bool,
     /// Keep full sensor and actuation traces (for tests and figures; costs memory, not time).
     pub traces: bool,
+    /// Unpaced runs read the clock on every `timing_stride`-th tick only: that tick's start,
+    /// its law call and the next tick's start (so its tick time), plus the last tick's start
+    /// for the wall time. 1 times every tick. Paced runs always time every tick (their period
+    /// error is the point). At ~20 ns a read, three reads per tick were a tenth of a simulated
+    /// tick; the sampled figures are the same distribution, from fewer ticks (`calls`,
+    /// `periods` in the report say how many).
+    pub timing_stride: u64,
 }
+
+/// Default [`EpisodeConfig::timing_stride`]: ~190 timed ticks per 12 s evaluation.
+pub const TIMING_STRIDE: u64 = 64;
 
 impl Default for EpisodeConfig {
     /// The paper's evaluation: 2 s settle (one moving-mean window), T = 10 s, as fast as possible.
@@ -258,6 +321,7 @@ impl Default for EpisodeConfig {
             pacing: Pacing::AsFastAsPossible,
             probe_costs: true,
             traces: false,
+            timing_stride: TIMING_STRIDE,
         }
     }
 }
@@ -302,6 +366,9 @@ impl EpisodeConfig {
                 "finite and > 0 s",
             ));
         }
+        if self.timing_stride == 0 {
+            return Err(RtError::config("timing_stride", 0, ">= 1 tick"));
+        }
         Ok(())
     }
 }
@@ -341,7 +408,8 @@ pub struct Episode {
     /// The command sent at every tick of the scoring window, tick-major (for spectra, C_mu).
     #[serde(skip)]
     pub actuation: Vec<f64>,
-    /// Each aux signal over the scoring window, tick-major.
+    /// Each aux signal over the scoring window, tick-major; kept only with
+    /// [`EpisodeConfig::traces`] (empty otherwise: the means are summed as the run goes).
     #[serde(skip)]
     pub aux: Vec<f64>,
     #[serde(skip)]
@@ -363,8 +431,21 @@ pub struct EpisodeRunner {
     lp: Loop,
     acc: Option<CostAccumulator>,
     probes: Vec<usize>,
+    /// The probes as a range of the sensor vector when they are consecutive (the mixing
+    /// layer's are all of it): fed to the costs in place, without a gather.
+    probe_span: Option<std::ops::Range<usize>>,
     probe_buf: Vec<f64>,
+    /// One moving mean for inputs and costs: when every feedback sensor is a cost probe with
+    /// the same window, the inputs' u' use the accumulator's mean (primed with the reset
+    /// values, so it holds the same samples the inputs' own mean would): `shared[i]` is the
+    /// probe position of feedback sensor `i`. The costs' mean then also starts at the reset
+    /// sample: the same u' once its window is full (settle >= tau, the paper's case), up to
+    /// rounding of the running sums; with a shorter settle the filling window includes it.
+    shared: Option<Vec<usize>>,
+    fb_means: Vec<f64>,
     aux_buf: Vec<f64>,
+    /// Running sums of the aux signals over the scoring window.
+    aux_sum: Vec<f64>,
     aux_names: Vec<String>,
     timing: TimingStats,
     settle_ticks: u64,
@@ -396,7 +477,25 @@ impl EpisodeRunner {
             settle_ticks: spec.settle_ticks() as u64,
             eval_ticks: spec.eval_ticks() as u64,
             probe_buf: vec![0.0; probes.len()],
+            shared: acc
+                .as_ref()
+                .filter(|a| {
+                    !lp.builder().raw_sensors()
+                        && a.spec().window_ticks() == lp.builder().window_ticks()
+                })
+                .and_then(|_| {
+                    lp.feedback()
+                        .iter()
+                        .map(|f| probes.iter().position(|p| p == f))
+                        .collect::<Option<Vec<usize>>>()
+                }),
+            fb_means: vec![0.0; lp.feedback().len()],
+            probe_span: probes
+                .first()
+                .map(|&a| a..a + probes.len())
+                .filter(|r| probes.iter().copied().eq(r.clone())),
             aux_buf: vec![0.0; aux_names.len()],
+            aux_sum: vec![0.0; aux_names.len()],
             aux_names,
             probes,
             acc,
@@ -425,6 +524,12 @@ impl EpisodeRunner {
         self.lp.reset(plant, seed)?;
         if let Some(acc) = &mut self.acc {
             acc.clear();
+            if self.shared.is_some() {
+                for (b, &i) in self.probe_buf.iter_mut().zip(&self.probes) {
+                    *b = self.lp.sensors()[i];
+                }
+                acc.prime(&self.probe_buf);
+            }
         }
         self.timing.clear();
         let total = self.settle_ticks + self.eval_ticks;
@@ -432,7 +537,14 @@ impl EpisodeRunner {
         let n_a = plant.n_actuators();
         let n_aux = self.aux_names.len();
         let mut actuation = Vec::with_capacity(self.eval_ticks as usize * n_a);
-        let mut aux = Vec::with_capacity(self.eval_ticks as usize * n_aux);
+        let keep_aux = self.cfg.traces;
+        let mut aux = Vec::with_capacity(if keep_aux {
+            self.eval_ticks as usize * n_aux
+        } else {
+            0
+        });
+        // -0.0 is where `Iterator::sum` starts: the same sums as summing the record afterwards
+        self.aux_sum.iter_mut().for_each(|s| *s = -0.0);
         let mut traces = self.cfg.traces.then(|| {
             let mut t = Traces {
                 n_sensors: n_s,
@@ -445,24 +557,61 @@ impl EpisodeRunner {
         });
         let mut first_fault: Option<(u64, PlantFault)> = None;
         let mut pacer = Pacer::new(self.cfg.pacing);
+        let stride = match self.cfg.pacing {
+            Pacing::AsFastAsPossible => self.cfg.timing_stride.max(1),
+            Pacing::ByPlant { .. } | Pacing::WallClock { .. } => 1,
+        };
+        // position of tick k in the sampling stride (0 = a timed tick)
+        let mut phase = 0u64;
         for k in 0..total {
-            let (start, late) = pacer.wait();
-            self.timing.tick_started(start, late);
-            let out = self.lp.tick(law, plant, &mut self.timing);
+            // a timed tick, the tick after it (closes its period) and the last tick (wall
+            // time) read their start; the others do not touch the clock
+            if phase <= 1 || k + 1 == total {
+                let (start, late) = pacer.wait();
+                self.timing.tick_started(start, late);
+            } else {
+                self.timing.tick_unread();
+            }
+            self.timing.time_law(phase == 0);
+            phase += 1;
+            if phase == stride {
+                phase = 0;
+            }
+            let out = match (&self.shared, &self.acc) {
+                (Some(pos), Some(acc)) => {
+                    let m = acc.means();
+                    for (o, &p) in self.fb_means.iter_mut().zip(pos) {
+                        *o = m[p];
+                    }
+                    self.lp
+                        .tick_with_means(law, plant, &mut self.timing, &self.fb_means)
+                }
+                _ => self.lp.tick(law, plant, &mut self.timing),
+            };
             if let (Some(f), None) = (out.fault, first_fault) {
                 first_fault = Some((k, f));
             }
             if let Some(acc) = &mut self.acc {
-                for (b, &i) in self.probe_buf.iter_mut().zip(&self.probes) {
-                    *b = self.lp.sensors()[i];
-                }
-                acc.feed(&self.probe_buf);
+                match &self.probe_span {
+                    Some(r) => acc.feed(&self.lp.sensors()[r.clone()]),
+                    None => {
+                        for (b, &i) in self.probe_buf.iter_mut().zip(&self.probes) {
+                            *b = self.lp.sensors()[i];
+                        }
+                        acc.feed(&self.probe_buf)
+                    }
+                };
             }
             if k >= self.settle_ticks {
                 actuation.extend_from_slice(self.lp.command());
                 if n_aux > 0 {
                     plant.read_aux(&mut self.aux_buf);
-                    aux.extend_from_slice(&self.aux_buf);
+                    for (s, &v) in self.aux_sum.iter_mut().zip(&self.aux_buf) {
+                        *s += v;
+                    }
+                    if keep_aux {
+                        aux.extend_from_slice(&self.aux_buf);
+                    }
                 }
             }
             if let Some(t) = &mut traces {
@@ -485,21 +634,22 @@ impl EpisodeRunner {
                 ),
             ),
         };
-        let duty = (0..n_a)
-            .map(|j| {
-                let col: Vec<f64> = actuation.iter().skip(j).step_by(n_a).copied().collect();
-                duty_cycle(&col)
-            })
-            .collect();
+        let duty = if n_a == 1 {
+            vec![duty_cycle(&actuation)]
+        } else {
+            (0..n_a)
+                .map(|j| {
+                    let col: Vec<f64> = actuation.iter().skip(j).step_by(n_a).copied().collect();
+                    duty_cycle(&col)
+                })
+                .collect()
+        };
         let ticks_scored = (actuation.len() / n_a.max(1)).max(1) as f64;
         let aux_mean = self
             .aux_names
             .iter()
-            .enumerate()
-            .map(|(j, name)| {
-                let s: f64 = aux.iter().skip(j).step_by(n_aux).sum();
-                (name.clone(), s / ticks_scored)
-            })
+            .zip(&self.aux_sum)
+            .map(|(name, s)| (name.clone(), s / ticks_scored))
             .collect();
         Ok(Episode {
             seed,
@@ -695,6 +845,93 @@ mod tests {
         let (jk, _) = on.normalised(&ep).unwrap();
         assert!(jk.is_finite() && jk != 1.0);
         assert!(ep.costs.unwrap().k > 0.0);
+    }
+
+    #[test]
+    fn unpaced_episodes_sample_their_timing_with_the_stride() {
+        let mut plant = Oscillator::new(ActuatorKind::OnOff);
+        let law = Const(vec![1.0]);
+        for (stride, calls, periods) in [(1u64, 300u64, 299u64), (64, 5, 5), (7, 43, 43)] {
+            let cfg = EpisodeConfig {
+                settle: 0.1,
+                duration: 0.2,
+                timing_stride: stride,
+                ..Default::default()
+            };
+            let ep = run_episode(&law, &mut plant, &cfg, 3).unwrap();
+            assert_eq!(ep.ticks, 300);
+            // timed ticks 0, s, 2s, ...; each closes its period at the next tick's start
+            assert_eq!(ep.timing.law_call_ns.calls, calls, "stride {stride}");
+            assert_eq!(ep.timing.periods, periods, "stride {stride}");
+            assert!(ep.timing.wall_s > 0.0);
+        }
+        let bad = EpisodeConfig {
+            timing_stride: 0,
+            ..Default::default()
+        };
+        assert!(
+            EpisodeRunner::new(&plant, bad)
+                .err()
+                .is_some_and(|e| e.to_string().contains("timing_stride"))
+        );
+    }
+
+    /// u' of S0 minus u' of S2: switches the jets on the fluctuations the inputs see.
+    struct Switch;
+    impl Law for Switch {
+        fn n_inputs(&self) -> usize {
+            3
+        }
+        fn n_outputs(&self) -> usize {
+            1
+        }
+        fn eval(&self, x: &[f64], out: &mut [f64]) {
+            out[0] = x[0] - x[1] + 0.3 * x[2];
+        }
+    }
+
+    #[test]
+    fn inputs_from_the_shared_moving_mean_are_the_inputs_own() {
+        // The oscillator's feedback sensors are cost probes: the runner with costs reads the
+        // inputs' moving mean from the accumulator; without costs the builder keeps its own.
+        // The inputs, hence the whole closed loop, must be the same bits; K the same up to
+        // rounding (the accumulator's mean is fed one sample more at the start).
+        // settle = tau: the scored windows are full, without the reset sample
+        let cfg = |probe_costs| EpisodeConfig {
+            settle: 2.0,
+            duration: 1.0,
+            probe_costs,
+            traces: true,
+            ..Default::default()
+        };
+        let mut plant = Oscillator::new(ActuatorKind::OnOff);
+        let mut shared = EpisodeRunner::new(&plant, cfg(true)).unwrap();
+        assert!(shared.shared.is_some());
+        let mut own = EpisodeRunner::new(&plant, cfg(false)).unwrap();
+        assert!(own.shared.is_none());
+        let a = shared.run(&Switch, &mut plant, 5).unwrap();
+        let b = own.run(&Switch, &mut plant, 5).unwrap();
+        let (ta, tb) = (a.traces.unwrap(), b.traces.unwrap());
+        let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        assert!(
+            ta.commands.iter().any(|&c| c != ta.commands[0]),
+            "the law switches"
+        );
+        assert_eq!(bits(&ta.commands), bits(&tb.commands));
+        assert_eq!(bits(&ta.sensors), bits(&tb.sensors));
+        // K from the record, through the accumulator's own (unprimed) mean
+        let record: Vec<f64> = ta.sensors[5..].to_vec();
+        let spec = CostSpec {
+            dt: 1e-3,
+            tau: 2.0,
+            settle: 2.0,
+            t_eval: 1.0,
+        };
+        let k = crate::analysis::costs_of_record(&record, 5, spec)
+            .unwrap()
+            .k;
+        let ka = a.costs.unwrap().k;
+        assert!((ka - k).abs() <= 1e-12 * k, "{ka} vs {k}");
     }
 
     #[test]
