@@ -34,6 +34,9 @@ pub enum PlantKind {
     Gmfm,
     /// The forced Lorenz system: its own cost.
     Lorenz,
+    /// A mixing-layer experiment reached over UDP (docs/rig-protocol.md, `rig`): goals on K and
+    /// W from the rig's probes, evaluations one at a time, references measured on the rig.
+    Rig,
 }
 
 impl PlantKind {
@@ -42,13 +45,14 @@ impl PlantKind {
             PlantKind::MixingLayer => "mixing_layer",
             PlantKind::Gmfm => "gmfm",
             PlantKind::Lorenz => "lorenz",
+            PlantKind::Rig => "rig",
         }
     }
 
     /// Control period of the plant's loop, in the plant's time unit.
     pub fn dt(self) -> f64 {
         match self {
-            PlantKind::MixingLayer => 1e-3,
+            PlantKind::MixingLayer | PlantKind::Rig => 1e-3,
             PlantKind::Gmfm => crate::sim::gmfm::GMFM_DT,
             PlantKind::Lorenz => crate::sim::lorenz::LORENZ_DT,
         }
@@ -110,6 +114,37 @@ impl Default for MixingLayerConfig {
             plenum_mbar: 15.0,
             pi: PiGain::Nominal,
         }
+    }
+}
+
+/// Where the rig is and how long to wait for it (`plant: "rig"` only).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RigSettings {
+    /// The rig's `IP:port` (a real rig is on the lab network; tests use 127.0.0.1).
+    pub addr: String,
+    /// Watchdog of each step: no sensor frame within this many ms is a plant fault, which makes
+    /// the evaluation a bad value.
+    pub timeout_ms: u64,
+    /// How long the connection and each episode's RESET wait for the rig; a rig that does not
+    /// answer within it stops the campaign with an error (it resumes when the rig is back).
+    pub handshake_timeout_ms: u64,
+}
+
+impl Default for RigSettings {
+    fn default() -> Self {
+        RigSettings {
+            addr: "127.0.0.1:7700".into(),
+            timeout_ms: 50,
+            handshake_timeout_ms: 2000,
+        }
+    }
+}
+
+impl RigSettings {
+    /// The parsed address (validated by [`CampaignConfig::validate`]).
+    pub fn socket_addr(&self) -> Option<std::net::SocketAddr> {
+        self.addr.parse().ok()
     }
 }
 
@@ -248,6 +283,8 @@ pub struct CampaignConfig {
     pub name: String,
     pub plant: PlantKind,
     pub mixing_layer: MixingLayerConfig,
+    /// The rig (`plant: "rig"`; ignored otherwise).
+    pub rig: RigSettings,
     pub goal: Objective,
     /// Law inputs besides the plant's feedback sensors (S are always present).
     pub inputs: InputConfig,
@@ -278,6 +315,7 @@ impl Default for CampaignConfig {
             name: String::new(),
             plant: PlantKind::MixingLayer,
             mixing_layer: MixingLayerConfig::default(),
+            rig: RigSettings::default(),
             goal: Objective::MaxW,
             inputs: InputConfig::default(),
             t: None,
@@ -353,7 +391,7 @@ impl CampaignConfig {
     /// Evaluation time T actually used.
     pub fn t_eval(&self) -> f64 {
         self.t.unwrap_or(match self.plant {
-            PlantKind::MixingLayer => 10.0,
+            PlantKind::MixingLayer | PlantKind::Rig => 10.0,
             PlantKind::Gmfm => crate::sim::gmfm::GMFM_STEPS as f64 * crate::sim::gmfm::GMFM_DT,
             PlantKind::Lorenz => {
                 crate::sim::lorenz::LORENZ_STEPS as f64 * crate::sim::lorenz::LORENZ_DT
@@ -364,7 +402,7 @@ impl CampaignConfig {
     /// Settle time actually used.
     pub fn settle_time(&self) -> f64 {
         self.settle.unwrap_or(match self.plant {
-            PlantKind::MixingLayer => 2.0,
+            PlantKind::MixingLayer | PlantKind::Rig => 2.0,
             PlantKind::Gmfm | PlantKind::Lorenz => 0.0,
         })
     }
@@ -409,8 +447,46 @@ impl CampaignConfig {
             c.real("mixing_layer.plenum_mbar", m.plenum_mbar, 0.0, 100.0, true);
         }
 
+        let rig = self.plant == PlantKind::Rig;
+        if rig {
+            let r = &self.rig;
+            if r.socket_addr().is_none() {
+                c.fail(
+                    "rig.addr",
+                    format!(
+                        "must be an IP:port such as 127.0.0.1:7700, got {:?}",
+                        r.addr
+                    ),
+                );
+            }
+            if !(1..=60_000).contains(&r.timeout_ms) {
+                c.fail(
+                    "rig.timeout_ms",
+                    format!("must be between 1 and 60000, got {}", r.timeout_ms),
+                );
+            }
+            if !(1..=600_000).contains(&r.handshake_timeout_ms) {
+                c.fail(
+                    "rig.handshake_timeout_ms",
+                    format!(
+                        "must be between 1 and 600000, got {}",
+                        r.handshake_timeout_ms
+                    ),
+                );
+            }
+            if self.parallelism > 1 {
+                c.fail(
+                    "parallelism",
+                    format!(
+                        "a rig evaluates one law at a time: 0 or 1, got {}",
+                        self.parallelism
+                    ),
+                );
+            }
+        }
+
         match (self.plant, self.goal) {
-            (PlantKind::MixingLayer, Objective::PlantCost) => c.fail(
+            (PlantKind::MixingLayer | PlantKind::Rig, Objective::PlantCost) => c.fail(
                 "goal",
                 "the mixing layer has no own cost: one of max_k, max_w, min_k, min_w",
             ),
@@ -468,8 +544,13 @@ impl CampaignConfig {
             }
         }
 
-        match (&self.references.open_loop, ml) {
+        match (&self.references.open_loop, ml || rig) {
             (OpenLoopSource::None, _) => {}
+            (OpenLoopSource::Map(_), true) if rig => c.fail(
+                "references.open_loop",
+                "a rig cannot run the simulated open-loop map: use {\"given\": {\"f\", \"dc\"}} \
+                 (e.g. from a map measured on the rig) or \"none\"",
+            ),
             (_, false) => c.fail(
                 "references.open_loop",
                 format!(
@@ -580,8 +661,8 @@ impl CampaignConfig {
     /// Number of feedback sensors the plant gives a law (`S0..`).
     pub fn n_feedback(&self) -> usize {
         match self.plant {
-            // Every third of the 21 rake probes (paper §2).
-            PlantKind::MixingLayer => 7,
+            // Every third of the 21 rake probes (paper §2); a rig must describe the same 7.
+            PlantKind::MixingLayer | PlantKind::Rig => 7,
             PlantKind::Gmfm => 4,
             PlantKind::Lorenz => 3,
         }
@@ -641,6 +722,14 @@ mod tests {
         let gp = c.gp_config();
         assert_eq!(gp.seed, c.seed);
         assert_eq!(gp.inputs.sensors, 7);
+        // A rig campaign with a given open-loop forcing.
+        let r = CampaignConfig::from_json(
+            r#"{"plant": "rig", "rig": {"addr": "10.0.0.5:7700"}, "parallelism": 1,
+                "references": {"open_loop": {"given": {"f": 40.0, "dc": 0.5}}}}"#,
+        )
+        .unwrap();
+        assert_eq!(r.rig.socket_addr(), Some("10.0.0.5:7700".parse().unwrap()));
+        assert_eq!(r.n_feedback(), 7);
         // A minimal file is enough: everything else defaults.
         let m = CampaignConfig::from_json(r#"{"goal": "max_k", "seed": 9}"#).unwrap();
         assert_eq!(m.goal, Objective::MaxK);
@@ -718,6 +807,16 @@ mod tests {
                 ],
             ),
             (json!({"parallelism": 100000}), &["parallelism"]),
+            (
+                // the default open-loop source is the simulated map
+                json!({"plant": "rig", "rig": {"addr": "localhost"}, "parallelism": 2}),
+                &["rig.addr", "parallelism", "references.open_loop"],
+            ),
+            (
+                json!({"plant": "rig", "rig": {"timeout_ms": 0, "handshake_timeout_ms": 0},
+                       "references": {"open_loop": "none"}, "goal": "plant_cost"}),
+                &["rig.timeout_ms", "rig.handshake_timeout_ms", "goal"],
+            ),
             (json!({"stop": {"patience": 0}}), &["stop.patience"]),
             (json!({"stop": {"target_j": -1.0}}), &["stop.target_j"]),
             (

@@ -3,16 +3,17 @@
 //! flow condition and is reused across evaluations (one per thread), so nothing here allocates
 //! per tick. It never touches the store or the GP engine.
 
+use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::Instant;
 
 use crate::analysis::dominant_frequency;
 use crate::gp::BAD_COST;
 use crate::law::Law;
 use crate::plant::Plant;
-use crate::rt::{Episode, EpisodeConfig, EpisodeRunner, Traces};
+use crate::rt::{Episode, EpisodeConfig, EpisodeRunner, Pacing, Traces};
 
 use super::CampaignError;
-use super::config::{CampaignConfig, Objective};
+use super::config::{CampaignConfig, Objective, PlantKind};
 use super::plants;
 
 /// What one flow condition's unforced run measured: the normalisation of J.
@@ -53,6 +54,9 @@ pub(super) struct Raw {
     pub dominant_hz: f64,
     pub bad: bool,
 }
+
+/// A raw run: its numbers, the episode's status, its traces and settle ticks (when kept).
+pub(super) type RawRun = (Raw, String, Option<(Traces, usize)>);
 
 /// One condition of a worker: its plant, its runner, and how to get C_mu from the aux record.
 struct Condition {
@@ -163,6 +167,19 @@ impl Worker {
     pub fn dt(&self) -> f64 {
         self.dt
     }
+
+    /// Run `law` once on the first condition (a rig's only one): its raw numbers, the episode's
+    /// status sentence, and the traces when the worker keeps them (with the settle ticks).
+    pub(super) fn run_raw(&mut self, law: &dyn Law, seed: u64) -> Result<RawRun, CampaignError> {
+        let c = self
+            .conditions
+            .first_mut()
+            .ok_or(CampaignError::Internal("a worker without a plant"))?;
+        let ep = c.runner.run(law, c.plant.as_mut(), seed)?;
+        let raw = raw_of(&ep, self.dt, self.nonfinite_is_bad, c.c_mu);
+        let settle = ep.settle_ticks as usize;
+        Ok((raw, ep.status, ep.traces.map(|t| (t, settle))))
+    }
 }
 
 fn episode_config(cfg: &CampaignConfig, plant: &dyn Plant, traces: bool) -> EpisodeConfig {
@@ -173,7 +190,13 @@ fn episode_config(cfg: &CampaignConfig, plant: &dyn Plant, traces: bool) -> Epis
         inputs: cfg.inputs.clone(),
         probe_costs: own.is_none(),
         traces,
-        ..EpisodeConfig::default()
+        // A rig's step waits for its next frame: it paces the loop.
+        pacing: match cfg.plant {
+            PlantKind::Rig => Pacing::ByPlant {
+                period_ns: (plant.dt() * 1e9).round() as u64,
+            },
+            _ => Pacing::AsFastAsPossible,
+        },
     }
 }
 
@@ -242,6 +265,50 @@ pub(super) fn combine(objective: Objective, raws: &[Raw], unforced: &[Unforced])
     }
 }
 
+/// Periodic on/off forcing at `f` Hz with duty cycle `dc`, sampled once per tick of `dt`: the
+/// open-loop reference on a rig, where the command goes over the wire each period (the
+/// simulated reference resolves the valve sub-steps instead). The phase counts calls, so a
+/// fresh law must be made for each run (the loop calls a law once per tick).
+#[derive(Debug)]
+pub struct PeriodicLaw {
+    pub n_inputs: usize,
+    pub f: f64,
+    pub dc: f64,
+    pub dt: f64,
+    tick: AtomicU64,
+}
+
+impl PeriodicLaw {
+    pub fn new(n_inputs: usize, f: f64, dc: f64, dt: f64) -> PeriodicLaw {
+        PeriodicLaw {
+            n_inputs,
+            f,
+            dc,
+            dt,
+            tick: AtomicU64::new(0),
+        }
+    }
+}
+
+impl Law for PeriodicLaw {
+    fn n_inputs(&self) -> usize {
+        self.n_inputs
+    }
+    fn n_outputs(&self) -> usize {
+        1
+    }
+    fn eval(&self, _inputs: &[f64], outputs: &mut [f64]) {
+        let k = self.tick.fetch_add(1, Ordering::Relaxed);
+        // Periods counted with a little slack, so a tick that falls on a period's start or on
+        // the end of the on-time by the arithmetic (50 Hz x 20 ticks = 1.0000000000000002) is
+        // placed as exact arithmetic would place it.
+        const EPS: f64 = 1e-9;
+        let x = self.f * k as f64 * self.dt;
+        let phase = x - (x + EPS).floor();
+        outputs[0] = if phase < self.dc - EPS { 1.0 } else { 0.0 };
+    }
+}
+
 /// A law with a constant output: `b = 0` is the unforced flow (jets off, zero forcing).
 #[derive(Clone, Copy, Debug)]
 pub struct ConstantLaw {
@@ -258,5 +325,26 @@ impl Law for ConstantLaw {
     }
     fn eval(&self, _inputs: &[f64], outputs: &mut [f64]) {
         outputs[0] = self.value;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn periodic_law_is_on_for_its_duty_cycle() {
+        // 50 Hz at 1 kHz: 20 ticks per period, 30 % on = the first 6 of each period.
+        let law = PeriodicLaw::new(0, 50.0, 0.3, 1e-3);
+        let mut out = [0.0];
+        let mut on = Vec::new();
+        for _ in 0..200 {
+            law.eval(&[], &mut out);
+            on.push(out[0]);
+        }
+        assert_eq!(on.iter().sum::<f64>(), 60.0);
+        assert_eq!(&on[..8], &[1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 0.0, 0.0]);
+        assert_eq!(on[20], 1.0);
+        assert_eq!(on[19], 0.0);
     }
 }

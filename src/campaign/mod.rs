@@ -15,7 +15,7 @@ pub mod summary;
 use thiserror::Error;
 
 pub use config::{CampaignConfig, ConfigError, Objective, PlantKind, Violation, Violations};
-pub use evaluate::{ConstantLaw, Outcome, Unforced, Worker};
+pub use evaluate::{ConstantLaw, Outcome, PeriodicLaw, Unforced, Worker};
 pub use run::{
     Event, RunEnd, RunOptions, create, expected_evaluations, find_unfinished, j_of_cost, run,
 };
@@ -46,6 +46,10 @@ pub enum CampaignError {
     Rt(#[from] crate::rt::RtError),
     #[error("plant: {0}")]
     Plant(String),
+    /// The rig does not answer (or describes another plant): the campaign stops; what is
+    /// committed stays, and it resumes when the rig is back.
+    #[error("rig at {addr}: {what}")]
+    Rig { addr: String, what: String },
     #[error("thread pool: {0}")]
     Pool(#[from] rayon::ThreadPoolBuildError),
     #[error("evaluation worker: {0}")]

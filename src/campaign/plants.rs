@@ -2,7 +2,10 @@
 //! objects so a worker can hold any of them. The only place that maps config names to sim types;
 //! it must never hold state of its own.
 
+use std::time::Duration;
+
 use crate::plant::Plant;
+use crate::rt::{RigConfig, RigPlant};
 use crate::sim::mixing_layer::{self as ml, MixingLayer, MlConfig, PiSetting};
 use crate::sim::{Gmfm, Lorenz};
 
@@ -23,7 +26,7 @@ pub const MASS_FLOW_AUX: &str = "mass_flow_kg_s";
 pub fn n_conditions(cfg: &CampaignConfig) -> usize {
     match cfg.plant {
         PlantKind::MixingLayer => cfg.mixing_layer.flow.len(),
-        PlantKind::Gmfm | PlantKind::Lorenz => 1,
+        PlantKind::Gmfm | PlantKind::Lorenz | PlantKind::Rig => 1,
     }
 }
 
@@ -67,6 +70,11 @@ pub fn build(cfg: &CampaignConfig, condition: usize) -> Result<BuiltPlant, Campa
             plant: Box::new(Lorenz::new()),
             c_mu_per_kg_s: None,
         },
+        PlantKind::Rig => BuiltPlant {
+            plant: Box::new(rig(cfg)?),
+            // No aux signals over the protocol: C_mu is not known (stored as null).
+            c_mu_per_kg_s: None,
+        },
         PlantKind::MixingLayer => {
             let p = mixing_layer(cfg, condition)?;
             BuiltPlant {
@@ -75,4 +83,43 @@ pub fn build(cfg: &CampaignConfig, condition: usize) -> Result<BuiltPlant, Campa
             }
         }
     })
+}
+
+/// Connect to the campaign's rig and check it is the plant the campaign's laws are bred for.
+pub fn rig(cfg: &CampaignConfig) -> Result<RigPlant, CampaignError> {
+    let r = &cfg.rig;
+    let err = |what: String| CampaignError::Rig {
+        addr: r.addr.clone(),
+        what,
+    };
+    let addr = r
+        .socket_addr()
+        .ok_or_else(|| err("not an IP:port".into()))?;
+    let plant = RigPlant::connect(
+        addr,
+        RigConfig {
+            timeout: Duration::from_millis(r.timeout_ms),
+            handshake_timeout: Duration::from_millis(r.handshake_timeout_ms),
+        },
+    )
+    .map_err(|e| err(e.to_string()))?;
+    let d = plant.description();
+    let dt = cfg.plant.dt();
+    if (d.dt - dt).abs() > 1e-12 * dt {
+        return Err(err(format!(
+            "its period is {} s; a rig campaign runs at {dt} s",
+            d.dt
+        )));
+    }
+    if d.feedback.len() != cfg.n_feedback() || d.n_actuators != 1 || d.probes.is_empty() {
+        return Err(err(format!(
+            "it describes {} feedback sensors, {} actuators and {} cost probes; the campaign \
+             needs {} feedback sensors, 1 actuator and the rake's probes",
+            d.feedback.len(),
+            d.n_actuators,
+            d.probes.len(),
+            cfg.n_feedback()
+        )));
+    }
+    Ok(plant)
 }

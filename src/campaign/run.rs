@@ -28,8 +28,10 @@ use crate::store::{
     TraceRole, TraceRow,
 };
 
+mod rig;
+
 use super::CampaignError;
-use super::config::{CampaignConfig, Objective, ReferencePolicy, StopRule};
+use super::config::{CampaignConfig, Objective, PlantKind, ReferencePolicy, StopRule};
 use super::evaluate::{ConstantLaw, Outcome, Unforced, Worker};
 use super::openloop;
 use super::summary::{Summary, summary};
@@ -194,7 +196,10 @@ pub fn run(
         );
     }
     store.set_status(id, CampaignStatus::Running, None)?;
-    let result = Runner::new(store, id, cfg, opts)?.run(on_event);
+    // A rig that cannot be reached fails the campaign too (with a status saying so).
+    let result = Runner::new(store, id, cfg.clone(), opts)
+        .and_then(|r| r.run(on_event))
+        .map_err(|e| rig::rig_error(&cfg, e));
     match &result {
         Ok(RunEnd::Stopped) => store.set_status(id, CampaignStatus::Stopped, None)?,
         Ok(RunEnd::Finished(_)) => {}
@@ -279,9 +284,15 @@ impl<'s> Runner<'s> {
         cfg: CampaignConfig,
         opts: &'s RunOptions,
     ) -> Result<Runner<'s>, CampaignError> {
+        // A rig runs one law at a time (run/rig.rs), whatever the options say.
+        let threads = match cfg.plant {
+            PlantKind::Rig => 1,
+            _ => opts.parallelism.unwrap_or(cfg.parallelism),
+        };
         let pool = rayon::ThreadPoolBuilder::new()
-            .num_threads(opts.parallelism.unwrap_or(cfg.parallelism))
+            .num_threads(threads)
             .build()?;
+        // On a rig this is the one connection every run of the campaign goes through.
         let tracer = Worker::new(&cfg, true)?;
         let layout = cfg.gp_config().inputs;
         Ok(Runner {
@@ -458,6 +469,9 @@ impl<'s> Runner<'s> {
         if self.refs.as_ref().is_some_and(|r| r.generation == g) {
             return Ok(());
         }
+        if self.cfg.plant == PlantKind::Rig {
+            return self.rig_references(g, stored, on_event);
+        }
         let keep_traces = g == 1 && self.cfg.trace_seconds > 0.0;
         let zero = ConstantLaw {
             n_inputs: self.layout.len(),
@@ -581,6 +595,9 @@ impl<'s> Runner<'s> {
         refs: &GenRefs,
         on_event: &mut dyn FnMut(&Event),
     ) -> Result<Vec<(RequestId, f64)>, CampaignError> {
+        if self.cfg.plant == PlantKind::Rig {
+            return self.evaluate_on_rig(todo, refs, on_event);
+        }
         let t0 = Instant::now();
         let exprs: Vec<Expr> = todo.iter().map(|r| r.expr.clone()).collect();
         let laws = self.compile(&exprs)?;

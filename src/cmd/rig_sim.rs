@@ -34,6 +34,10 @@ pub struct RigSimArgs {
     /// Spin before each deadline (µs).
     #[arg(long, default_value_t = 300)]
     pub spin_us: u64,
+    /// Step as soon as the controller answered instead of once per period (a fast simulated
+    /// rig for trying a `plant: "rig"` campaign; see RigServerConfig::lockstep).
+    #[arg(long)]
+    pub lockstep: bool,
     /// Ask for SCHED_FIFO, mlockall and 1 ns timer slack.
     #[arg(long)]
     pub realtime: bool,
@@ -47,6 +51,7 @@ pub fn run(args: RigSimArgs) -> Result<()> {
     let cfg = RigServerConfig {
         watchdog_periods: args.watchdog_periods.max(1),
         spin_ns: args.spin_us * 1000,
+        lockstep: args.lockstep,
         ..Default::default()
     };
     let mut server = RigServer::bind(args.listen, plant, cfg)?;

@@ -415,6 +415,11 @@ pub struct RigServerConfig {
     pub idle_after: Duration,
     /// Spin before each deadline (ns) of the rig's wall-clock pacing.
     pub spin_ns: u64,
+    /// Step as soon as the controller has answered the newest sensor frame instead of waiting
+    /// for the period's deadline; without an answer the rig still waits the full period (so the
+    /// hold and watchdog rules are unchanged). For simulated rigs in tests: a campaign then runs
+    /// as fast as the round trips allow. A real rig keeps its clock (`false`).
+    pub lockstep: bool,
 }
 
 impl Default for RigServerConfig {
@@ -423,6 +428,7 @@ impl Default for RigServerConfig {
             watchdog_periods: 20,
             idle_after: Duration::from_secs(2),
             spin_ns: 300_000,
+            lockstep: false,
         }
     }
 }
@@ -483,6 +489,8 @@ pub struct RigServer {
     misses: u32,
     in_safe: bool,
     last_heard_ns: u64,
+    /// Start of the current period (lockstep pacing).
+    period_start_ns: u64,
 }
 
 impl RigServer {
@@ -538,6 +546,7 @@ impl RigServer {
             misses: 0,
             in_safe: false,
             last_heard_ns: 0,
+            period_start_ns: 0,
         })
     }
 
@@ -606,6 +615,7 @@ impl RigServer {
                 }
                 self.running = true;
                 self.last_heard_ns = now_ns();
+                self.period_start_ns = self.last_heard_ns;
                 self.send_to(Kind::Sensors, 0, from, Payload::Sensors);
             }
             Kind::Actuation => {
@@ -700,6 +710,24 @@ impl RigServer {
         }
     }
 
+    /// Lockstep pacing: return once the controller answered the newest sensor frame, or when a
+    /// period has passed since the last step (or the session started).
+    fn await_answer(&mut self, period_ns: u64) {
+        let deadline = self.period_start_ns.saturating_add(period_ns);
+        loop {
+            self.drain();
+            if !self.running || (self.fresh && self.newest_act == Some(self.seq)) {
+                break;
+            }
+            let now = now_ns();
+            if now >= deadline {
+                break;
+            }
+            wait_readable(self.sock.as_raw_fd(), deadline - now);
+        }
+        self.period_start_ns = now_ns();
+    }
+
     /// Serve until `stop` is set: idle until a controller sends RESET, then step the plant once
     /// per period of wall-clock time and stream its sensors.
     pub fn serve(&mut self, stop: &AtomicBool) -> RigServerStats {
@@ -722,7 +750,11 @@ impl RigServer {
                 }
                 continue;
             }
-            pacer.wait();
+            if self.cfg.lockstep {
+                self.await_answer(period_ns);
+            } else {
+                pacer.wait();
+            }
             self.drain();
             if !self.running {
                 continue;
