@@ -197,6 +197,7 @@ fn episode_config(cfg: &CampaignConfig, plant: &dyn Plant, traces: bool) -> Epis
             },
             _ => Pacing::AsFastAsPossible,
         },
+        ..EpisodeConfig::default()
     }
 }
 
