@@ -679,18 +679,7 @@ impl<'s> Runner<'s> {
                         Ok((i, out)) => {
                             let o = out?;
                             let r = todo[i];
-                            pending.push(evaluation_row(r, &o));
-                            results.push((r.id, o.cost));
-                            on_event(&Event::Evaluation {
-                                generation: r.id.generation,
-                                slot: r.id.slot,
-                                repetition: r.id.repetition,
-                                individual: r.individual.to_string(),
-                                j: o.j,
-                                cost: o.cost,
-                                bad: o.bad,
-                                replayed: false,
-                            });
+                            record(r, &o, &mut pending, &mut results, on_event);
                             if pending.len() >= commit_every || last_commit.elapsed() >= interval {
                                 flush(&mut pending, &mut last_commit)?;
                             }
@@ -876,6 +865,29 @@ pub fn j_of_cost(goal: Objective, cost: f64) -> f64 {
         Some(_) => f64::NAN,
         None => cost,
     }
+}
+
+/// Queue one fresh evaluation for the store, hand its cost to GP and announce it: the same for
+/// the parallel (simulated) and the serial (rig) paths.
+fn record(
+    r: &EvalRequest,
+    o: &Outcome,
+    pending: &mut Vec<EvaluationRow>,
+    results: &mut Vec<(RequestId, f64)>,
+    on_event: &mut dyn FnMut(&Event),
+) {
+    pending.push(evaluation_row(r, o));
+    results.push((r.id, o.cost));
+    on_event(&Event::Evaluation {
+        generation: r.id.generation,
+        slot: r.id.slot,
+        repetition: r.id.repetition,
+        individual: r.individual.to_string(),
+        j: o.j,
+        cost: o.cost,
+        bad: o.bad,
+        replayed: false,
+    });
 }
 
 fn evaluation_row(r: &EvalRequest, o: &Outcome) -> EvaluationRow {

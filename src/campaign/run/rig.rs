@@ -16,7 +16,7 @@ use crate::store::{EvaluationRow, OpenLoopRefRow, ReferenceRow, TraceRole};
 use super::super::CampaignError;
 use super::super::config::{CampaignConfig, PlantKind, ReferencePolicy};
 use super::super::evaluate::{ConstantLaw, PeriodicLaw, Raw, Unforced, combine};
-use super::{Event, GenRefs, Runner, evaluation_row, reference_row, trace_row};
+use super::{Event, GenRefs, Runner, record, reference_row, trace_row};
 
 /// Attempts of a reference run before the campaign gives up on the rig.
 const REFERENCE_ATTEMPTS: usize = 3;
@@ -185,18 +185,7 @@ impl Runner<'_> {
                     return Err(e);
                 }
             };
-            pending.push(evaluation_row(r, &o));
-            results.push((r.id, o.cost));
-            on_event(&Event::Evaluation {
-                generation: r.id.generation,
-                slot: r.id.slot,
-                repetition: r.id.repetition,
-                individual: r.individual.to_string(),
-                j: o.j,
-                cost: o.cost,
-                bad: o.bad,
-                replayed: false,
-            });
+            record(r, &o, &mut pending, &mut results, on_event);
             if pending.len() >= commit_every || last_commit.elapsed() >= interval {
                 self.store.insert_evaluations(self.id, &pending)?;
                 pending.clear();
