@@ -559,6 +559,20 @@ impl<'s> Runner<'s> {
             self.store
                 .begin_generation(self.id, g, &unforced_row, open_loop.as_ref())?;
         }
+        self.adopt_references(g, unforced_row, open_loop, unforced, on_event);
+        Ok(())
+    }
+
+    /// Announce generation `g`'s references and make them the ones its evaluations are
+    /// normalised with (simulated and rig paths alike).
+    fn adopt_references(
+        &mut self,
+        g: u32,
+        unforced_row: ReferenceRow,
+        open_loop: Option<OpenLoopRefRow>,
+        unforced: Vec<Unforced>,
+        on_event: &mut dyn FnMut(&Event),
+    ) {
         on_event(&Event::References {
             generation: g,
             unforced: unforced_row,
@@ -568,7 +582,6 @@ impl<'s> Runner<'s> {
             generation: g,
             unforced,
         });
-        Ok(())
     }
 
     fn store_trace(

@@ -67,15 +67,7 @@ impl Runner<'_> {
             }
             None => self.measure_rig_references(g)?,
         };
-        on_event(&Event::References {
-            generation: g,
-            unforced: unforced_row,
-            open_loop,
-        });
-        self.refs = Some(GenRefs {
-            generation: g,
-            unforced,
-        });
+        self.adopt_references(g, unforced_row, open_loop, unforced, on_event);
         Ok(())
     }
 
