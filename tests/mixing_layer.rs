@@ -101,26 +101,35 @@ fn bad_input_is_rejected_or_safe() {
     );
 }
 
+/// PLANT.md: "different seeds give a spread of J of a few per cent (3-10 % in the paper)".
+/// Within one generation J = K / K_u with K_u fixed, so the spread of J over seeds is that of K
+/// (and of W), measured here at the two optima of the map.
 #[test]
 fn seeds_spread_the_cost_by_a_few_percent() {
     let mut p = MixingLayer::new(MlConfig::ls200()).unwrap();
-    let ks: Vec<f64> = (0..8)
-        .map(|seed| {
-            run_openloop(
-                &mut p,
-                Forcing::Periodic { f: 12.0, dc: 0.7 },
-                seed,
-                CostSpec::default(),
-            )
-            .unwrap()
-            .k
-        })
-        .collect();
-    let m = ks.iter().sum::<f64>() / ks.len() as f64;
-    let rms = (ks.iter().map(|k| (k - m) * (k - m)).sum::<f64>() / ks.len() as f64).sqrt();
-    let rel = rms / m;
-    eprintln!("K over 8 seeds: mean {m:.4}, rms/mean {rel:.3}");
-    assert!(rel > 0.015 && rel < 0.08, "relative spread {rel}");
+    let rel = |v: &[f64]| {
+        let m = v.iter().sum::<f64>() / v.len() as f64;
+        (v.iter().map(|k| (k - m) * (k - m)).sum::<f64>() / v.len() as f64).sqrt() / m
+    };
+    for (f, dc) in [(14.0, 0.7), (23.3, 0.5)] {
+        let runs: Vec<_> = (0..12)
+            .map(|seed| {
+                run_openloop(
+                    &mut p,
+                    Forcing::Periodic { f, dc },
+                    seed,
+                    CostSpec::default(),
+                )
+                .unwrap()
+            })
+            .collect();
+        let k: Vec<f64> = runs.iter().map(|r| r.k).collect();
+        let w: Vec<f64> = runs.iter().map(|r| r.w).collect();
+        let (rk, rw) = (rel(&k), rel(&w));
+        eprintln!("({f} Hz, {dc}) over 12 seeds: K rms/mean {rk:.3}, W rms/mean {rw:.3}");
+        assert!(rk > 0.03 && rk < 0.08, "K spread {rk} at ({f}, {dc})");
+        assert!(rw > 0.015 && rw < 0.08, "W spread {rw} at ({f}, {dc})");
+    }
 }
 
 /// Centroid (in log f) of the J_W gain over a dc-50 % map: a smooth measure of the optimum
@@ -180,27 +189,32 @@ fn optimum_frequency_scales_with_theta_and_speed() {
     );
 }
 
-/// PLANT.md's table at LS x = 200 mm on the coarse calibration map. Targets the shipped
-/// calibration meets are asserted at the target; the ones it misses (docs/plant.md, section 3)
-/// are asserted at what it reaches, so a regression in them still fails.
+/// Within `[lo, hi]` Hz up to half a step of the map's log grid (an optimum sits on a grid point).
+fn near_band(f: f64, lo: f64, hi: f64) -> bool {
+    let half = 400f64.ln() / 59.0 / 2.0;
+    f.ln() >= lo.ln() - half && f.ln() <= hi.ln() + half
+}
+
+/// PLANT.md's table at LS x = 200 mm on the paper's full map (60 frequencies x 4 duty cycles,
+/// T = 10 s, seed 1) with the shipped constants.
 #[test]
 fn calibration_targets_hold_at_ls_200() {
     let (r, _) = evaluate(MlConstants::default(), 1).unwrap();
     let msg = format!("{r:#?}");
-    // Met.
+    assert!((70.0..=110.0).contains(&r.te_peak_hz), "[~90 Hz] {msg}");
+    assert!((0.5..=0.7).contains(&r.centre_rms), "[0.5-0.7] {msg}");
+    assert!((2.1..=2.3).contains(&r.jw_max), "[2.1-2.3] {msg}");
     assert!(
-        (10.0..=14.0).contains(&r.jk_max_f) && r.jk_max_dc == 0.7,
+        near_band(r.jw_max_f, 19.0, 23.0) && r.jw_max_dc == 0.5,
         "{msg}"
     );
-    assert_eq!(r.jw_max_dc, 0.5, "{msg}");
-    assert!(r.jw_min > 1.0, "{msg}");
-    assert!((0.22..=0.28).contains(&r.c_mu_50), "{msg}");
-    // Close (target in brackets).
-    assert!((0.5..=0.75).contains(&r.centre_rms), "[0.5-0.7] {msg}");
-    assert!((1.9..=2.3).contains(&r.jw_max), "[2.1-2.3] {msg}");
-    assert!((19.0..=24.0).contains(&r.jw_max_f), "[19-23 Hz] {msg}");
-    assert!((2.2..=2.55).contains(&r.jk_max), "[2.2-2.45] {msg}");
-    // Missed: high-frequency suppression is too weak (J_K ~1 instead of ~0.7 above 75 Hz).
-    assert!(r.jk_above_75_max < 1.05, "[< 1] {msg}");
-    assert!(r.jk_min < 1.0, "[~0.7] {msg}");
+    assert!((2.2..=2.45).contains(&r.jk_max), "[2.2-2.45] {msg}");
+    assert!(
+        near_band(r.jk_max_f, 10.0, 14.0) && r.jk_max_dc == 0.7,
+        "{msg}"
+    );
+    assert!(r.jk_above_75_max < 1.0, "[< 1] {msg}");
+    assert!((0.6..=0.8).contains(&r.jk_min), "[~0.7] {msg}");
+    assert!(r.jw_min > 1.0, "[> 1] {msg}");
+    assert!((0.22..=0.28).contains(&r.c_mu_50), "[~0.25] {msg}");
 }

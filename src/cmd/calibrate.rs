@@ -23,6 +23,28 @@ pub struct CalibrateArgs {
     /// Print the report and constants as JSON.
     #[arg(long)]
     pub json: bool,
+    /// Start the search from (or, with --check, score) the constants in this JSON file
+    /// (`MlConstants` fields) instead of the shipped starting point: exploratory searches.
+    #[arg(long, value_name = "FILE")]
+    pub start: Option<std::path::PathBuf>,
+    /// Write the best constants as JSON to this file after every accepted step.
+    #[arg(long, value_name = "FILE")]
+    pub save: Option<std::path::PathBuf>,
+}
+
+fn load_constants(path: &std::path::Path) -> Result<MlConstants> {
+    use anyhow::Context;
+    let text = std::fs::read_to_string(path)
+        .with_context(|| format!("cannot read constants file {}", path.display()))?;
+    serde_json::from_str(&text)
+        .with_context(|| format!("{}: not a set of mixing-layer constants", path.display()))
+}
+
+/// Within `[lo, hi]` Hz up to half a step of the paper's grid (ln 400 / 59 / 2 in ln f): the
+/// map can only place an optimum on a grid point.
+fn near_band(f: f64, lo: f64, hi: f64) -> bool {
+    let half = 400f64.ln() / 59.0 / 2.0;
+    f.ln() >= lo.ln() - half && f.ln() <= hi.ln() + half
 }
 
 fn print_report(r: &CalibrationReport) {
@@ -30,7 +52,7 @@ fn print_report(r: &CalibrationReport) {
     println!("{:<44} {:>10}   {:<22}", "quantity", "model", "target");
     let rows: [(&str, String, &str, bool); 10] = [
         (
-            "unforced spectrum peak at x = 10 mm (Hz)",
+            "unforced spectrum peak at x = 30 mm (Hz)",
             format!("{:.1}", r.te_peak_hz),
             "~90",
             (70.0..=110.0).contains(&r.te_peak_hz),
@@ -51,7 +73,7 @@ fn print_report(r: &CalibrationReport) {
             "  at f (Hz), dc",
             format!("{:.1}, {:.0}%", r.jw_max_f, r.jw_max_dc * 100.0),
             "19-23 Hz, 50 %",
-            (19.0..=23.0).contains(&r.jw_max_f) && r.jw_max_dc == 0.5,
+            near_band(r.jw_max_f, 19.0, 23.0) && r.jw_max_dc == 0.5,
         ),
         (
             "J_K max",
@@ -63,7 +85,7 @@ fn print_report(r: &CalibrationReport) {
             "  at f (Hz), dc",
             format!("{:.1}, {:.0}%", r.jk_max_f, r.jk_max_dc * 100.0),
             "10-14 Hz, 70 %",
-            (10.0..=14.0).contains(&r.jk_max_f) && r.jk_max_dc == 0.7,
+            near_band(r.jk_max_f, 10.0, 14.0) && r.jk_max_dc == 0.7,
         ),
         (
             "max J_K for f > 75 Hz",
@@ -92,8 +114,12 @@ fn print_report(r: &CalibrationReport) {
 }
 
 pub fn run(a: CalibrateArgs) -> Result<()> {
+    let start = match &a.start {
+        Some(p) => Some(load_constants(p)?),
+        None => None,
+    };
     if a.check {
-        let (r, _) = evaluate(MlConstants::default(), a.seed)?;
+        let (r, _) = evaluate(start.unwrap_or_default(), a.seed)?;
         if a.json {
             println!("{}", serde_json::to_string_pretty(&r)?);
         } else {
@@ -104,8 +130,9 @@ pub fn run(a: CalibrateArgs) -> Result<()> {
     let iterations = a.iterations.unwrap_or(SHIPPED_SEARCH.iterations);
     let search_seed = a.search_seed.unwrap_or(SHIPPED_SEARCH.search_seed);
     let bar = indicatif::ProgressBar::new(iterations as u64);
+    let save = a.save.clone();
     let (r, c, steps) = search(
-        MlConstants::initial_guess(),
+        start.unwrap_or_else(MlConstants::initial_guess),
         iterations,
         search_seed,
         a.seed,
@@ -113,7 +140,14 @@ pub fn run(a: CalibrateArgs) -> Result<()> {
             bar.inc(1);
             bar.set_message(format!("loss {best:.3}"));
         },
-        &mut |_| {},
+        &mut |c| {
+            if let Some(p) = &save {
+                // Best effort: a failed write must not stop a long search.
+                if let Ok(text) = serde_json::to_string_pretty(c) {
+                    let _ = std::fs::write(p, text);
+                }
+            }
+        },
     )?;
     bar.finish_and_clear();
     if a.json {

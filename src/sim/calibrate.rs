@@ -19,19 +19,15 @@ pub struct SearchSetting {
     pub search_seed: u64,
 }
 pub const SHIPPED_SEARCH: SearchSetting = SearchSetting {
-    iterations: 500,
-    search_seed: 3,
+    iterations: 800,
+    search_seed: 5,
 };
 
-/// Indices into [`map_frequencies`] of the coarse calibration map (dense near the targets).
-pub const COARSE: [usize; 22] = [
-    0, 6, 12, 17, 20, 22, 23, 24, 25, 26, 28, 29, 30, 31, 33, 36, 39, 42, 46, 50, 54, 59,
-];
-
-/// The coarse calibration frequencies (Hz).
-pub fn coarse_frequencies() -> Vec<f64> {
-    let all = map_frequencies();
-    COARSE.iter().map(|&i| all[i]).collect()
+/// The calibration map's frequencies (Hz): the paper's full 60-point grid. Sparser maps (22
+/// or 25 points were tried) let the search place optima between their points: on the full
+/// map the J_K optimum then moved to 4 Hz and the J_W optimum to 79 Hz.
+pub fn calibration_frequencies() -> Vec<f64> {
+    map_frequencies()
 }
 
 /// What the model reaches on the calibration figures, and the loss against the targets.
@@ -56,9 +52,8 @@ pub struct CalibrationReport {
     pub c_mu_50: f64,
     /// Weighted squared distance to the targets (0 = all met).
     pub loss: f64,
-    /// Dominant frequency (Hz) of the unforced centre probe 10 mm behind the trailing edge
-    /// (target ~90 Hz; reported, not part of the loss).
-    #[serde(default)]
+    /// Dominant frequency (Hz) of the unforced centre probe [`TE_STATION`] behind the trailing
+    /// edge (target ~90 Hz).
     pub te_peak_hz: f64,
 }
 
@@ -74,7 +69,7 @@ fn outside(v: f64, lo: f64, hi: f64) -> f64 {
 
 impl CalibrationReport {
     /// Score a map (and the unforced centre rms) against PLANT.md's table.
-    pub fn from_map(map: &OpenLoopMap, centre_rms: f64) -> Self {
+    pub fn from_map(map: &OpenLoopMap, centre_rms: f64, te_peak_hz: f64) -> Self {
         let p = &map.points;
         let (bw, bk) = (map.best_w, map.best_k);
         let jk_above = p
@@ -102,6 +97,7 @@ impl CalibrationReport {
             outside(map.min_k.j_k, 0.6, 0.8) / 0.05,
             outside(jw_min, 1.02, f64::INFINITY) / 0.05,
             outside(c_mu_50, 0.22, 0.28) / 0.02,
+            outside(te_peak_hz, 70.0, 110.0) / 20.0,
         ];
         CalibrationReport {
             centre_rms,
@@ -116,7 +112,7 @@ impl CalibrationReport {
             jw_min,
             c_mu_50,
             loss: terms.iter().map(|t| t * t).sum(),
-            te_peak_hz: f64::NAN,
+            te_peak_hz,
         }
     }
 }
@@ -131,18 +127,22 @@ pub fn evaluate(
     let mut p = MixingLayer::with_constants(cfg, c, RigConstants::default())?;
     let u = run_openloop(&mut p, Forcing::Unforced, seed, spec)?;
     let centre = u.profile[super::mixing_layer::NP / 2].sqrt();
-    let map = open_loop_map(cfg, c, seed, &coarse_frequencies(), &MAP_DUTY, spec)?;
-    let mut rep = CalibrationReport::from_map(&map, centre);
-    rep.te_peak_hz = trailing_edge_peak(c, seed)?;
+    let map = open_loop_map(cfg, c, seed, &calibration_frequencies(), &MAP_DUTY, spec)?;
+    let rep = CalibrationReport::from_map(&map, centre, trailing_edge_peak(c, seed)?);
     Ok((rep, map))
 }
 
-/// Peak of the unforced centre probe's spectrum at x = 10 mm (LS): Welch average of eight
+/// Station of the trailing-edge spectrum (m): about one Kelvin-Helmholtz wavelength
+/// (Uc / f_KH = 33 mm) downstream, where the natural instability has grown out of the
+/// boundary layer's noise but not yet rolled up or paired.
+pub const TE_STATION: f64 = 0.03;
+
+/// Peak of the unforced centre probe's spectrum at [`TE_STATION`] (LS): Welch average of eight
 /// 1024-sample periodograms (8 s), bins below 5 Hz ignored.
 pub fn trailing_edge_peak(c: MlConstants, seed: u64) -> Result<f64, OpenLoopError> {
     use crate::plant::Plant;
     let mut p = MixingLayer::with_constants(
-        MlConfig::new(super::mixing_layer::FlowCondition::ls(), 0.01),
+        MlConfig::new(super::mixing_layer::FlowCondition::ls(), TE_STATION),
         c,
         RigConstants::default(),
     )?;
@@ -196,20 +196,20 @@ fn knobs() -> Vec<Knob> {
     vec![
         knob!(kappa_g, 0.05, 0.2, false),
         knob!(mu, 0.3, 6.0, true),
-        knob!(kappa_nu, 0.01, 4.0, true),
+        knob!(kappa_nu, 0.001, 0.5, true),
         knob!(kappa_p, 0.01, 4.0, true),
         knob!(pairing_phase, -3.14159, 3.14159, false),
-        knob!(kappa_th, 0.01, 4.0, true),
-        knob!(chi, 0.01, 3.0, true),
+        knob!(kappa_th, 0.01, 8.0, true),
+        knob!(chi, 0.001, 3.0, true),
         knob!(c_eps, 0.01, 2.0, true),
         knob!(kt_eq, 0.001, 0.1, true),
         knob!(kappa_sup, 0.0, 5.0, false),
         knob!(eps0, 0.02, 10.0, true),
         knob!(s_r, 0.02, 3.0, true),
-        knob!(eta, 0.002, 5.0, true),
-        knob!(kappa_b, 1e-5, 0.05, true),
+        knob!(eta, 0.01, 2.0, true),
+        knob!(kappa_b, 1e-5, 0.2, true),
         knob!(q_band, 1.0, 3.0, false),
-        knob!(c_u, 0.3, 2.0, true),
+        knob!(c_u, 0.05, 2.0, true),
         knob!(core, 0.0, 0.3, false),
         knob!(kappa_q, 0.0, 2.0, false),
     ]
@@ -257,6 +257,12 @@ pub fn search(
                 v * (sigma * z).exp()
             } else {
                 v + sigma * z * (k.hi - k.lo) * 0.25
+            };
+            // The pairing phase is an angle: wrap it instead of pinning it at +-pi.
+            let nv = if k.name == "pairing_phase" {
+                (nv + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI
+            } else {
+                nv
             };
             (k.set)(&mut cand, nv.clamp(k.lo, k.hi));
         }

@@ -199,7 +199,8 @@ impl MixingLayer {
         let st = &self.st;
         std::array::from_fn(|m| {
             let (gr, gi, zr, zi) = (st.gr[m], st.gi[m], st.zr[m], st.zi[m]);
-            ((gr * zr - gi * zi).powi(2) + (gr * zi + gi * zr).powi(2)).sqrt()
+            let a2 = (gr * zr - gi * zi).powi(2) + (gr * zi + gi * zr).powi(2);
+            a2.min(self.geo.a_max2).sqrt()
         })
     }
     /// Plenum pressure (Pa).
@@ -238,9 +239,10 @@ impl MixingLayer {
         }
         let qm: f64 = qd.iter().sum::<f64>() / SUBSTEPS as f64;
         st.q_mean += self.q_alpha * (qm - st.q_mean);
-        // Natural disturbances: one near-Gaussian draw (sum of four 16-bit uniforms).
+        // Natural disturbances: one near-Gaussian draw (sum of four 16-bit uniforms), their
+        // level modulated by the tunnel's slow unsteadiness (free-stream turbulence).
         let r0 = self.rng.next_u64();
-        let nat = self.geo.c.eta * unit_sum4(r0);
+        let nat = self.geo.c.eta * (1.0 + st.env).max(0.0) * unit_sum4(r0);
         // Trailing-edge band bank, fed with the fluctuating part of the momentum flux.
         for m in 0..NB {
             let (pr, pi) = self.geo.pole[m];
@@ -331,8 +333,21 @@ impl MixingLayer {
 
     fn write_probes(&mut self, sensors: &mut [f64]) {
         let st = &self.st;
-        // Band signals at the rake (real part of gain x trailing-edge carrier).
-        let ar: [f64; NB] = std::array::from_fn(|m| st.gr[m] * st.zr[m] - st.gi[m] * st.zi[m]);
+        // Band signals at the rake: the real part of gain x trailing-edge carrier, the gain
+        // from the last march. The gain is a ratio of a saturated rake amplitude to a
+        // trailing-edge one: a carrier that jumps between two marches (a switching transient)
+        // must not carry the rake band past its saturation amplitude.
+        let amax2 = self.geo.a_max2;
+        let ar: [f64; NB] = std::array::from_fn(|m| {
+            let (gr, gi, zr, zi) = (st.gr[m], st.gi[m], st.zr[m], st.zi[m]);
+            let v = gr * zr - gi * zi;
+            let m2 = (gr * gr + gi * gi) * (zr * zr + zi * zi);
+            if m2 > amax2 {
+                v * (amax2 / m2).sqrt()
+            } else {
+                v
+            }
+        });
         // 22 uniforms (unit variance) from 6 draws: neighbours share one, so the turbulence is
         // spatially correlated; the differences give uncorrelated measurement noise.
         let mut w = [0.0; 24];

@@ -95,31 +95,31 @@ impl MlConstants {
     /// by exploratory searches on earlier versions of this model (docs/plant.md, section 3).
     pub fn initial_guess() -> Self {
         MlConstants {
+            c_eps: 0.111,
             c_spread: 0.03,
-            kappa_g: 0.107,
-            s_neutral: 2.5,
-            mu: 0.53,
-            kappa_nu: 0.484,
-            kappa_p: 0.467,
-            pairing_phase: 2.29,
-            kappa_th: 3.7,
-            chi: 0.0992,
-            c_eps: 0.361,
-            kt_eq: 0.0271,
-            kappa_sup: 2.81,
-            eps0: 0.127,
-            s_r: 0.0228,
-            eta: 0.00587,
-            kt_lam: 0.0001,
-            kt_turb: 0.001,
-            kappa_b: 0.0297,
-            q_band: 3.0,
-            c_u: 1.32,
-            sigma_meas: 0.02,
+            c_u: 0.05,
+            chi: 0.0344,
+            core: 0.0567,
             env_sigma: 0.35,
             env_tau: 1.0,
-            core: 0.119,
-            kappa_q: 0.0,
+            eps0: 0.15,
+            eta: 0.261,
+            kappa_b: 0.0761,
+            kappa_g: 0.0958,
+            kappa_nu: 0.0193,
+            kappa_p: 0.828,
+            kappa_q: 0.0205,
+            kappa_sup: 3.58,
+            kappa_th: 5.62,
+            kt_eq: 0.0295,
+            kt_lam: 0.0001,
+            kt_turb: 0.001,
+            mu: 0.551,
+            pairing_phase: 2.42,
+            q_band: 2.47,
+            s_neutral: 2.5,
+            s_r: 0.0822,
+            sigma_meas: 0.02,
         }
     }
 }
@@ -130,31 +130,31 @@ impl Default for MlConstants {
     #[allow(clippy::excessive_precision)]
     fn default() -> Self {
         MlConstants {
+            c_eps: 0.2188732130648922,
             c_spread: 0.03,
-            kappa_g: 0.10838014908245328,
-            s_neutral: 2.5,
-            mu: 0.43564909873651264,
-            kappa_nu: 0.4851867007239596,
-            kappa_p: 0.48597558328365237,
-            pairing_phase: 2.3032032542330354,
-            kappa_th: 3.947689125838226,
-            chi: 0.0982570627452533,
-            c_eps: 0.37175111439477604,
-            kt_eq: 0.02785358248409301,
-            kappa_sup: 2.9445617910081667,
-            eps0: 0.1241128791989951,
-            s_r: 0.02420709392072192,
-            eta: 0.006110525027813769,
-            kt_lam: 0.0001,
-            kt_turb: 0.001,
-            kappa_b: 0.026321724517552006,
-            q_band: 2.99999886292846,
-            c_u: 1.3324003001351277,
-            sigma_meas: 0.02,
+            c_u: 0.05,
+            chi: 0.02120039349083334,
+            core: 0.041398239930764476,
             env_sigma: 0.35,
             env_tau: 1.0,
-            core: 0.10680773443371464,
-            kappa_q: 0.0,
+            eps0: 0.16726863613122617,
+            eta: 0.26004711633289873,
+            kappa_b: 0.1614473721099032,
+            kappa_g: 0.0942025921891994,
+            kappa_nu: 0.017301919704382857,
+            kappa_p: 1.2321422167617688,
+            kappa_q: 0.2804018542853802,
+            kappa_sup: 3.177386333003171,
+            kappa_th: 5.29710137831971,
+            kt_eq: 0.02738538946901869,
+            kt_lam: 0.0001,
+            kt_turb: 0.001,
+            mu: 0.8977341029277978,
+            pairing_phase: 2.421800492405902,
+            q_band: 2.639902174370682,
+            s_neutral: 2.5,
+            s_r: 0.05496418585070952,
+            sigma_meas: 0.02,
         }
     }
 }
@@ -245,6 +245,9 @@ pub struct Geometry {
     pub th_scale: f64,
     /// `mu / (kappa_g lambda)`: inverse saturation energy of the most amplified band.
     pub inv_sat: f64,
+    /// `(kappa_g lambda / mu) dU^2`: the largest band energy at the probes (m^2/s^2), the
+    /// saturation amplitude squared.
+    pub a_max2: f64,
 }
 
 impl Geometry {
@@ -269,10 +272,11 @@ impl Geometry {
             pole[m] = (r * w.cos(), r * w.sin());
             bgain[m] = 1.0 - r;
         }
-        // March grid: uniform in ln(theta_base(x)), about 0.25 per segment.
+        // March grid: uniform in ln(theta_base(x)), at most 0.35 per segment (the saturation
+        // is exact per segment, so the grid only sets how often the rates are re-evaluated).
         let growth = c.c_spread * lambda;
         let ratio = (theta0 + growth * x) / theta0;
-        let n = ((ratio.ln() / 0.25).ceil() as usize).clamp(4, 64);
+        let n = ((ratio.ln() / 0.35).ceil() as usize).clamp(4, 64);
         let xs: Vec<f64> = (0..=n)
             .map(|j| theta0 * (ratio.powf(j as f64 / n as f64) - 1.0) / growth)
             .collect();
@@ -314,6 +318,7 @@ impl Geometry {
             pair_rot: (c.pairing_phase.cos(), c.pairing_phase.sin()),
             th_scale: c.kappa_th * c.mu / (c.kappa_g * lambda),
             inv_sat: c.mu / (c.kappa_g * lambda),
+            a_max2: c.kappa_g * lambda / c.mu * flow.du() * flow.du(),
         }
     }
 
@@ -348,58 +353,100 @@ impl Geometry {
         // Growth scales with the velocity-ratio parameter (Monkewitz & Huerre 1982).
         let kgl = c.kappa_g * self.lambda;
         let diss = c.c_eps * self.du / self.uc;
-        let prod_t = diss * c.kt_eq * c.kt_eq.sqrt() * (1.0 + env).max(0.0);
+        // Shear production of the fine scales, proportional to the fine-scale energy itself
+        // (an eddy viscosity ~ sqrt(k) theta working on the shear, over the production length
+        // sqrt(k) ... ): P = diss sqrt(kt_eq) k, which balances the dissipation diss k^1.5 at
+        // kt_eq. Small-scale turbulence therefore grows from a seed (the boundary layer's, the
+        // cascade from saturating structures, the jets'): behind a laminar boundary layer the
+        // layer stays nearly laminar until its coherent structures break down (the mixing
+        // transition), behind a turbulent one it is turbulent at once.
+        let prod_t = diss * c.kt_eq.sqrt() * (1.0 + env).max(0.0);
         let mut theta = self.theta0 * (1.0 + c.kappa_q * q_mean);
         let mut kt = kt_in;
         for &dx in &self.dx {
-            let inv_th = 1.0 / theta;
+            // Distance in local thicknesses: the march's natural step (rates are per theta).
+            let tau = dx / theta;
             // Flat passes over the 8 bands (no cross-lane dependence) so the compiler vectorises.
             let mut amp2 = [0.0; NB];
             for m in 0..NB {
                 amp2[m] = re[m] * re[m] + im[m] * im[m];
             }
-            let e: f64 = amp2.iter().sum();
             let sq = kt.sqrt();
-            let sat = c.mu * e;
+            // Linear rates of the amplitudes: the instability of the local profile less the
+            // eddy-viscosity damping of the fine scales.
+            let mut g = [0.0; NB];
+            let mut rate = [0.0; NB];
             let mut prod = 0.0;
             let mut e2 = 0.0;
             for m in 0..NB {
                 let s = fs[m] * theta;
-                let g = kgl * growth_shape(s, c.s_neutral);
-                prod += g * amp2[m];
-                e2 += if g < 0.0 { amp2[m] } else { 0.0 };
-                let k = pade_exp((g - sat - c.kappa_nu * sq * s * s) * inv_th * dx);
-                re[m] *= k;
-                im[m] *= k;
+                g[m] = kgl * growth_shape(s, c.s_neutral);
+                rate[m] = g[m] - c.kappa_nu * sq * s * s;
+                prod += g[m] * amp2[m];
+                e2 += if g[m] < 0.0 { amp2[m] } else { 0.0 };
             }
-            // Pairing (Kelly 1967): a_s' = kp e^{i phi} a_f conj(a_s), all products from the
-            // same (pre-pairing) amplitudes; the energy the subharmonic gains (loses) is taken
-            // from (given to) the fundamental's magnitude, so no fundamental is created.
-            let cp = c.kappa_p * dx * inv_th;
-            let (cr, ci) = (cp * self.pair_rot.0, cp * self.pair_rot.1);
-            let mut dr = [0.0; NB];
-            let mut di = [0.0; NB];
-            let mut drain = [0.0; NB];
+            // Pairing (Kelly 1967): da_s/a_s = kp e^{i phi} a_f conj(a_s) / a_s, a complex rate
+            // bounded by kp |a_f|: its real part grows the subharmonic, its imaginary part turns
+            // it towards (or away from) the amplifying phase relation. The fundamental's
+            // magnitude pays for the energy the subharmonic gains.
+            let mut rot = [0.0; NB];
             for m in 1..NB {
                 let (fr, fi, sr, si) = (re[m - 1], im[m - 1], re[m], im[m]);
-                let pr = fr * sr + fi * si;
-                let pi = fi * sr - fr * si;
-                dr[m] = (cr * pr - ci * pi) * tune[m];
-                di[m] = (cr * pi + ci * pr) * tune[m];
-                let gain = 2.0 * (sr * dr[m] + si * di[m]);
-                // First-order magnitude change of the fundamental for an energy change -gain.
-                drain[m - 1] = (1.0 - 0.5 * gain / (fr * fr + fi * fi + 1e-30)).clamp(0.0, 2.0);
+                // a_f conj(a_s)^2 / |a_s|^2
+                let (cr2, ci2) = (sr * sr - si * si, -2.0 * sr * si);
+                let inv = 1.0 / (amp2[m] + 1e-30);
+                let (qr, qi) = ((fr * cr2 - fi * ci2) * inv, (fr * ci2 + fi * cr2) * inv);
+                let k = c.kappa_p * tune[m];
+                let pr = k * (self.pair_rot.0 * qr - self.pair_rot.1 * qi);
+                let pi = k * (self.pair_rot.0 * qi + self.pair_rot.1 * qr);
+                rate[m] += pr;
+                // Only a drain (a subharmonic out of phase decays into the fine scales rather
+                // than feeding a fundamental already past its own growth), and exactly what the
+                // subharmonic gains: pairing moves energy between scales, it creates none.
+                rate[m - 1] -= pr.max(0.0) * amp2[m] / (amp2[m - 1] + 1e-30);
+                rot[m] = pi * tau;
             }
-            drain[NB - 1] = 1.0;
+            // Mean-field saturation, exact over the segment for frozen rates: with
+            // de_m/dtau = 2 (rate_m - mu E) e_m and E = sum e, e_m = e_m0 exp(2 rate_m tau) / D,
+            // D = 1 + mu sum e_n0 (exp(2 rate_n tau) - 1) / rate_n >= 1: unconditionally stable
+            // for any segment length and any forcing (energy forced into one band is taken from
+            // all the others through the shared D: competition and lock-in).
+            let mut k = [0.0; NB];
+            let mut lin = 0.0;
+            let mut dsum = 0.0;
             for m in 0..NB {
-                re[m] = (re[m] + dr[m]) * drain[m];
-                im[m] = (im[m] + di[m]) * drain[m];
+                k[m] = pade_exp(rate[m] * tau);
+                let k2 = k[m] * k[m];
+                lin += amp2[m] * k2;
+                let r = rate[m];
+                dsum += amp2[m]
+                    * if (r * tau).abs() > 1e-9 {
+                        (k2 - 1.0) / r
+                    } else {
+                        2.0 * tau
+                    };
             }
-            theta += dx * (c.c_spread * self.lambda + self.th_scale * prod);
-            theta = theta.max(0.5 * self.theta0);
+            let d = 1.0 + c.mu * dsum;
+            let sat = 1.0 / d.sqrt();
+            for m in 0..NB {
+                let f = k[m] * sat;
+                // Rotation by 2 atan(rot/2) (Cayley form: unit modulus for any angle).
+                let h = 0.5 * rot[m];
+                let n = 1.0 / (1.0 + h * h);
+                let (cr, ci) = ((1.0 - h * h) * n * f, 2.0 * h * n * f);
+                let (r0, i0) = (re[m], im[m]);
+                re[m] = r0 * cr - i0 * ci;
+                im[m] = r0 * ci + i0 * cr;
+            }
+            // Coherent production thickens the layer; bands past neutral give energy back to
+            // the mean flow and stop its spreading (region II), but never make it thinner.
+            theta += dx * (c.c_spread * self.lambda + self.th_scale * prod).max(0.0);
+            // Fine scales: fed by what saturation removed (the cascade) and by the shear
+            // production (suppressed in region II), dissipated as c_eps k^1.5 / theta;
+            // semi-implicit in the dissipation so any segment length stays positive and stable.
+            let lost = lin * (1.0 - 1.0 / d);
             let sup = (1.0 - c.kappa_sup * e2 * self.inv_sat).max(0.0);
-            kt += dx * inv_th * (c.chi * 2.0 * c.mu * e * e + prod_t * sup - diss * kt * sq);
-            kt = kt.max(0.0);
+            kt = (kt + c.chi * lost) * (1.0 + tau * prod_t * sup) / (1.0 + tau * diss * sq);
         }
         (theta, kt)
     }
@@ -408,6 +455,56 @@ impl Geometry {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The march is stable by construction: any amplitudes (down to silence, up to 10 dU), any
+    /// instantaneous frequencies and any constants in the calibration's ranges give finite
+    /// results, a layer no thinner than at the trailing edge, non-negative fine-scale energy
+    /// and no band amplified beyond what it brought in or its saturation.
+    #[test]
+    fn march_is_bounded_for_any_input() {
+        use rand::{RngExt, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(9);
+        let flow = crate::sim::mixing_layer::FlowCondition::ls();
+        for trial in 0..400 {
+            let mut c = MlConstants::default();
+            c.mu = rng.random_range(0.3..6.0);
+            c.kappa_p = rng.random_range(0.01..4.0);
+            c.pairing_phase = rng.random_range(-3.1..3.1);
+            c.kappa_th = rng.random_range(0.01..4.0);
+            c.kappa_nu = rng.random_range(0.001..0.5);
+            c.chi = rng.random_range(0.01..3.0);
+            let x = rng.random_range(0.01..1.0);
+            let g = Geometry::new(c, &flow, x, 1e-3);
+            let scale = [0.0, 1e-6, 0.1, 1.0, 10.0][trial % 5];
+            let mut re: [f64; NB] = std::array::from_fn(|_| scale * rng.random_range(-1.0..1.0));
+            let mut im: [f64; NB] = std::array::from_fn(|_| scale * rng.random_range(-1.0..1.0));
+            let e_in: f64 = (0..NB).map(|m| re[m] * re[m] + im[m] * im[m]).sum();
+            let freq: [f64; NB] = std::array::from_fn(|_| rng.random_range(0.0..500.0));
+            let kt_in = rng.random_range(0.0..0.1);
+            let (theta, kt) = g.march(
+                &mut re,
+                &mut im,
+                kt_in,
+                rng.random_range(0.0..1.0),
+                &freq,
+                0.3,
+            );
+            let e_out: f64 = (0..NB).map(|m| re[m] * re[m] + im[m] * im[m]).sum();
+            assert!(
+                theta.is_finite() && theta >= g.theta0,
+                "{trial}: theta {theta}"
+            );
+            assert!(kt.is_finite() && kt >= 0.0, "{trial}: kt {kt}");
+            assert!(e_out.is_finite(), "{trial}");
+            // The largest possible rate is kappa_g lambda + pairing (bounded by kappa_p |a_f|):
+            // saturation caps the shared energy near rate / mu.
+            let cap = (c.kappa_g * g.lambda + c.kappa_p * 10.0) / c.mu;
+            assert!(
+                e_out <= e_in.max(cap) * 1.01 + 1e-12,
+                "{trial}: {e_in} -> {e_out} (cap {cap})"
+            );
+        }
+    }
 
     #[test]
     fn shape_functions() {
