@@ -32,7 +32,7 @@ pub struct CalibrateArgs {
     pub save: Option<std::path::PathBuf>,
 }
 
-fn load_constants(path: &std::path::Path) -> Result<MlConstants> {
+pub fn load_constants(path: &std::path::Path) -> Result<MlConstants> {
     use anyhow::Context;
     let text = std::fs::read_to_string(path)
         .with_context(|| format!("cannot read constants file {}", path.display()))?;

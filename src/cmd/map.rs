@@ -27,6 +27,10 @@ pub struct MapArgs {
     /// Also write every point as CSV (f,dc,j_k,j_w,c_mu).
     #[arg(long)]
     pub csv: Option<std::path::PathBuf>,
+    /// Model constants from this JSON file (as `mlc calibrate --save` writes) instead of the
+    /// shipped calibration.
+    #[arg(long, value_name = "FILE")]
+    pub constants: Option<std::path::PathBuf>,
 }
 
 fn point_json(p: &MapPoint) -> serde_json::Value {
@@ -46,10 +50,14 @@ pub fn run(a: MapArgs) -> Result<()> {
         cfg = cfg.high_gain();
     }
     cfg.validate()?;
+    let constants = match &a.constants {
+        Some(p) => super::calibrate::load_constants(p)?,
+        None => MlConstants::default(),
+    };
     let freqs = map_frequencies();
     let map = open_loop_map(
         cfg,
-        MlConstants::default(),
+        constants,
         a.seed,
         &freqs,
         &MAP_DUTY,
