@@ -224,19 +224,14 @@ impl MixingLayer {
         self.st.act.step(frac, &mut q);
         // Exact delay x/Uc (in sub-steps) of the jets' momentum flux.
         let st = &mut self.st;
-        let n = st.ring.len();
         let mut qd = [0.0; SUBSTEPS];
-        for k in 0..SUBSTEPS {
-            let w = st.ring_pos;
-            st.ring[w] = q[k];
-            let r = if w >= self.geo.delay_sub {
-                w - self.geo.delay_sub
-            } else {
-                w + n - self.geo.delay_sub
-            };
-            qd[k] = st.ring[r];
-            st.ring_pos = if w + 1 == n { 0 } else { w + 1 };
-        }
+        delay_line(
+            &mut st.ring,
+            &mut st.ring_pos,
+            self.geo.delay_sub,
+            &q,
+            &mut qd,
+        );
         let qm: f64 = qd.iter().sum::<f64>() / SUBSTEPS as f64;
         st.q_mean += self.q_alpha * (qm - st.q_mean);
         // Natural disturbances: one near-Gaussian draw (sum of four 16-bit uniforms), their
@@ -338,16 +333,22 @@ impl MixingLayer {
         // trailing-edge one: a carrier that jumps between two marches (a switching transient)
         // must not carry the rake band past its saturation amplitude.
         let amax2 = self.geo.a_max2;
-        let ar: [f64; NB] = std::array::from_fn(|m| {
+        let mut ar = [0.0; NB];
+        let mut m2 = [0.0; NB];
+        for m in 0..NB {
             let (gr, gi, zr, zi) = (st.gr[m], st.gi[m], st.zr[m], st.zi[m]);
-            let v = gr * zr - gi * zi;
-            let m2 = (gr * gr + gi * gi) * (zr * zr + zi * zi);
-            if m2 > amax2 {
-                v * (amax2 / m2).sqrt()
-            } else {
-                v
+            ar[m] = gr * zr - gi * zi;
+            m2[m] = (gr * gr + gi * gi) * (zr * zr + zi * zi);
+        }
+        // Rare (well under 1 % of the bands): test all bands at once, so the common period
+        // pays neither the square roots nor the divisions.
+        if m2.iter().fold(false, |any, &e| any | (e > amax2)) {
+            for m in 0..NB {
+                if m2[m] > amax2 {
+                    ar[m] *= (amax2 / m2[m]).sqrt();
+                }
             }
-        });
+        }
         // 22 uniforms (unit variance) from 6 draws: neighbours share one, so the turbulence is
         // spatially correlated; the differences give uncorrelated measurement noise.
         let mut w = [0.0; 24];
@@ -377,6 +378,44 @@ impl MixingLayer {
             out[i] = quantise(v);
         }
     }
+}
+
+/// Write the period's `SUBSTEPS` values `q` into the ring at `pos` and read the values written
+/// `delay` sub-steps before each into `qd`; advances `pos`. The ring holds `delay + SUBSTEPS`
+/// values, so writing the whole period before reading is the same as interleaving write and
+/// read per sub-step (a read never meets a slot written later in the same period). Two block
+/// copies unless the period straddles the ring's end.
+#[inline(always)]
+fn delay_line(
+    ring: &mut [f64],
+    pos: &mut usize,
+    delay: usize,
+    q: &[f64; SUBSTEPS],
+    qd: &mut [f64; SUBSTEPS],
+) {
+    let n = ring.len();
+    debug_assert!(n >= delay + SUBSTEPS);
+    let w = *pos;
+    if let Some(dst) = ring.get_mut(w..w + SUBSTEPS) {
+        dst.copy_from_slice(q);
+    } else {
+        for (k, &v) in q.iter().enumerate() {
+            ring[(w + k) % n] = v;
+        }
+    }
+    let r = if w >= delay { w - delay } else { w + n - delay };
+    if let Some(src) = ring.get(r..r + SUBSTEPS) {
+        qd.copy_from_slice(src);
+    } else {
+        for (k, d) in qd.iter_mut().enumerate() {
+            *d = ring[(r + k) % n];
+        }
+    }
+    *pos = if w + SUBSTEPS >= n {
+        w + SUBSTEPS - n
+    } else {
+        w + SUBSTEPS
+    };
 }
 
 /// Round to the hot-wire resolution (round-half-even via the 2^52 trick: no libm call).

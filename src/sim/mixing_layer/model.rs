@@ -172,6 +172,15 @@ pub fn growth_shape(s: f64, sn: f64) -> f64 {
     (1.0 - t * t * w).max(-2.0)
 }
 
+/// [`growth_shape`] with its weight past the maximum precomputed (`w_hi = 1 / (sn - 1)^2`,
+/// [`Geometry::gs_w`]): same bits, branch-free (a select), so the march's band loop vectorises.
+#[inline(always)]
+fn growth_shape_w(s: f64, w_hi: f64) -> f64 {
+    let t = s - 1.0;
+    let w = if t < 0.0 { 1.0 } else { w_hi };
+    (1.0 - t * t * w).max(-2.0)
+}
+
 /// exp(x) by the (2,2) Pade approximant, argument clamped to [-3, 3] (segment growth factors):
 /// relative error 0.15 % at |x| = 1, 5 % at |x| = 2; part of the model, not a libm stand-in.
 #[inline(always)]
@@ -248,6 +257,8 @@ pub struct Geometry {
     /// `(kappa_g lambda / mu) dU^2`: the largest band energy at the probes (m^2/s^2), the
     /// saturation amplitude squared.
     pub a_max2: f64,
+    /// `1 / (s_neutral - 1)^2`: the growth shape's weight past the maximum.
+    pub gs_w: f64,
 }
 
 impl Geometry {
@@ -319,6 +330,7 @@ impl Geometry {
             th_scale: c.kappa_th * c.mu / (c.kappa_g * lambda),
             inv_sat: c.mu / (c.kappa_g * lambda),
             a_max2: c.kappa_g * lambda / c.mu * flow.du() * flow.du(),
+            gs_w: 1.0 / ((c.s_neutral - 1.0) * (c.s_neutral - 1.0)),
         }
     }
 
@@ -363,48 +375,67 @@ impl Geometry {
         let prod_t = diss * c.kt_eq.sqrt() * (1.0 + env).max(0.0);
         let mut theta = self.theta0 * (1.0 + c.kappa_q * q_mean);
         let mut kt = kt_in;
+        // Pairing couplings per band (index 0 unused: the lowest band has no subharmonic).
+        let kp: [f64; NB] = std::array::from_fn(|m| c.kappa_p * tune[m]);
+        let (rc, rs) = self.pair_rot;
+        // Every pass below runs over the 8 bands with no cross-lane dependence so the compiler
+        // vectorises it (divisions two at a time); the sums over bands stay separate serial
+        // loops in band order, so every result is bit for bit that of the per-band form.
         for &dx in &self.dx {
             // Distance in local thicknesses: the march's natural step (rates are per theta).
             let tau = dx / theta;
-            // Flat passes over the 8 bands (no cross-lane dependence) so the compiler vectorises.
-            let mut amp2 = [0.0; NB];
-            for m in 0..NB {
-                amp2[m] = re[m] * re[m] + im[m] * im[m];
-            }
+            let amp2: [f64; NB] = std::array::from_fn(|m| re[m] * re[m] + im[m] * im[m]);
             let sq = kt.sqrt();
             // Linear rates of the amplitudes: the instability of the local profile less the
             // eddy-viscosity damping of the fine scales.
             let mut g = [0.0; NB];
             let mut rate = [0.0; NB];
+            for m in 0..NB {
+                let s = fs[m] * theta;
+                g[m] = kgl * growth_shape_w(s, self.gs_w);
+                rate[m] = g[m] - c.kappa_nu * sq * s * s;
+            }
             let mut prod = 0.0;
             let mut e2 = 0.0;
             for m in 0..NB {
-                let s = fs[m] * theta;
-                g[m] = kgl * growth_shape(s, c.s_neutral);
-                rate[m] = g[m] - c.kappa_nu * sq * s * s;
                 prod += g[m] * amp2[m];
                 e2 += if g[m] < 0.0 { amp2[m] } else { 0.0 };
             }
             // Pairing (Kelly 1967): da_s/a_s = kp e^{i phi} a_f conj(a_s) / a_s, a complex rate
             // bounded by kp |a_f|: its real part grows the subharmonic, its imaginary part turns
             // it towards (or away from) the amplifying phase relation. The fundamental's
-            // magnitude pays for the energy the subharmonic gains.
+            // magnitude pays for the energy the subharmonic gains. Lane m pairs band m (the
+            // subharmonic) with band m - 1; lane 0 is computed (against zero) and discarded.
+            let mut pr = [0.0; NB];
+            let mut drain = [0.0; NB];
             let mut rot = [0.0; NB];
-            for m in 1..NB {
-                let (fr, fi, sr, si) = (re[m - 1], im[m - 1], re[m], im[m]);
+            for m in 0..NB {
+                let (fr, fi) = if m > 0 {
+                    (re[m - 1], im[m - 1])
+                } else {
+                    (0.0, 0.0)
+                };
+                let af2 = if m > 0 { amp2[m - 1] } else { 0.0 };
+                let (sr, si) = (re[m], im[m]);
                 // a_f conj(a_s)^2 / |a_s|^2
                 let (cr2, ci2) = (sr * sr - si * si, -2.0 * sr * si);
                 let inv = 1.0 / (amp2[m] + 1e-30);
                 let (qr, qi) = ((fr * cr2 - fi * ci2) * inv, (fr * ci2 + fi * cr2) * inv);
-                let k = c.kappa_p * tune[m];
-                let pr = k * (self.pair_rot.0 * qr - self.pair_rot.1 * qi);
-                let pi = k * (self.pair_rot.0 * qi + self.pair_rot.1 * qr);
-                rate[m] += pr;
+                let k = kp[m];
+                pr[m] = k * (rc * qr - rs * qi);
+                let pi = k * (rc * qi + rs * qr);
                 // Only a drain (a subharmonic out of phase decays into the fine scales rather
                 // than feeding a fundamental already past its own growth), and exactly what the
                 // subharmonic gains: pairing moves energy between scales, it creates none.
-                rate[m - 1] -= pr.max(0.0) * amp2[m] / (amp2[m - 1] + 1e-30);
-                rot[m] = pi * tau;
+                drain[m] = pr[m].max(0.0) * amp2[m] / (af2 + 1e-30);
+                rot[m] = if m > 0 { pi * tau } else { 0.0 };
+            }
+            // Band m gains pr[m] first, then pays drain[m + 1] (the order of the per-pair form).
+            for m in 1..NB {
+                rate[m] += pr[m];
+            }
+            for m in 0..NB - 1 {
+                rate[m] -= drain[m + 1];
             }
             // Mean-field saturation, exact over the segment for frozen rates: with
             // de_m/dtau = 2 (rate_m - mu E) e_m and E = sum e, e_m = e_m0 exp(2 rate_m tau) / D,
@@ -412,19 +443,25 @@ impl Geometry {
             // for any segment length and any forcing (energy forced into one band is taken from
             // all the others through the shared D: competition and lock-in).
             let mut k = [0.0; NB];
+            let mut k2 = [0.0; NB];
+            let mut grow = [0.0; NB];
+            for m in 0..NB {
+                k[m] = pade_exp(rate[m] * tau);
+                k2[m] = k[m] * k[m];
+                let r = rate[m];
+                // Both branches computed, one selected (the other may be 0/0: discarded).
+                let exact = (k2[m] - 1.0) / r;
+                grow[m] = if (r * tau).abs() > 1e-9 {
+                    exact
+                } else {
+                    2.0 * tau
+                };
+            }
             let mut lin = 0.0;
             let mut dsum = 0.0;
             for m in 0..NB {
-                k[m] = pade_exp(rate[m] * tau);
-                let k2 = k[m] * k[m];
-                lin += amp2[m] * k2;
-                let r = rate[m];
-                dsum += amp2[m]
-                    * if (r * tau).abs() > 1e-9 {
-                        (k2 - 1.0) / r
-                    } else {
-                        2.0 * tau
-                    };
+                lin += amp2[m] * k2[m];
+                dsum += amp2[m] * grow[m];
             }
             let d = 1.0 + c.mu * dsum;
             let sat = 1.0 / d.sqrt();
@@ -466,13 +503,16 @@ mod tests {
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(9);
         let flow = crate::sim::mixing_layer::FlowCondition::ls();
         for trial in 0..400 {
-            let mut c = MlConstants::default();
-            c.mu = rng.random_range(0.3..6.0);
-            c.kappa_p = rng.random_range(0.01..4.0);
-            c.pairing_phase = rng.random_range(-3.1..3.1);
-            c.kappa_th = rng.random_range(0.01..4.0);
-            c.kappa_nu = rng.random_range(0.001..0.5);
-            c.chi = rng.random_range(0.01..3.0);
+            // Fields are initialised in source order: the same draws as field by field.
+            let c = MlConstants {
+                mu: rng.random_range(0.3..6.0),
+                kappa_p: rng.random_range(0.01..4.0),
+                pairing_phase: rng.random_range(-3.1..3.1),
+                kappa_th: rng.random_range(0.01..4.0),
+                kappa_nu: rng.random_range(0.001..0.5),
+                chi: rng.random_range(0.01..3.0),
+                ..MlConstants::default()
+            };
             let x = rng.random_range(0.01..1.0);
             let g = Geometry::new(c, &flow, x, 1e-3);
             let scale = [0.0, 1e-6, 0.1, 1.0, 10.0][trial % 5];
