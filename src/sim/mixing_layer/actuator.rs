@@ -83,6 +83,8 @@ pub struct Actuator {
     m_open: f64,
     a_close: f64,
     m_close: f64,
+    /// `rho A_jets`: the mass flow per unit opening and jet velocity.
+    rho_area: f64,
     /// Powers a^0..a^SUBSTEPS of the relaxation factors (closed-form sub-steps).
     pow_open: [f64; SUBSTEPS + 1],
     pow_close: [f64; SUBSTEPS + 1],
@@ -127,6 +129,7 @@ impl Actuator {
             m_open,
             a_close,
             m_close,
+            rho_area: rig.rho * rig.jet_area(),
             pow_open: std::array::from_fn(|k| a_open.powi(k as i32)),
             pow_close: std::array::from_fn(|k| a_close.powi(k as i32)),
             v: 0.0,
@@ -201,7 +204,7 @@ impl Actuator {
         } else {
             self.substeps(frac, pr, q, &mut vsum);
         }
-        self.finish_period(vsum);
+        self.finish_period(vsum, pr);
     }
 
     fn substeps(
@@ -226,10 +229,12 @@ impl Actuator {
         }
     }
 
-    fn finish_period(&mut self, vsum: f64) {
+    /// `pr = max(P, 0) / P_nom` of the period (P is unchanged since `step` computed it).
+    fn finish_period(&mut self, vsum: f64, pr: f64) {
         self.v_mean = vsum / SUBSTEPS as f64;
-        let uj = self.jet_velocity();
-        self.mdot = self.rig.rho * self.rig.jet_area() * self.v_mean * uj;
+        // = jet_velocity(), without dividing again.
+        let uj = self.rig.uj_nom * pr.sqrt();
+        self.mdot = self.rho_area * self.v_mean * uj;
         // Plenum: inflow that entered the tubing tau_tube ago.
         let m_in = self.tube[self.tube_pos];
         self.tube[self.tube_pos] = self.supply * self.rig.mdot_max;

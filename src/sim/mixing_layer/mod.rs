@@ -56,7 +56,9 @@ struct State {
     /// Per-tick band output gains (G * eps, complex).
     gr: [f64; NB],
     gi: [f64; NB],
-    /// Mean velocity and turbulence amplitude per probe at the rake (from the last march).
+    /// Mean velocity and turbulence amplitude per probe at the rake (from the last march);
+    /// the amplitude is stored times 1/sqrt(2), the scale of the sum of two unit uniforms it
+    /// multiplies (once per march instead of every period).
     ubar: [f64; NP],
     turb: [f64; NP],
     /// Transverse shape of each band at the rake: `r phi_vortex + (1 - r) sech^2(y / 2 theta)`
@@ -313,7 +315,7 @@ impl MixingLayer {
             let t = fast_tanh(g.y[i] * inv);
             st.ubar[i] = ub + 0.5 * g.du * t;
             h[i] = 1.0 - t * t;
-            st.turb[i] = amp * h[i];
+            st.turb[i] = amp * h[i] * std::f64::consts::FRAC_1_SQRT_2;
         }
         // Roll-up: a linear wave displaces the vorticity layer (u' ~ dU/dy ~ sech^2); a
         // saturated one has rolled up into vortices whose induced field spreads across y.
@@ -373,7 +375,7 @@ impl MixingLayer {
         }
         let out = &mut sensors[..NP];
         for i in 0..NP {
-            let t = st.turb[i] * std::f64::consts::FRAC_1_SQRT_2;
+            let t = st.turb[i];
             let v = u[i] + t * (w[i] + w[i + 1]) + sm * (w[i] - w[i + 1]);
             out[i] = quantise(v);
         }
