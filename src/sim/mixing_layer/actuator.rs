@@ -175,6 +175,7 @@ impl Actuator {
     /// Advance one control period. `frac[k]` is the commanded on-fraction of sub-step `k`
     /// (0 or 1 for an on/off command; exact fractions for open-loop square waves). Writes the
     /// jets' momentum flux relative to nominal for each sub-step into `q`.
+    #[inline(always)]
     pub fn step(&mut self, frac: &[f64; SUBSTEPS], q: &mut [f64; SUBSTEPS]) {
         let pr = self.p.max(0.0) / self.p_nom;
         let mut vsum = 0.0;
@@ -207,6 +208,7 @@ impl Actuator {
         self.finish_period(vsum, pr);
     }
 
+    #[inline(always)]
     fn substeps(
         &mut self,
         frac: &[f64; SUBSTEPS],
@@ -230,6 +232,7 @@ impl Actuator {
     }
 
     /// `pr = max(P, 0) / P_nom` of the period (P is unchanged since `step` computed it).
+    #[inline(always)]
     fn finish_period(&mut self, vsum: f64, pr: f64) {
         self.v_mean = vsum / SUBSTEPS as f64;
         // = jet_velocity(), without dividing again.

@@ -107,6 +107,9 @@ pub struct MixingLayer {
     st: State,
     warm: State,
     rng: ChaCha8Rng,
+    /// The CPU has AVX2: the per-period path runs the copy compiled for it (see
+    /// `step_fractions`).
+    wide: bool,
 }
 
 impl MixingLayer {
@@ -157,6 +160,7 @@ impl MixingLayer {
             warm: st.clone(),
             st,
             rng: ChaCha8Rng::seed_from_u64(0x005e_ed0f_7a11),
+            wide: wide_available(),
         };
         let mut s = [0.0; NP];
         let off = [0.0; SUBSTEPS];
@@ -221,7 +225,31 @@ impl MixingLayer {
 
     /// Advance one control period with an on-fraction per valve sub-step (`frac[k]` in [0, 1];
     /// NaN -> off): the exact form open-loop square waves use; `step` holds one command.
+    ///
+    /// The period runs in one of two compilations of the same code: the baseline (SSE2) one, or
+    /// one for AVX2 (4-wide vectors, 3-operand instructions) when the CPU has it. Both are
+    /// bit for bit identical: only correctly rounded IEEE operations in the same order, no
+    /// fused multiply-add (Rust never contracts); a unit test compares the two.
     pub fn step_fractions(&mut self, frac: &[f64; SUBSTEPS], sensors: &mut [f64]) {
+        #[cfg(target_arch = "x86_64")]
+        if self.wide {
+            // SAFETY: `wide` is set only when the running CPU reports AVX2.
+            unsafe { self.step_fractions_avx2(frac, sensors) };
+            return;
+        }
+        self.step_fractions_body(frac, sensors);
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    unsafe fn step_fractions_avx2(&mut self, frac: &[f64; SUBSTEPS], sensors: &mut [f64]) {
+        self.step_fractions_body(frac, sensors);
+    }
+
+    /// One period (inlined into both compilations, as is everything it calls on the per-period
+    /// path).
+    #[inline(always)]
+    fn step_fractions_body(&mut self, frac: &[f64; SUBSTEPS], sensors: &mut [f64]) {
         let mut q = [0.0; SUBSTEPS];
         self.st.act.step(frac, &mut q);
         // Exact delay x/Uc (in sub-steps) of the jets' momentum flux.
@@ -273,6 +301,7 @@ impl MixingLayer {
     /// March the present trailing-edge state to the rake; refresh gains and probe profiles.
     // Index loops over several parallel fixed-size arrays read better than zipped iterators.
     #[allow(clippy::needless_range_loop)]
+    #[inline(always)]
     fn march(&mut self) {
         let g = &self.geo;
         let st = &mut self.st;
@@ -328,6 +357,7 @@ impl MixingLayer {
         }
     }
 
+    #[inline(always)]
     fn write_probes(&mut self, sensors: &mut [f64]) {
         let st = &self.st;
         // Band signals at the rake: the real part of gain x trailing-edge carrier, the gain
@@ -379,6 +409,18 @@ impl MixingLayer {
             let v = u[i] + t * (w[i] + w[i + 1]) + sm * (w[i] - w[i + 1]);
             out[i] = quantise(v);
         }
+    }
+}
+
+/// Whether the AVX2 compilation of the per-period path can run here.
+fn wide_available() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        std::arch::is_x86_feature_detected!("avx2")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
     }
 }
 
@@ -478,5 +520,39 @@ impl Plant for MixingLayer {
         let c = if c > 0.0 { c.min(1.0) } else { 0.0 };
         self.step_fractions(&[c; SUBSTEPS], sensors);
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The AVX2 compilation of the per-period path gives the baseline's bits exactly (on a CPU
+    /// without AVX2 both plants run the baseline).
+    #[test]
+    fn wide_and_baseline_paths_are_bit_identical() {
+        let cfgs = [MlConfig::ls200(), MlConfig::new(FlowCondition::hs(), X500)];
+        for cfg in cfgs {
+            let mut a = MixingLayer::new(cfg).expect("valid config");
+            let mut b = a.clone();
+            a.wide = false;
+            b.wide = wide_available();
+            let (mut sa, mut sb) = ([0.0; NP], [0.0; NP]);
+            a.reset(3, &mut sa).expect("reset");
+            b.reset(3, &mut sb).expect("reset");
+            let (mut xa, mut xb) = ([0.0; 4], [0.0; 4]);
+            for t in 0..2000 {
+                let c = [1.0, 0.0, f64::NAN, 0.4][(t / 9) % 4];
+                a.step(&[c], &mut sa).expect("step");
+                b.step(&[c], &mut sb).expect("step");
+                a.read_aux(&mut xa);
+                b.read_aux(&mut xb);
+                let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+                assert_eq!(bits(&sa), bits(&sb), "sensors at {t}");
+                assert_eq!(bits(&xa), bits(&xb), "aux at {t}");
+                assert_eq!(a.theta_at_rake().to_bits(), b.theta_at_rake().to_bits());
+                assert_eq!(a.kt_at_rake().to_bits(), b.kt_at_rake().to_bits());
+            }
+        }
     }
 }

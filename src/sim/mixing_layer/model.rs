@@ -339,6 +339,7 @@ impl Geometry {
     /// the rake; `q_mean` is the jets' slow mean momentum flux, `freq` the bands' instantaneous
     /// frequencies (Hz), `env` the slow environmental modulation; returns (theta, k_t / dU^2)
     /// at the rake.
+    #[inline(always)]
     pub fn march(
         &self,
         re: &mut [f64; NB],
