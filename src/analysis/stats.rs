@@ -55,6 +55,29 @@ pub struct Spectrum {
     pub power: Vec<f64>,
 }
 
+/// Per thread: one FFT planner (it keeps the plan of every length it has planned) and the Hann
+/// window of the last length, so a worker evaluating one law after another plans its FFT and
+/// computes its window once instead of per evaluation.
+struct SpectrumCache {
+    planner: FftPlanner<f64>,
+    window: Vec<f64>,
+}
+
+thread_local! {
+    static SPECTRUM_CACHE: std::cell::RefCell<SpectrumCache> =
+        std::cell::RefCell::new(SpectrumCache {
+            planner: FftPlanner::new(),
+            window: Vec::new(),
+        });
+}
+
+/// Hann window of length `n` (n >= 2).
+fn hann(n: usize) -> Vec<f64> {
+    (0..n)
+        .map(|i| 0.5 - 0.5 * (2.0 * std::f64::consts::PI * i as f64 / (n - 1) as f64).cos())
+        .collect()
+}
+
 /// Power spectrum of `signal` sampled every `dt` seconds (mean removed, Hann-windowed FFT).
 pub fn spectrum(signal: &[f64], dt: f64) -> Spectrum {
     let n = signal.len();
@@ -65,15 +88,24 @@ pub fn spectrum(signal: &[f64], dt: f64) -> Spectrum {
         };
     }
     let m = mean(signal);
-    let mut buf: Vec<Complex<f64>> = signal
-        .iter()
-        .enumerate()
-        .map(|(i, &v)| {
-            let w = 0.5 - 0.5 * (2.0 * std::f64::consts::PI * i as f64 / (n - 1) as f64).cos();
-            Complex::new((v - m) * w, 0.0)
-        })
-        .collect();
-    FftPlanner::new().plan_fft_forward(n).process(&mut buf);
+    let mut buf = SPECTRUM_CACHE.with_borrow_mut(|c| {
+        if c.window.len() != n {
+            c.window = hann(n);
+        }
+        let mut buf: Vec<Complex<f64>> = signal
+            .iter()
+            .zip(&c.window)
+            .map(|(&v, &w)| Complex::new((v - m) * w, 0.0))
+            .collect();
+        c.planner.plan_fft_forward(n).process(&mut buf);
+        buf
+    });
+    power_spectrum(&mut buf, dt)
+}
+
+/// One-sided power of a transformed signal of length `buf.len()`.
+fn power_spectrum(buf: &mut [Complex<f64>], dt: f64) -> Spectrum {
+    let n = buf.len();
     let half = n / 2 + 1;
     let norm = 1.0 / n as f64;
     let freq = (0..half).map(|k| k as f64 / (n as f64 * dt)).collect();
@@ -126,6 +158,33 @@ pub fn dominant_frequency(signal: &[f64], dt: f64) -> Option<f64> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The cached planner and window give the bits of a fresh planner and window (the
+    /// uncached form this replaced), for several lengths in any order.
+    #[test]
+    fn cached_spectrum_matches_a_fresh_plan() {
+        use rand::{RngExt, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+        for &n in &[1000usize, 997, 1024, 1000, 2, 3, 10_000, 997] {
+            let x: Vec<f64> = (0..n).map(|_| rng.random_range(-1.0..1.0)).collect();
+            let m = mean(&x);
+            let mut buf: Vec<Complex<f64>> = x
+                .iter()
+                .enumerate()
+                .map(|(i, &v)| {
+                    let w =
+                        0.5 - 0.5 * (2.0 * std::f64::consts::PI * i as f64 / (n - 1) as f64).cos();
+                    Complex::new((v - m) * w, 0.0)
+                })
+                .collect();
+            FftPlanner::new().plan_fft_forward(n).process(&mut buf);
+            let fresh = power_spectrum(&mut buf, 1e-3);
+            let cached = spectrum(&x, 1e-3);
+            let bits = |v: &[f64]| v.iter().map(|p| p.to_bits()).collect::<Vec<_>>();
+            assert_eq!(bits(&fresh.power), bits(&cached.power), "n = {n}");
+            assert_eq!(bits(&fresh.freq), bits(&cached.freq), "n = {n}");
+        }
+    }
 
     #[test]
     fn moments() {
