@@ -83,6 +83,8 @@ pub struct Actuator {
     m_open: f64,
     a_close: f64,
     m_close: f64,
+    /// `rho A_jets`: the mass flow per unit opening and jet velocity.
+    rho_area: f64,
     /// Powers a^0..a^SUBSTEPS of the relaxation factors (closed-form sub-steps).
     pow_open: [f64; SUBSTEPS + 1],
     pow_close: [f64; SUBSTEPS + 1],
@@ -127,6 +129,7 @@ impl Actuator {
             m_open,
             a_close,
             m_close,
+            rho_area: rig.rho * rig.jet_area(),
             pow_open: std::array::from_fn(|k| a_open.powi(k as i32)),
             pow_close: std::array::from_fn(|k| a_close.powi(k as i32)),
             v: 0.0,
@@ -172,6 +175,7 @@ impl Actuator {
     /// Advance one control period. `frac[k]` is the commanded on-fraction of sub-step `k`
     /// (0 or 1 for an on/off command; exact fractions for open-loop square waves). Writes the
     /// jets' momentum flux relative to nominal for each sub-step into `q`.
+    #[inline(always)]
     pub fn step(&mut self, frac: &[f64; SUBSTEPS], q: &mut [f64; SUBSTEPS]) {
         let pr = self.p.max(0.0) / self.p_nom;
         let mut vsum = 0.0;
@@ -201,9 +205,10 @@ impl Actuator {
         } else {
             self.substeps(frac, pr, q, &mut vsum);
         }
-        self.finish_period(vsum);
+        self.finish_period(vsum, pr);
     }
 
+    #[inline(always)]
     fn substeps(
         &mut self,
         frac: &[f64; SUBSTEPS],
@@ -226,10 +231,13 @@ impl Actuator {
         }
     }
 
-    fn finish_period(&mut self, vsum: f64) {
+    /// `pr = max(P, 0) / P_nom` of the period (P is unchanged since `step` computed it).
+    #[inline(always)]
+    fn finish_period(&mut self, vsum: f64, pr: f64) {
         self.v_mean = vsum / SUBSTEPS as f64;
-        let uj = self.jet_velocity();
-        self.mdot = self.rig.rho * self.rig.jet_area() * self.v_mean * uj;
+        // = jet_velocity(), without dividing again.
+        let uj = self.rig.uj_nom * pr.sqrt();
+        self.mdot = self.rho_area * self.v_mean * uj;
         // Plenum: inflow that entered the tubing tau_tube ago.
         let m_in = self.tube[self.tube_pos];
         self.tube[self.tube_pos] = self.supply * self.rig.mdot_max;

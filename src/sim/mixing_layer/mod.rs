@@ -56,7 +56,9 @@ struct State {
     /// Per-tick band output gains (G * eps, complex).
     gr: [f64; NB],
     gi: [f64; NB],
-    /// Mean velocity and turbulence amplitude per probe at the rake (from the last march).
+    /// Mean velocity and turbulence amplitude per probe at the rake (from the last march);
+    /// the amplitude is stored times 1/sqrt(2), the scale of the sum of two unit uniforms it
+    /// multiplies (once per march instead of every period).
     ubar: [f64; NP],
     turb: [f64; NP],
     /// Transverse shape of each band at the rake: `r phi_vortex + (1 - r) sech^2(y / 2 theta)`
@@ -105,6 +107,9 @@ pub struct MixingLayer {
     st: State,
     warm: State,
     rng: ChaCha8Rng,
+    /// The CPU has AVX2: the per-period path runs the copy compiled for it (see
+    /// `step_fractions`).
+    wide: bool,
 }
 
 impl MixingLayer {
@@ -155,6 +160,7 @@ impl MixingLayer {
             warm: st.clone(),
             st,
             rng: ChaCha8Rng::seed_from_u64(0x005e_ed0f_7a11),
+            wide: wide_available(),
         };
         let mut s = [0.0; NP];
         let off = [0.0; SUBSTEPS];
@@ -219,24 +225,43 @@ impl MixingLayer {
 
     /// Advance one control period with an on-fraction per valve sub-step (`frac[k]` in [0, 1];
     /// NaN -> off): the exact form open-loop square waves use; `step` holds one command.
+    ///
+    /// The period runs in one of two compilations of the same code: the baseline (SSE2) one, or
+    /// one for AVX2 (4-wide vectors, 3-operand instructions) when the CPU has it. Both are
+    /// bit for bit identical: only correctly rounded IEEE operations in the same order, no
+    /// fused multiply-add (Rust never contracts); a unit test compares the two.
     pub fn step_fractions(&mut self, frac: &[f64; SUBSTEPS], sensors: &mut [f64]) {
+        #[cfg(target_arch = "x86_64")]
+        if self.wide {
+            // SAFETY: `wide` is set only when the running CPU reports AVX2.
+            unsafe { self.step_fractions_avx2(frac, sensors) };
+            return;
+        }
+        self.step_fractions_body(frac, sensors);
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    unsafe fn step_fractions_avx2(&mut self, frac: &[f64; SUBSTEPS], sensors: &mut [f64]) {
+        self.step_fractions_body(frac, sensors);
+    }
+
+    /// One period (inlined into both compilations, as is everything it calls on the per-period
+    /// path).
+    #[inline(always)]
+    fn step_fractions_body(&mut self, frac: &[f64; SUBSTEPS], sensors: &mut [f64]) {
         let mut q = [0.0; SUBSTEPS];
         self.st.act.step(frac, &mut q);
         // Exact delay x/Uc (in sub-steps) of the jets' momentum flux.
         let st = &mut self.st;
-        let n = st.ring.len();
         let mut qd = [0.0; SUBSTEPS];
-        for k in 0..SUBSTEPS {
-            let w = st.ring_pos;
-            st.ring[w] = q[k];
-            let r = if w >= self.geo.delay_sub {
-                w - self.geo.delay_sub
-            } else {
-                w + n - self.geo.delay_sub
-            };
-            qd[k] = st.ring[r];
-            st.ring_pos = if w + 1 == n { 0 } else { w + 1 };
-        }
+        delay_line(
+            &mut st.ring,
+            &mut st.ring_pos,
+            self.geo.delay_sub,
+            &q,
+            &mut qd,
+        );
         let qm: f64 = qd.iter().sum::<f64>() / SUBSTEPS as f64;
         st.q_mean += self.q_alpha * (qm - st.q_mean);
         // Natural disturbances: one near-Gaussian draw (sum of four 16-bit uniforms), their
@@ -276,6 +301,7 @@ impl MixingLayer {
     /// March the present trailing-edge state to the rake; refresh gains and probe profiles.
     // Index loops over several parallel fixed-size arrays read better than zipped iterators.
     #[allow(clippy::needless_range_loop)]
+    #[inline(always)]
     fn march(&mut self) {
         let g = &self.geo;
         let st = &mut self.st;
@@ -318,7 +344,7 @@ impl MixingLayer {
             let t = fast_tanh(g.y[i] * inv);
             st.ubar[i] = ub + 0.5 * g.du * t;
             h[i] = 1.0 - t * t;
-            st.turb[i] = amp * h[i];
+            st.turb[i] = amp * h[i] * std::f64::consts::FRAC_1_SQRT_2;
         }
         // Roll-up: a linear wave displaces the vorticity layer (u' ~ dU/dy ~ sech^2); a
         // saturated one has rolled up into vortices whose induced field spreads across y.
@@ -331,6 +357,7 @@ impl MixingLayer {
         }
     }
 
+    #[inline(always)]
     fn write_probes(&mut self, sensors: &mut [f64]) {
         let st = &self.st;
         // Band signals at the rake: the real part of gain x trailing-edge carrier, the gain
@@ -338,16 +365,22 @@ impl MixingLayer {
         // trailing-edge one: a carrier that jumps between two marches (a switching transient)
         // must not carry the rake band past its saturation amplitude.
         let amax2 = self.geo.a_max2;
-        let ar: [f64; NB] = std::array::from_fn(|m| {
+        let mut ar = [0.0; NB];
+        let mut m2 = [0.0; NB];
+        for m in 0..NB {
             let (gr, gi, zr, zi) = (st.gr[m], st.gi[m], st.zr[m], st.zi[m]);
-            let v = gr * zr - gi * zi;
-            let m2 = (gr * gr + gi * gi) * (zr * zr + zi * zi);
-            if m2 > amax2 {
-                v * (amax2 / m2).sqrt()
-            } else {
-                v
+            ar[m] = gr * zr - gi * zi;
+            m2[m] = (gr * gr + gi * gi) * (zr * zr + zi * zi);
+        }
+        // Rare (well under 1 % of the bands): test all bands at once, so the common period
+        // pays neither the square roots nor the divisions.
+        if m2.iter().fold(false, |any, &e| any | (e > amax2)) {
+            for m in 0..NB {
+                if m2[m] > amax2 {
+                    ar[m] *= (amax2 / m2[m]).sqrt();
+                }
             }
-        });
+        }
         // 22 uniforms (unit variance) from 6 draws: neighbours share one, so the turbulence is
         // spatially correlated; the differences give uncorrelated measurement noise.
         let mut w = [0.0; 24];
@@ -372,11 +405,61 @@ impl MixingLayer {
         }
         let out = &mut sensors[..NP];
         for i in 0..NP {
-            let t = st.turb[i] * std::f64::consts::FRAC_1_SQRT_2;
+            let t = st.turb[i];
             let v = u[i] + t * (w[i] + w[i + 1]) + sm * (w[i] - w[i + 1]);
             out[i] = quantise(v);
         }
     }
+}
+
+/// Whether the AVX2 compilation of the per-period path can run here.
+fn wide_available() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        std::arch::is_x86_feature_detected!("avx2")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
+    }
+}
+
+/// Write the period's `SUBSTEPS` values `q` into the ring at `pos` and read the values written
+/// `delay` sub-steps before each into `qd`; advances `pos`. The ring holds `delay + SUBSTEPS`
+/// values, so writing the whole period before reading is the same as interleaving write and
+/// read per sub-step (a read never meets a slot written later in the same period). Two block
+/// copies unless the period straddles the ring's end.
+#[inline(always)]
+fn delay_line(
+    ring: &mut [f64],
+    pos: &mut usize,
+    delay: usize,
+    q: &[f64; SUBSTEPS],
+    qd: &mut [f64; SUBSTEPS],
+) {
+    let n = ring.len();
+    debug_assert!(n >= delay + SUBSTEPS);
+    let w = *pos;
+    if let Some(dst) = ring.get_mut(w..w + SUBSTEPS) {
+        dst.copy_from_slice(q);
+    } else {
+        for (k, &v) in q.iter().enumerate() {
+            ring[(w + k) % n] = v;
+        }
+    }
+    let r = if w >= delay { w - delay } else { w + n - delay };
+    if let Some(src) = ring.get(r..r + SUBSTEPS) {
+        qd.copy_from_slice(src);
+    } else {
+        for (k, d) in qd.iter_mut().enumerate() {
+            *d = ring[(r + k) % n];
+        }
+    }
+    *pos = if w + SUBSTEPS >= n {
+        w + SUBSTEPS - n
+    } else {
+        w + SUBSTEPS
+    };
 }
 
 /// Round to the hot-wire resolution (round-half-even via the 2^52 trick: no libm call).
@@ -437,5 +520,39 @@ impl Plant for MixingLayer {
         let c = if c > 0.0 { c.min(1.0) } else { 0.0 };
         self.step_fractions(&[c; SUBSTEPS], sensors);
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The AVX2 compilation of the per-period path gives the baseline's bits exactly (on a CPU
+    /// without AVX2 both plants run the baseline).
+    #[test]
+    fn wide_and_baseline_paths_are_bit_identical() {
+        let cfgs = [MlConfig::ls200(), MlConfig::new(FlowCondition::hs(), X500)];
+        for cfg in cfgs {
+            let mut a = MixingLayer::new(cfg).expect("valid config");
+            let mut b = a.clone();
+            a.wide = false;
+            b.wide = wide_available();
+            let (mut sa, mut sb) = ([0.0; NP], [0.0; NP]);
+            a.reset(3, &mut sa).expect("reset");
+            b.reset(3, &mut sb).expect("reset");
+            let (mut xa, mut xb) = ([0.0; 4], [0.0; 4]);
+            for t in 0..2000 {
+                let c = [1.0, 0.0, f64::NAN, 0.4][(t / 9) % 4];
+                a.step(&[c], &mut sa).expect("step");
+                b.step(&[c], &mut sb).expect("step");
+                a.read_aux(&mut xa);
+                b.read_aux(&mut xb);
+                let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+                assert_eq!(bits(&sa), bits(&sb), "sensors at {t}");
+                assert_eq!(bits(&xa), bits(&xb), "aux at {t}");
+                assert_eq!(a.theta_at_rake().to_bits(), b.theta_at_rake().to_bits());
+                assert_eq!(a.kt_at_rake().to_bits(), b.kt_at_rake().to_bits());
+            }
+        }
     }
 }
