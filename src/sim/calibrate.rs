@@ -19,8 +19,8 @@ pub struct SearchSetting {
     pub search_seed: u64,
 }
 pub const SHIPPED_SEARCH: SearchSetting = SearchSetting {
-    iterations: 800,
-    search_seed: 5,
+    iterations: 700,
+    search_seed: 7,
 };
 
 /// The calibration map's frequencies (Hz): the paper's full 60-point grid. Sparser maps (22

@@ -95,30 +95,30 @@ impl MlConstants {
     /// by exploratory searches on earlier versions of this model (docs/plant.md, section 3).
     pub fn initial_guess() -> Self {
         MlConstants {
-            c_eps: 0.111,
+            c_eps: 0.0713,
             c_spread: 0.03,
-            c_u: 0.05,
-            chi: 0.0344,
-            core: 0.0567,
+            c_u: 0.0515,
+            chi: 0.0123,
+            core: 0.143,
             env_sigma: 0.35,
-            env_tau: 1.0,
-            eps0: 0.15,
-            eta: 0.261,
-            kappa_b: 0.0761,
-            kappa_g: 0.0958,
-            kappa_nu: 0.0193,
-            kappa_p: 0.828,
-            kappa_q: 0.0205,
-            kappa_sup: 3.58,
-            kappa_th: 5.62,
-            kt_eq: 0.0295,
+            env_tau: 1.5,
+            eps0: 0.153,
+            eta: 0.268,
+            kappa_b: 0.2,
+            kappa_g: 0.0989,
+            kappa_nu: 0.0152,
+            kappa_p: 1.15,
+            kappa_q: 0.305,
+            kappa_sup: 0.743,
+            kappa_th: 3.88,
+            kt_eq: 0.0306,
             kt_lam: 0.0001,
             kt_turb: 0.001,
-            mu: 0.551,
-            pairing_phase: 2.42,
-            q_band: 2.47,
+            mu: 1.02,
+            pairing_phase: 2.56,
+            q_band: 2.54,
             s_neutral: 2.5,
-            s_r: 0.0822,
+            s_r: 0.0334,
             sigma_meas: 0.02,
         }
     }
@@ -130,30 +130,30 @@ impl Default for MlConstants {
     #[allow(clippy::excessive_precision)]
     fn default() -> Self {
         MlConstants {
-            c_eps: 0.2188732130648922,
+            c_eps: 0.03900083319415162,
             c_spread: 0.03,
-            c_u: 0.05,
-            chi: 0.02120039349083334,
-            core: 0.041398239930764476,
+            c_u: 0.05137014324108949,
+            chi: 0.011230931664477022,
+            core: 0.13821301474265674,
             env_sigma: 0.35,
-            env_tau: 1.0,
-            eps0: 0.16726863613122617,
-            eta: 0.26004711633289873,
-            kappa_b: 0.1614473721099032,
-            kappa_g: 0.0942025921891994,
-            kappa_nu: 0.017301919704382857,
-            kappa_p: 1.2321422167617688,
-            kappa_q: 0.2804018542853802,
-            kappa_sup: 3.177386333003171,
-            kappa_th: 5.29710137831971,
-            kt_eq: 0.02738538946901869,
+            env_tau: 1.5,
+            eps0: 0.15307518243816234,
+            eta: 0.27071461738543795,
+            kappa_b: 0.18680252431890176,
+            kappa_g: 0.09860262918906448,
+            kappa_nu: 0.014288610839084764,
+            kappa_p: 1.132540590716808,
+            kappa_q: 0.2670939474817557,
+            kappa_sup: 0.5379134038182899,
+            kappa_th: 3.9691260451424926,
+            kt_eq: 0.05990539426929621,
             kt_lam: 0.0001,
             kt_turb: 0.001,
-            mu: 0.8977341029277978,
-            pairing_phase: 2.421800492405902,
-            q_band: 2.639902174370682,
+            mu: 1.060720124260284,
+            pairing_phase: 2.584950893056794,
+            q_band: 2.433529883839478,
             s_neutral: 2.5,
-            s_r: 0.05496418585070952,
+            s_r: 0.028520490807976914,
             sigma_meas: 0.02,
         }
     }
@@ -163,13 +163,7 @@ impl Default for MlConstants {
 /// `s = St / 0.032`: 0 at s = 0, 1 at s = 1, 0 at the neutral `sn`, damped beyond (floor -2).
 #[inline(always)]
 pub fn growth_shape(s: f64, sn: f64) -> f64 {
-    let t = s - 1.0;
-    let w = if t < 0.0 {
-        1.0
-    } else {
-        1.0 / ((sn - 1.0) * (sn - 1.0))
-    };
-    (1.0 - t * t * w).max(-2.0)
+    growth_shape_w(s, 1.0 / ((sn - 1.0) * (sn - 1.0)))
 }
 
 /// [`growth_shape`] with its weight past the maximum precomputed (`w_hi = 1 / (sn - 1)^2`,
