@@ -47,3 +47,38 @@ fn bad_input_gives_clear_errors() {
     let out = mlc(&["map", "--x", "0"]);
     assert!(!out.status.success());
 }
+
+/// `--constants FILE` scores another calibration: the shipped constants written to a file give
+/// the shipped map exactly; a malformed or missing file is a clear error naming it.
+#[test]
+fn map_with_a_constants_file() {
+    let dir = std::env::temp_dir().join(format!("mlc-cli-map-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let file = dir.join("shipped.json");
+    let shipped = mlc::sim::mixing_layer::MlConstants::default();
+    std::fs::write(&file, serde_json::to_string(&shipped).unwrap()).unwrap();
+    let path = file.to_str().unwrap();
+    let a = mlc(&["map", "--x", "500", "--json"]);
+    let b = mlc(&["map", "--x", "500", "--json", "--constants", path]);
+    assert!(b.status.success(), "{}", String::from_utf8_lossy(&b.stderr));
+    assert_eq!(a.stdout, b.stdout);
+    // Another constant set gives another map.
+    let mut other = shipped;
+    other.kappa_p *= 0.5;
+    std::fs::write(&file, serde_json::to_string(&other).unwrap()).unwrap();
+    let c = mlc(&["map", "--x", "500", "--json", "--constants", path]);
+    assert!(c.status.success());
+    assert_ne!(a.stdout, c.stdout);
+    std::fs::write(&file, "{\"mu\": \"high\"}").unwrap();
+    let bad = mlc(&["map", "--constants", path]);
+    assert!(!bad.status.success());
+    let err = String::from_utf8_lossy(&bad.stderr);
+    assert!(
+        err.contains("shipped.json") && err.contains("column"),
+        "{err}"
+    );
+    let missing = mlc(&["map", "--constants", "/nonexistent/c.json"]);
+    assert!(!missing.status.success());
+    assert!(String::from_utf8_lossy(&missing.stderr).contains("/nonexistent/c.json"));
+    std::fs::remove_dir_all(&dir).ok();
+}
