@@ -1,8 +1,9 @@
 //! The calibration harness: a seeded (1+1) evolution strategy over the mixing-layer model's
-//! constants against PLANT.md's table (LS, x = 200 mm only), scored on a coarse open-loop map
-//! (a subset of the paper's 60 frequencies x 4 duty cycles). `mlc calibrate` runs it again and
-//! prints the report; the shipped `MlConstants::default()` came out of it. Other stations and
-//! the high-speed flow are never looked at here: they must follow from the model's scalings.
+//! constants against PLANT.md's table (LS, x = 200 mm only), scored on the paper's full
+//! open-loop map (60 frequencies x 4 duty cycles) and the trailing-edge spectrum. `mlc
+//! calibrate` runs it again and prints the report; the shipped `MlConstants::default()` came out
+//! of it. Other stations and the high-speed flow are never looked at here: they must follow from
+//! the model's scalings.
 
 use super::mixing_layer::{MixingLayer, MlConfig, MlConstants, RigConstants};
 use super::openloop::{
@@ -117,7 +118,7 @@ impl CalibrationReport {
     }
 }
 
-/// Unforced centre rms and the coarse map of `c` at LS, x = 200 mm, one seed.
+/// Unforced centre rms, trailing-edge peak and the full map of `c` at LS, x = 200 mm, one seed.
 pub fn evaluate(
     c: MlConstants,
     seed: u64,
@@ -224,7 +225,7 @@ pub struct SearchStep {
 }
 
 /// (1+1)-ES with the 1/5 success rule, starting from `start`: each iteration perturbs 1-3
-/// constants (log-normal for scale constants), scores the coarse map with `seed`, keeps the
+/// constants (log-normal for scale constants), scores the map with `seed`, keeps the
 /// better. Returns the best report, its constants and the accepted steps. `progress` sees each
 /// iteration (index, candidate loss, best loss).
 pub fn search(
