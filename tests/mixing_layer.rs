@@ -4,7 +4,7 @@
 
 use mlc::analysis::CostSpec;
 use mlc::plant::Plant;
-use mlc::sim::calibrate::evaluate;
+use mlc::sim::calibrate::{evaluate, near_band};
 use mlc::sim::mixing_layer::{FlowCondition, FlowError, MixingLayer, MlConfig, MlConstants};
 use mlc::sim::openloop::{Forcing, OpenLoopMap, map_frequencies, open_loop_map, run_openloop};
 
@@ -189,12 +189,6 @@ fn optimum_frequency_scales_with_theta_and_speed() {
         r_u > 1.0 && r_u > expect_u / 1.6 && r_u < expect_u * 1.6,
         "speed: {ls200} -> {hs200} Hz, ratio {r_u} vs {expect_u}"
     );
-}
-
-/// Within `[lo, hi]` Hz up to half a step of the map's log grid (an optimum sits on a grid point).
-fn near_band(f: f64, lo: f64, hi: f64) -> bool {
-    let half = 400f64.ln() / 59.0 / 2.0;
-    f.ln() >= lo.ln() - half && f.ln() <= hi.ln() + half
 }
 
 /// PLANT.md's table at LS x = 200 mm on the paper's full map (60 frequencies x 4 duty cycles,

@@ -3,7 +3,7 @@
 
 use anyhow::Result;
 use clap::Args;
-use mlc::sim::calibrate::{CalibrationReport, SHIPPED_SEARCH, evaluate, search};
+use mlc::sim::calibrate::{CalibrationReport, SHIPPED_SEARCH, evaluate, near_band, search};
 use mlc::sim::mixing_layer::MlConstants;
 
 #[derive(Args, Debug)]
@@ -38,13 +38,6 @@ pub fn load_constants(path: &std::path::Path) -> Result<MlConstants> {
         .with_context(|| format!("cannot read constants file {}", path.display()))?;
     serde_json::from_str(&text)
         .with_context(|| format!("{}: not a set of mixing-layer constants", path.display()))
-}
-
-/// Within `[lo, hi]` Hz up to half a step of the paper's grid (ln 400 / 59 / 2 in ln f): the
-/// map can only place an optimum on a grid point.
-fn near_band(f: f64, lo: f64, hi: f64) -> bool {
-    let half = 400f64.ln() / 59.0 / 2.0;
-    f.ln() >= lo.ln() - half && f.ln() <= hi.ln() + half
 }
 
 fn print_report(r: &CalibrationReport) {

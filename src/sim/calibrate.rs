@@ -31,6 +31,14 @@ pub fn calibration_frequencies() -> Vec<f64> {
     map_frequencies()
 }
 
+/// Whether `f` lies in `[lo, hi]` Hz up to half a step of the map's log grid
+/// ([`map_frequencies`]): a map can only place an optimum on a grid point.
+pub fn near_band(f: f64, lo: f64, hi: f64) -> bool {
+    let fs = map_frequencies();
+    let half = 0.5 * (fs[1] / fs[0]).ln();
+    f.ln() >= lo.ln() - half && f.ln() <= hi.ln() + half
+}
+
 /// What the model reaches on the calibration figures, and the loss against the targets.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct CalibrationReport {
@@ -69,7 +77,7 @@ fn outside(v: f64, lo: f64, hi: f64) -> f64 {
 }
 
 impl CalibrationReport {
-    /// Score a map (and the unforced centre rms) against PLANT.md's table.
+    /// Score a map, the unforced centre rms and the trailing-edge peak against PLANT.md's table.
     pub fn from_map(map: &OpenLoopMap, centre_rms: f64, te_peak_hz: f64) -> Self {
         let p = &map.points;
         let (bw, bk) = (map.best_w, map.best_k);
@@ -168,23 +176,34 @@ pub fn trailing_edge_peak(c: MlConstants, seed: u64) -> Result<f64, OpenLoopErro
     Ok(best.map(|k| freq[k]).unwrap_or(f64::NAN))
 }
 
-/// A searched constant: accessor and bounds (log-scaled when `log`).
+/// How the search steps a constant.
+#[derive(Clone, Copy)]
+enum Step {
+    /// Additive, a quarter of the range per unit step.
+    Linear,
+    /// Log-normal (scale constants).
+    Log,
+    /// Additive like `Linear`, wrapped into [-pi, pi) before the bounds apply (an angle).
+    Angle,
+}
+
+/// A searched constant: accessor, bounds and step kind.
 struct Knob {
     name: &'static str,
     lo: f64,
     hi: f64,
-    log: bool,
+    step: Step,
     get: fn(&MlConstants) -> f64,
     set: fn(&mut MlConstants, f64),
 }
 
 macro_rules! knob {
-    ($f:ident, $lo:expr, $hi:expr, $log:expr) => {
+    ($f:ident, $lo:expr, $hi:expr, $step:expr) => {
         Knob {
             name: stringify!($f),
             lo: $lo,
             hi: $hi,
-            log: $log,
+            step: $step,
             get: |c| c.$f,
             set: |c, v| c.$f = v,
         }
@@ -195,24 +214,24 @@ macro_rules! knob {
 #[allow(clippy::approx_constant)]
 fn knobs() -> Vec<Knob> {
     vec![
-        knob!(kappa_g, 0.05, 0.2, false),
-        knob!(mu, 0.3, 6.0, true),
-        knob!(kappa_nu, 0.001, 0.5, true),
-        knob!(kappa_p, 0.01, 4.0, true),
-        knob!(pairing_phase, -3.14159, 3.14159, false),
-        knob!(kappa_th, 0.01, 8.0, true),
-        knob!(chi, 0.001, 3.0, true),
-        knob!(c_eps, 0.01, 2.0, true),
-        knob!(kt_eq, 0.001, 0.1, true),
-        knob!(kappa_sup, 0.0, 5.0, false),
-        knob!(eps0, 0.02, 10.0, true),
-        knob!(s_r, 0.02, 3.0, true),
-        knob!(eta, 0.01, 2.0, true),
-        knob!(kappa_b, 1e-5, 0.2, true),
-        knob!(q_band, 1.0, 3.0, false),
-        knob!(c_u, 0.05, 2.0, true),
-        knob!(core, 0.0, 0.3, false),
-        knob!(kappa_q, 0.0, 2.0, false),
+        knob!(kappa_g, 0.05, 0.2, Step::Linear),
+        knob!(mu, 0.3, 6.0, Step::Log),
+        knob!(kappa_nu, 0.001, 0.5, Step::Log),
+        knob!(kappa_p, 0.01, 4.0, Step::Log),
+        knob!(pairing_phase, -3.14159, 3.14159, Step::Angle),
+        knob!(kappa_th, 0.01, 8.0, Step::Log),
+        knob!(chi, 0.001, 3.0, Step::Log),
+        knob!(c_eps, 0.01, 2.0, Step::Log),
+        knob!(kt_eq, 0.001, 0.1, Step::Log),
+        knob!(kappa_sup, 0.0, 5.0, Step::Linear),
+        knob!(eps0, 0.02, 10.0, Step::Log),
+        knob!(s_r, 0.02, 3.0, Step::Log),
+        knob!(eta, 0.01, 2.0, Step::Log),
+        knob!(kappa_b, 1e-5, 0.2, Step::Log),
+        knob!(q_band, 1.0, 3.0, Step::Linear),
+        knob!(c_u, 0.05, 2.0, Step::Log),
+        knob!(core, 0.0, 0.3, Step::Linear),
+        knob!(kappa_q, 0.0, 2.0, Step::Linear),
     ]
 }
 
@@ -254,16 +273,14 @@ pub fn search(
             let v = (k.get)(&cand);
             let z: f64 =
                 (0..4).map(|_| rng.random::<f64>()).sum::<f64>() * 1.7320508 - 2.0 * 1.7320508;
-            let nv = if k.log {
-                v * (sigma * z).exp()
-            } else {
-                v + sigma * z * (k.hi - k.lo) * 0.25
-            };
-            // The pairing phase is an angle: wrap it instead of pinning it at +-pi.
-            let nv = if k.name == "pairing_phase" {
-                (nv + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI
-            } else {
-                nv
+            let nv = match k.step {
+                Step::Log => v * (sigma * z).exp(),
+                Step::Linear => v + sigma * z * (k.hi - k.lo) * 0.25,
+                Step::Angle => {
+                    let nv = v + sigma * z * (k.hi - k.lo) * 0.25;
+                    (nv + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU)
+                        - std::f64::consts::PI
+                }
             };
             (k.set)(&mut cand, nv.clamp(k.lo, k.hi));
         }

@@ -157,7 +157,7 @@ impl Actuator {
     /// (pressure at the set point, PI integrator and tubing carrying the balancing inflow), as
     /// in a campaign where evaluations follow each other. The valves themselves end closed.
     pub fn precondition(&mut self, v_mean: f64) {
-        let uj = self.rig.uj_nom * (self.p_set / self.p_nom).sqrt();
+        let uj = self.jet_velocity_at(self.p_set / self.p_nom);
         let m = self.rig.rho * self.rig.jet_area() * v_mean * uj;
         let s = (m / self.rig.mdot_max).clamp(0.0, 1.0);
         self.p = self.p_set;
@@ -170,7 +170,12 @@ impl Actuator {
     }
     /// Jet exit velocity at the present plenum pressure (m/s).
     pub fn jet_velocity(&self) -> f64 {
-        self.rig.uj_nom * (self.p.max(0.0) / self.p_nom).sqrt()
+        self.jet_velocity_at(self.p.max(0.0) / self.p_nom)
+    }
+    /// Jet exit velocity (m/s) at the pressure ratio `pr = P / P_nom` (>= 0).
+    #[inline(always)]
+    fn jet_velocity_at(&self, pr: f64) -> f64 {
+        self.rig.uj_nom * pr.sqrt()
     }
     /// Advance one control period. `frac[k]` is the commanded on-fraction of sub-step `k`
     /// (0 or 1 for an on/off command; exact fractions for open-loop square waves). Writes the
@@ -235,8 +240,7 @@ impl Actuator {
     #[inline(always)]
     fn finish_period(&mut self, vsum: f64, pr: f64) {
         self.v_mean = vsum / SUBSTEPS as f64;
-        // = jet_velocity(), without dividing again.
-        let uj = self.rig.uj_nom * pr.sqrt();
+        let uj = self.jet_velocity_at(pr);
         self.mdot = self.rho_area * self.v_mean * uj;
         // Plenum: inflow that entered the tubing tau_tube ago.
         let m_in = self.tube[self.tube_pos];

@@ -361,9 +361,8 @@ impl Geometry {
         let kgl = c.kappa_g * self.lambda;
         let diss = c.c_eps * self.du / self.uc;
         // Shear production of the fine scales, proportional to the fine-scale energy itself
-        // (an eddy viscosity ~ sqrt(k) theta working on the shear, over the production length
-        // sqrt(k) ... ): P = diss sqrt(kt_eq) k, which balances the dissipation diss k^1.5 at
-        // kt_eq. Small-scale turbulence therefore grows from a seed (the boundary layer's, the
+        // (in the spirit of an eddy viscosity that grows with the turbulence it produces):
+        // P = diss sqrt(kt_eq) k, which balances the dissipation diss k^1.5 at kt_eq. Small-scale turbulence therefore grows from a seed (the boundary layer's, the
         // cascade from saturating structures, the jets'): behind a laminar boundary layer the
         // layer stays nearly laminar until its coherent structures break down (the mixing
         // transition), behind a turbulent one it is turbulent at once.
