@@ -74,7 +74,24 @@ fn map_with_a_constants_file() {
     assert!(!bad.status.success());
     let err = String::from_utf8_lossy(&bad.stderr);
     assert!(
-        err.contains("shipped.json") && err.contains("column"),
+        err.contains("shipped.json") && err.contains("`mu` must be a number"),
+        "{err}"
+    );
+    // A misspelt constant is named, not ignored; a missing one too.
+    let mut text = serde_json::to_value(shipped).unwrap();
+    let obj = text.as_object_mut().unwrap();
+    let mu = obj.remove("mu").unwrap();
+    std::fs::write(&file, text.to_string()).unwrap();
+    let err = String::from_utf8_lossy(&mlc(&["map", "--constants", path]).stderr).to_string();
+    assert!(err.contains("`mu` is missing"), "{err}");
+    text.as_object_mut().unwrap().insert("mu_".into(), mu);
+    std::fs::write(&file, text.to_string()).unwrap();
+    let err = String::from_utf8_lossy(&mlc(&["map", "--constants", path]).stderr).to_string();
+    assert!(err.contains("unknown constant `mu_`"), "{err}");
+    std::fs::write(&file, "{\"mu\": 1.0,").unwrap();
+    let err = String::from_utf8_lossy(&mlc(&["map", "--constants", path]).stderr).to_string();
+    assert!(
+        err.contains("not valid JSON") && err.contains("column"),
         "{err}"
     );
     let missing = mlc(&["map", "--constants", "/nonexistent/c.json"]);

@@ -128,9 +128,9 @@ fn seeds_spread_the_cost_by_a_few_percent() {
         let (rk, rw) = (rel(&k), rel(&w));
         eprintln!("({f} Hz, {dc}) over 12 seeds: K rms/mean {rk:.3}, W rms/mean {rw:.3}");
         assert!(rk > 0.03 && rk < 0.08, "K spread {rk} at ({f}, {dc})");
-        // W, a ratio of the profile's sum to its peak, varies less between seeds: 1-2 % here,
+        // W, a ratio of the profile's sum to its peak, varies less between seeds: 2-2.5 % here,
         // below the 3 % of the table (docs/plant.md, section 3.3); asserted at what it reaches.
-        assert!(rw > 0.005 && rw < 0.08, "W spread {rw} at ({f}, {dc})");
+        assert!(rw > 0.015 && rw < 0.08, "W spread {rw} at ({f}, {dc})");
     }
 }
 
@@ -212,9 +212,10 @@ fn calibration_targets_hold_at_ls_200() {
     assert!(r.jk_above_75_max < 1.0, "[< 1] {msg}");
     assert!((0.22..=0.28).contains(&r.c_mu_50), "[~0.25] {msg}");
     // Missed narrowly.
-    assert!((0.4..=0.7).contains(&r.centre_rms), "[0.5-0.7] {msg}");
-    assert!((2.0..=2.3).contains(&r.jw_max), "[2.1-2.3] {msg}");
-    assert!((2.2..=2.55).contains(&r.jk_max), "[2.2-2.45] {msg}");
-    assert!((0.55..=0.8).contains(&r.jk_min), "[~0.7] {msg}");
-    assert!(r.jw_min > 0.92, "[> 1] {msg}");
+    assert!((0.45..=0.7).contains(&r.centre_rms), "[0.5-0.7] {msg}");
+    assert!((2.05..=2.3).contains(&r.jw_max), "[2.1-2.3] {msg}");
+    assert!((2.2..=2.5).contains(&r.jk_max), "[2.2-2.45] {msg}");
+    assert!((0.57..=0.8).contains(&r.jk_above_75_min), "[~0.7] {msg}");
+    assert!(r.jk_min >= 0.57, "[no deeper minimum below 75 Hz] {msg}");
+    assert!(r.jw_min > 0.95, "[> 1] {msg}");
 }

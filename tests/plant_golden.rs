@@ -16,7 +16,9 @@ use mlc::sim::openloop::Forcing;
 #[allow(clippy::excessive_precision)]
 fn constants() -> MlConstants {
     MlConstants {
+        breathe: 1.1,
         c_eps: 0.2188732130648922,
+        c_in: 0.15,
         c_spread: 0.03,
         c_u: 0.05,
         chi: 0.02120039349083334,
@@ -175,53 +177,54 @@ fn run(cfg: MlConfig, cmd: Command, seed: u64) -> u64 {
     h.0
 }
 
-/// Hashes recorded on commit f1ce01f (before the per-tick path was optimised), in
-/// `configs()` x `COMMANDS` order.
+/// Hashes in `configs()` x `COMMANDS` order: recorded on commit f1ce01f (before the per-tick
+/// path was optimised), re-recorded once for the deliberate model change of the band shapes,
+/// the breathing mean profile and the rectifying hot wires (December 2026, docs/plant.md section 3.2).
 const GOLDEN: [[u64; COMMANDS.len()]; 5] = [
     [
-        0x114fe594e91e35ce,
-        0x91c80fcd86aaf3dc,
-        0xf333a7bafb219691,
-        0x9873dea41f1673f6,
-        0x15b16a79054a29c4,
-        0x511c32a81daad7ed,
-        0x74a59078f97ed22f,
+        0xa9501b2f8ae5f098,
+        0x24a30d7daf11a212,
+        0x4fa472327b397849,
+        0xec266dd5b0f10b63,
+        0xecc959fb481f26d9,
+        0xccb25920d90cb005,
+        0x2bfa144e9a392986,
     ],
     [
-        0x387c6a96f0c47df5,
-        0xe43214f6cbdd2631,
-        0x94f55deffbe46f7f,
-        0x5e564bcca870d2b8,
-        0x5976d80dfc54af34,
-        0x7c11195bc9b35f5c,
-        0x0a7453c7f0c443d0,
+        0x7a1aa4bcb836ec5f,
+        0xa0201c7d239c21e3,
+        0x970af9d4b727af04,
+        0xb857d79fca6ca784,
+        0xa25798ff8b59e6ce,
+        0x3e3a8cf9ff50e9f3,
+        0x61af66f4ae1574d8,
     ],
     [
-        0xf1a6e4eaf1376704,
-        0x777ffb6a858e933a,
-        0xa861584da4381d2f,
-        0x8b83caea33a22723,
-        0x1210b3b1bd275686,
-        0x03af044fadabdfa1,
-        0x58c36c1853b86ea8,
+        0xc6c0acdb28d65083,
+        0x559738e7f45feb41,
+        0xf778740b77ff67cb,
+        0x47a98e8b0eeded58,
+        0x3d3812155c86a753,
+        0xfc94d8d9a4097823,
+        0xd54b377392f32175,
     ],
     [
-        0x0f657a06d8487e45,
-        0x770f7b738eea97d7,
-        0xe2060ff1e9ce8a52,
-        0x71dccdb510c9d93c,
-        0x4098dfbd8b802a20,
-        0x78e1f491b78cd751,
-        0xa8bdb2aa83129b4a,
+        0x0499e3dce2f8ad66,
+        0xfe859d9d4636b3f2,
+        0xc3923d27ef9b5e74,
+        0x60b1ba4889881169,
+        0x5c8ed1eccd0cac49,
+        0xb3c66928d4ada011,
+        0xc82bb678d5927e1b,
     ],
     [
-        0x37faa0cbe55edf84,
-        0xa61251a1cb9569b7,
-        0xaba2efc36eac185a,
-        0x3944fd229a96607b,
-        0x4f0af2a4c0dd4baa,
-        0x9983e89eba75e5fc,
-        0xd82d9087eda4ebc7,
+        0x60132a070112e6e0,
+        0x7e23d93d04c150ce,
+        0xa0a1072681540684,
+        0x9aeb9aa5daea983d,
+        0x584bdfbd44c4c4e8,
+        0xc5ed6804995fe728,
+        0xaf7d4153c8f1e359,
     ],
 ];
 

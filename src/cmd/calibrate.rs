@@ -36,14 +36,14 @@ pub fn load_constants(path: &std::path::Path) -> Result<MlConstants> {
     use anyhow::Context;
     let text = std::fs::read_to_string(path)
         .with_context(|| format!("cannot read constants file {}", path.display()))?;
-    serde_json::from_str(&text)
+    MlConstants::from_json_str(&text)
         .with_context(|| format!("{}: not a set of mixing-layer constants", path.display()))
 }
 
 fn print_report(r: &CalibrationReport) {
     let ok = |b: bool| if b { "ok" } else { "MISSED" };
     println!("{:<44} {:>10}   {:<22}", "quantity", "model", "target");
-    let rows: [(&str, String, &str, bool); 10] = [
+    let rows: [(&str, String, &str, bool); 11] = [
         (
             "unforced spectrum peak at x = 30 mm (Hz)",
             format!("{:.1}", r.te_peak_hz),
@@ -87,10 +87,16 @@ fn print_report(r: &CalibrationReport) {
             r.jk_above_75_max < 1.0,
         ),
         (
-            "min J_K",
-            format!("{:.3}", r.jk_min),
+            "min J_K for f > 75 Hz",
+            format!("{:.3}", r.jk_above_75_min),
             "~0.7",
-            (0.6..=0.8).contains(&r.jk_min),
+            (0.6..=0.8).contains(&r.jk_above_75_min),
+        ),
+        (
+            "min J_K (whole map)",
+            format!("{:.3}", r.jk_min),
+            ">= 0.6 (no deeper minimum)",
+            r.jk_min >= 0.6,
         ),
         ("min J_W", format!("{:.3}", r.jw_min), "> 1", r.jw_min > 1.0),
         (

@@ -52,8 +52,10 @@ pub struct CalibrationReport {
     pub jk_max: f64,
     pub jk_max_f: f64,
     pub jk_max_dc: f64,
-    /// Largest J_K above 75 Hz (target < 1) and the map's smallest J_K (target ~0.7).
+    /// Largest and smallest J_K above 75 Hz (targets < 1 and ~0.7: the table's row "J_K for
+    /// f > 75 Hz") and the map's smallest J_K (kept >= 0.6: no deeper minimum elsewhere).
     pub jk_above_75_max: f64,
+    pub jk_above_75_min: f64,
     pub jk_min: f64,
     /// Smallest J_W on the map (target > 1).
     pub jw_min: f64,
@@ -81,11 +83,9 @@ impl CalibrationReport {
     pub fn from_map(map: &OpenLoopMap, centre_rms: f64, te_peak_hz: f64) -> Self {
         let p = &map.points;
         let (bw, bk) = (map.best_w, map.best_k);
-        let jk_above = p
-            .iter()
-            .filter(|q| q.f > 75.0)
-            .map(|q| q.j_k)
-            .fold(0.0, f64::max);
+        let above = || p.iter().filter(|q| q.f > 75.0).map(|q| q.j_k);
+        let jk_above = above().fold(0.0, f64::max);
+        let jk_above_min = above().fold(f64::INFINITY, f64::min);
         let jw_min = p.iter().map(|q| q.j_w).fold(f64::INFINITY, f64::min);
         let c50: Vec<f64> = p
             .iter()
@@ -103,7 +103,8 @@ impl CalibrationReport {
             lf(bk.f, 10.0, 14.0),
             if bk.dc == 0.7 { 0.0 } else { 3.0 },
             outside(jk_above, 0.0, 0.95) / 0.02,
-            outside(map.min_k.j_k, 0.6, 0.8) / 0.05,
+            outside(jk_above_min, 0.6, 0.8) / 0.05,
+            outside(map.min_k.j_k, 0.6, f64::INFINITY) / 0.05,
             outside(jw_min, 1.02, f64::INFINITY) / 0.05,
             outside(c_mu_50, 0.22, 0.28) / 0.02,
             outside(te_peak_hz, 70.0, 110.0) / 20.0,
@@ -117,6 +118,7 @@ impl CalibrationReport {
             jk_max_f: bk.f,
             jk_max_dc: bk.dc,
             jk_above_75_max: jk_above,
+            jk_above_75_min: jk_above_min,
             jk_min: map.min_k.j_k,
             jw_min,
             c_mu_50,
@@ -232,6 +234,8 @@ fn knobs() -> Vec<Knob> {
         knob!(c_u, 0.05, 2.0, Step::Log),
         knob!(core, 0.0, 0.3, Step::Linear),
         knob!(kappa_q, 0.0, 2.0, Step::Linear),
+        knob!(c_in, 0.0, 4.0, Step::Linear),
+        knob!(breathe, 0.0, 3.0, Step::Linear),
     ]
 }
 

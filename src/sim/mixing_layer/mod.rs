@@ -14,7 +14,7 @@ pub mod model;
 
 pub use actuator::{RigConstants, SUBSTEPS};
 pub use flow::{FlowCondition, FlowError, MlConfig, PiSetting, X200, X500};
-pub use model::{MlConstants, NB, NP};
+pub use model::{ConstantsError, MlConstants, NB, NP};
 
 use crate::plant::{ActuatorKind, Plant, PlantFault};
 use actuator::Actuator;
@@ -61,10 +61,12 @@ struct State {
     /// multiplies (once per march instead of every period).
     ubar: [f64; NP],
     turb: [f64; NP],
-    /// Transverse shape of each band at the rake: `r phi_vortex + (1 - r) sech^2(y / 2 theta)`
-    /// with r the band's saturation (roll-up) degree.
+    /// Transverse shape of each band at the rake: flat across the vorticity layer and the
+    /// rolled-up cores, the decay of a wave's irrotational field outside (see `march`).
     shape: [[f64; NP]; NB],
     theta: f64,
+    /// Slow mean of theta at the rake (the mean profile about which the layer breathes).
+    theta_slow: f64,
     kt: f64,
     /// Slow environmental modulation (Ornstein-Uhlenbeck, relative).
     env: f64,
@@ -88,6 +90,7 @@ impl State {
         self.turb = o.turb;
         self.shape = o.shape;
         self.theta = o.theta;
+        self.theta_slow = o.theta_slow;
         self.kt = o.kt;
         self.env = o.env;
         self.tick = o.tick;
@@ -101,6 +104,8 @@ pub struct MixingLayer {
     geo: Geometry,
     dt: f64,
     q_alpha: f64,
+    /// Per-march update factor of the slow mean of theta.
+    theta_alpha: f64,
     /// Ornstein-Uhlenbeck update factors of the environmental modulation.
     env_a: f64,
     env_b: f64,
@@ -143,6 +148,7 @@ impl MixingLayer {
             turb: [0.0; NP],
             shape: geo.phi,
             theta: geo.theta0,
+            theta_slow: geo.theta0,
             kt: geo.kt0,
             env: 0.0,
             tick: 0,
@@ -152,6 +158,7 @@ impl MixingLayer {
             geo,
             dt,
             q_alpha: 1.0 - (-dt / Q_MEAN_TAU).exp(),
+            theta_alpha: 1.0 - (-dt * MARCH_EVERY as f64 / Q_MEAN_TAU).exp(),
             env_a: (-dt / c.env_tau.max(dt)).exp(),
             // Stationary rms env_sigma for a unit-variance input (the sum of two uniforms /sqrt2).
             env_b: c.env_sigma
@@ -335,10 +342,15 @@ impl MixingLayer {
             st.gi[m] = gi * g.eps[m] * g.du;
         }
         st.theta = theta;
+        // The mean profile breathes about its slow mean with the layer's excursions (the
+        // passage of large structures): drawn with the slow mean plus `breathe` times the
+        // excursion (kept positive).
+        st.theta_slow += self.theta_alpha * (theta - st.theta_slow);
+        let theta_probe = (st.theta_slow + g.c.breathe * (theta - st.theta_slow)).max(0.2 * theta);
         st.kt = kt;
         let ub = 0.5 * (self.cfg.flow.u1 + self.cfg.flow.u2);
         let amp = g.du * g.c.c_u * kt.sqrt();
-        let inv = 0.5 / theta;
+        let inv = 0.5 / theta_probe;
         let mut h = [0.0; NP];
         for i in 0..NP {
             let t = fast_tanh(g.y[i] * inv);
@@ -346,13 +358,18 @@ impl MixingLayer {
             h[i] = 1.0 - t * t;
             st.turb[i] = amp * h[i] * std::f64::consts::FRAC_1_SQRT_2;
         }
-        // Roll-up: a linear wave displaces the vorticity layer (u' ~ dU/dy ~ sech^2); a
-        // saturated one has rolled up into vortices whose induced field spreads across y.
+        // Transverse shapes: a band's u' is flat across the vorticity layer (half height
+        // c_in theta) and, once it has rolled up (saturation degree r), across its vortex cores
+        // (r core lambda); outside, it decays like the irrotational field of a wave of its
+        // wavelength, exp(-2 pi |y| / lambda). phi holds that decay from y = 0, so the flat part
+        // of half height y_c is phi exp(2 pi y_c / lambda), capped at 1.
         let inv_sat = g.inv_sat;
+        let core_phase = std::f64::consts::TAU * g.c.core;
         for m in 0..NB {
             let r = ((re[m] * re[m] + im[m] * im[m]) * inv_sat).min(1.0);
+            let lift = (g.kwave[m] * g.c.c_in * theta + r * core_phase).exp();
             for i in 0..NP {
-                st.shape[m][i] = r * g.phi[m][i] + (1.0 - r) * h[i];
+                st.shape[m][i] = (g.phi[m][i] * lift).min(1.0);
             }
         }
     }
@@ -407,7 +424,9 @@ impl MixingLayer {
         for i in 0..NP {
             let t = st.turb[i];
             let v = u[i] + t * (w[i] + w[i + 1]) + sm * (w[i] - w[i + 1]);
-            out[i] = quantise(v);
+            // A hot wire reads the speed, not its sign: reversed flow (a strong structure
+            // at the low-speed edge) reads positive.
+            out[i] = quantise(v.abs());
         }
     }
 }

@@ -88,6 +88,14 @@ pub struct MlConstants {
     /// Thickening of the initial layer by the jets' mean momentum flux (mass injection at the
     /// trailing edge): `theta_0 (1 + kappa_q <q>)`.
     pub kappa_q: f64,
+    /// Half height of a band's flat part across the vorticity layer, in local momentum
+    /// thicknesses: a wave's u' is of order one inside the layer and decays like its
+    /// irrotational field `exp(-2 pi |y| / lambda)` outside (Michalke's eigenfunctions).
+    pub c_in: f64,
+    /// Breathing of the mean profile at the probes: the thickness the tanh profile is drawn
+    /// with is its slow mean (0.5 s) plus `breathe` times the excursion the march gives (the
+    /// layer thickening as structures pass); 1 draws the march's thickness as it is.
+    pub breathe: f64,
 }
 
 impl MlConstants {
@@ -95,32 +103,81 @@ impl MlConstants {
     /// by exploratory searches on earlier versions of this model (docs/plant.md, section 3).
     pub fn initial_guess() -> Self {
         MlConstants {
-            c_eps: 0.0713,
+            breathe: 1.12,
+            c_eps: 0.0274,
+            c_in: 0.112,
             c_spread: 0.03,
-            c_u: 0.0515,
-            chi: 0.0123,
-            core: 0.143,
+            c_u: 0.0543,
+            chi: 0.00113,
+            core: 0.154,
             env_sigma: 0.35,
             env_tau: 1.5,
-            eps0: 0.153,
-            eta: 0.268,
+            eps0: 0.15,
+            eta: 0.343,
             kappa_b: 0.2,
-            kappa_g: 0.0989,
-            kappa_nu: 0.0152,
-            kappa_p: 1.15,
-            kappa_q: 0.305,
-            kappa_sup: 0.743,
-            kappa_th: 3.88,
-            kt_eq: 0.0306,
+            kappa_g: 0.0996,
+            kappa_nu: 0.0155,
+            kappa_p: 1.13,
+            kappa_q: 0.336,
+            kappa_sup: 1.48,
+            kappa_th: 4.9,
+            kt_eq: 0.0619,
             kt_lam: 0.0001,
             kt_turb: 0.001,
-            mu: 1.02,
-            pairing_phase: 2.56,
-            q_band: 2.54,
+            mu: 0.827,
+            pairing_phase: 2.57,
+            q_band: 2.42,
             s_neutral: 2.5,
-            s_r: 0.0334,
+            s_r: 0.0298,
             sigma_meas: 0.02,
         }
+    }
+}
+
+/// Why a JSON text is not a set of [`MlConstants`]: each names the constant at fault.
+#[derive(Debug, thiserror::Error)]
+pub enum ConstantsError {
+    #[error("not valid JSON: {0}")]
+    Json(String),
+    #[error("expected a JSON object of mixing-layer constants (`{{\"mu\": 1.0, ...}}`)")]
+    NotObject,
+    #[error("unknown constant `{name}` (the constants are: {known})")]
+    Unknown { name: String, known: String },
+    #[error("constant `{name}` must be a number, got {got}")]
+    NotNumber { name: String, got: String },
+    #[error("constant `{name}` is missing (every constant must be given)")]
+    Missing { name: String },
+}
+
+impl MlConstants {
+    /// Parse a JSON object holding every constant, naming the constant at fault when one is
+    /// unknown (a misspelt name would otherwise be ignored), missing or not a number.
+    pub fn from_json_str(text: &str) -> Result<Self, ConstantsError> {
+        let v: serde_json::Value =
+            serde_json::from_str(text).map_err(|e| ConstantsError::Json(e.to_string()))?;
+        let obj = v.as_object().ok_or(ConstantsError::NotObject)?;
+        let names = match serde_json::to_value(MlConstants::default()) {
+            Ok(serde_json::Value::Object(m)) => m.keys().cloned().collect::<Vec<_>>(),
+            _ => Vec::new(),
+        };
+        for (name, value) in obj {
+            if !names.contains(name) {
+                return Err(ConstantsError::Unknown {
+                    name: name.clone(),
+                    known: names.join(", "),
+                });
+            }
+            if !value.is_number() {
+                return Err(ConstantsError::NotNumber {
+                    name: name.clone(),
+                    got: value.to_string(),
+                });
+            }
+        }
+        if let Some(name) = names.iter().find(|n| !obj.contains_key(*n)) {
+            return Err(ConstantsError::Missing { name: name.clone() });
+        }
+        serde_json::from_value(v).map_err(|e| ConstantsError::Json(e.to_string()))
     }
 }
 
@@ -130,30 +187,32 @@ impl Default for MlConstants {
     #[allow(clippy::excessive_precision)]
     fn default() -> Self {
         MlConstants {
-            c_eps: 0.03900083319415162,
+            breathe: 1.1271503947175423,
+            c_eps: 0.03229097493479206,
+            c_in: 0.112,
             c_spread: 0.03,
-            c_u: 0.05137014324108949,
-            chi: 0.011230931664477022,
-            core: 0.13821301474265674,
+            c_u: 0.05398503389773666,
+            chi: 0.0011018665879215506,
+            core: 0.15290252692237813,
             env_sigma: 0.35,
             env_tau: 1.5,
-            eps0: 0.15307518243816234,
-            eta: 0.27071461738543795,
-            kappa_b: 0.18680252431890176,
-            kappa_g: 0.09860262918906448,
-            kappa_nu: 0.014288610839084764,
-            kappa_p: 1.132540590716808,
-            kappa_q: 0.2670939474817557,
-            kappa_sup: 0.5379134038182899,
-            kappa_th: 3.9691260451424926,
-            kt_eq: 0.05990539426929621,
+            eps0: 0.15,
+            eta: 0.343,
+            kappa_b: 0.2,
+            kappa_g: 0.09910702669486919,
+            kappa_nu: 0.01548030703186255,
+            kappa_p: 1.13,
+            kappa_q: 0.342832443441622,
+            kappa_sup: 1.7013696212245655,
+            kappa_th: 4.9044342036802995,
+            kt_eq: 0.06037304685914399,
             kt_lam: 0.0001,
             kt_turb: 0.001,
-            mu: 1.060720124260284,
-            pairing_phase: 2.584950893056794,
-            q_band: 2.433529883839478,
+            mu: 0.827,
+            pairing_phase: 2.57,
+            q_band: 2.4210642255698014,
             s_neutral: 2.5,
-            s_r: 0.028520490807976914,
+            s_r: 0.031103627805671944,
             sigma_meas: 0.02,
         }
     }
@@ -234,10 +293,13 @@ pub struct Geometry {
     pub bgain: [f64; NB],
     /// March segment lengths (m).
     pub dx: Vec<f64>,
-    /// Probe positions (m) and mode shapes `phi[m][i]`: 1 across the cores, then
-    /// `exp(-2 pi (|y| - y_core) / lambda_m)` (the field of a vortex row) outside them.
+    /// Probe positions (m) and the decay of each band's irrotational field from the centre,
+    /// `phi[m][i] = exp(-2 pi |y_i| / lambda_m)` (a wave's, or a vortex row's, induced field;
+    /// the flat part across the layer and the cores is applied per march).
     pub y: [f64; NP],
     pub phi: [[f64; NP]; NB],
+    /// `2 pi / lambda_m` (1/m): the decay rate of each band's irrotational field.
+    pub kwave: [f64; NB],
     /// Initial fine-scale turbulence k/dU^2.
     pub kt0: f64,
     /// Forcing delay x/Uc in valve sub-steps.
@@ -294,8 +356,7 @@ impl Geometry {
         for m in 0..NB {
             for i in 0..NP {
                 let lam = uc / f[m];
-                let out = (y[i].abs() - c.core * lam).max(0.0);
-                phi[m][i] = (-2.0 * std::f64::consts::PI * out / lam).exp();
+                phi[m][i] = (-2.0 * std::f64::consts::PI * y[i].abs() / lam).exp();
             }
         }
         let kt0 = if flow.turbulent_bl {
@@ -318,6 +379,7 @@ impl Geometry {
             dx,
             y,
             phi,
+            kwave: std::array::from_fn(|m| 2.0 * std::f64::consts::PI * f[m] / uc),
             kt0,
             delay_sub,
             pair_rot: (c.pairing_phase.cos(), c.pairing_phase.sin()),
