@@ -99,3 +99,43 @@ fn map_with_a_constants_file() {
     assert!(String::from_utf8_lossy(&missing.stderr).contains("/nonexistent/c.json"));
     std::fs::remove_dir_all(&dir).ok();
 }
+
+/// `--seeds N` is the point-by-point mean of the maps of seeds `seed .. seed + N - 1`, with the
+/// optima of the mean; a count out of range is named.
+#[test]
+fn map_over_several_seeds_is_the_mean_map() {
+    let json = |args: &[&str]| -> serde_json::Value {
+        let out = mlc(args);
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        serde_json::from_slice(&out.stdout).unwrap()
+    };
+    let a = json(&["map", "--x", "500", "--seed", "4", "--json"]);
+    let b = json(&["map", "--x", "500", "--seed", "5", "--json"]);
+    let m = json(&["map", "--x", "500", "--seed", "4", "--seeds", "2", "--json"]);
+    assert_eq!(m["seeds"], 2);
+    let pts = |v: &serde_json::Value| v["points"].as_array().unwrap().clone();
+    let (pa, pb, pm) = (pts(&a), pts(&b), pts(&m));
+    assert_eq!(pm.len(), 240);
+    for i in 0..pm.len() {
+        for key in ["j_k", "j_w", "c_mu"] {
+            let mean = 0.5 * (pa[i][key].as_f64().unwrap() + pb[i][key].as_f64().unwrap());
+            assert!(
+                (pm[i][key].as_f64().unwrap() - mean).abs() < 1e-12,
+                "{i} {key}"
+            );
+        }
+    }
+    let best = m["best_w"]["j_w"].as_f64().unwrap();
+    assert!(pm.iter().all(|p| p["j_w"].as_f64().unwrap() <= best));
+    assert_ne!(
+        a["best_w"], m["best_w"],
+        "the mean map's optimum is its own"
+    );
+    let out = mlc(&["map", "--seeds", "0"]);
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--seeds = 0"));
+}

@@ -3,7 +3,9 @@
 
 use anyhow::Result;
 use clap::Args;
-use mlc::sim::calibrate::{CalibrationReport, SHIPPED_SEARCH, evaluate, near_band, search};
+use mlc::sim::calibrate::{
+    CALIBRATION_SEEDS, CalibrationReport, SHIPPED_SEARCH, evaluate, near_band, search,
+};
 use mlc::sim::mixing_layer::MlConstants;
 
 #[derive(Args, Debug)]
@@ -14,9 +16,10 @@ pub struct CalibrateArgs {
     /// Seed of the search's own random stream (default: the shipped run's).
     #[arg(long)]
     pub search_seed: Option<u64>,
-    /// Noise seed of the plant during the search.
-    #[arg(long, default_value_t = 1)]
-    pub seed: u64,
+    /// Plant noise seeds the search scores (the mean map over them), comma-separated
+    /// (default: the shipped run's, 1,2,3).
+    #[arg(long, value_delimiter = ',')]
+    pub seeds: Option<Vec<u64>>,
     /// Only score the shipped constants (no search).
     #[arg(long)]
     pub check: bool,
@@ -117,8 +120,12 @@ pub fn run(a: CalibrateArgs) -> Result<()> {
         Some(p) => Some(load_constants(p)?),
         None => None,
     };
+    let seeds = a.seeds.clone().unwrap_or(CALIBRATION_SEEDS.to_vec());
+    if seeds.is_empty() {
+        anyhow::bail!("--seeds: give at least one plant seed");
+    }
     if a.check {
-        let (r, _) = evaluate(start.unwrap_or_default(), a.seed)?;
+        let (r, _) = evaluate(start.unwrap_or_default(), &seeds)?;
         if a.json {
             println!("{}", serde_json::to_string_pretty(&r)?);
         } else {
@@ -134,7 +141,7 @@ pub fn run(a: CalibrateArgs) -> Result<()> {
         start.unwrap_or_else(MlConstants::initial_guess),
         iterations,
         search_seed,
-        a.seed,
+        &seeds,
         &mut |_, _, best| {
             bar.inc(1);
             bar.set_message(format!("loss {best:.3}"));
@@ -159,8 +166,8 @@ pub fn run(a: CalibrateArgs) -> Result<()> {
         return Ok(());
     }
     println!(
-        "calibration search: {iterations} iterations, search seed {search_seed}, plant seed {}, {} accepted steps",
-        a.seed,
+        "calibration search: {iterations} iterations, search seed {search_seed}, plant seeds {:?} (mean map), {} accepted steps",
+        seeds,
         steps.len()
     );
     print_report(&r);

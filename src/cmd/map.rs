@@ -4,7 +4,7 @@ use anyhow::{Context, Result};
 use clap::Args;
 use mlc::analysis::CostSpec;
 use mlc::sim::mixing_layer::{FlowCondition, MlConfig, MlConstants};
-use mlc::sim::openloop::{MAP_DUTY, MapPoint, map_frequencies, open_loop_map};
+use mlc::sim::openloop::{MAP_DUTY, MapPoint, OpenLoopMap, map_frequencies, open_loop_map};
 use serde_json::json;
 
 #[derive(Args, Debug)]
@@ -18,6 +18,10 @@ pub struct MapArgs {
     /// Noise seed (the same for every point and the unforced reference).
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
+    /// Average the maps of this many noise seeds (seed, seed + 1, ...), point by point: the
+    /// mean map the calibration scores (`--seeds 3` with seed 1 = `mlc calibrate --check`).
+    #[arg(long, default_value_t = 1)]
+    pub seeds: u64,
     /// High-gain PI and 25 mbar set point instead of the nominal 15 mbar.
     #[arg(long)]
     pub high_gain: bool,
@@ -54,15 +58,17 @@ pub fn run(a: MapArgs) -> Result<()> {
         Some(p) => super::calibrate::load_constants(p)?,
         None => MlConstants::default(),
     };
+    if !(1..=100).contains(&a.seeds) || a.seed.checked_add(a.seeds).is_none() {
+        anyhow::bail!(
+            "--seeds = {} is out of range: 1 to 100 noise seeds, from --seed on",
+            a.seeds
+        );
+    }
     let freqs = map_frequencies();
-    let map = open_loop_map(
-        cfg,
-        constants,
-        a.seed,
-        &freqs,
-        &MAP_DUTY,
-        CostSpec::default(),
-    )?;
+    let maps = (a.seed..a.seed + a.seeds)
+        .map(|seed| open_loop_map(cfg, constants, seed, &freqs, &MAP_DUTY, CostSpec::default()))
+        .collect::<Result<Vec<_>, _>>()?;
+    let map = OpenLoopMap::mean(&maps).context("no map to average")?;
     if let Some(path) = &a.csv {
         let mut s = String::from("f,dc,j_k,j_w,c_mu\n");
         for p in &map.points {
@@ -75,7 +81,7 @@ pub fn run(a: MapArgs) -> Result<()> {
     }
     if a.json {
         let v = json!({
-            "flow": a.flow.to_ascii_lowercase(), "x_mm": a.x, "seed": a.seed,
+            "flow": a.flow.to_ascii_lowercase(), "x_mm": a.x, "seed": a.seed, "seeds": a.seeds,
             "k_u": map.k_u, "w_u": map.w_u,
             "points": map.points.iter().map(point_json).collect::<Vec<_>>(),
             "best_k": point_json(&map.best_k), "best_w": point_json(&map.best_w), "min_k": point_json(&map.min_k),
@@ -84,8 +90,18 @@ pub fn run(a: MapArgs) -> Result<()> {
         return Ok(());
     }
     println!(
-        "open-loop map: flow {} (U1 {} m/s, U2 {} m/s), x = {} mm, seed {}; unforced K_u = {:.4} m^2/s^2, W_u = {:.3}",
-        a.flow, flow.u1, flow.u2, a.x, a.seed, map.k_u, map.w_u
+        "open-loop map: flow {} (U1 {} m/s, U2 {} m/s), x = {} mm, {}; unforced K_u = {:.4} m^2/s^2, W_u = {:.3}",
+        a.flow,
+        flow.u1,
+        flow.u2,
+        a.x,
+        if a.seeds == 1 {
+            format!("seed {}", a.seed)
+        } else {
+            format!("mean of seeds {}-{}", a.seed, a.seed + a.seeds - 1)
+        },
+        map.k_u,
+        map.w_u
     );
     print!("{:>8} ", "f [Hz]");
     for dc in MAP_DUTY {

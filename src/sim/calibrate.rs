@@ -20,7 +20,7 @@ pub struct SearchSetting {
     pub search_seed: u64,
 }
 pub const SHIPPED_SEARCH: SearchSetting = SearchSetting {
-    iterations: 700,
+    iterations: 600,
     search_seed: 7,
 };
 
@@ -128,18 +128,42 @@ impl CalibrationReport {
     }
 }
 
-/// Unforced centre rms, trailing-edge peak and the full map of `c` at LS, x = 200 mm, one seed.
+/// The plant noise seeds the calibration scores: the mean map over several seeds, so the search
+/// fits the model's response and not one seed's noise (constants searched on seed 1 alone
+/// scored a loss of 1.8 on seed 1 and 11-15 on seeds 2-6).
+pub const CALIBRATION_SEEDS: [u64; 3] = [1, 2, 3];
+
+/// Unforced centre rms, trailing-edge peak and the full map of `c` at LS, x = 200 mm, each the
+/// mean over `seeds` (rms of the mean variance; peak of the Welch spectrum over all seeds;
+/// [`OpenLoopMap::mean`]), scored against the table; the mean map is returned with the report.
 pub fn evaluate(
     c: MlConstants,
-    seed: u64,
+    seeds: &[u64],
 ) -> Result<(CalibrationReport, OpenLoopMap), OpenLoopError> {
     let cfg = MlConfig::ls200();
     let spec = CostSpec::default();
     let mut p = MixingLayer::with_constants(cfg, c, RigConstants::default())?;
-    let u = run_openloop(&mut p, Forcing::Unforced, seed, spec)?;
-    let centre = u.profile[super::mixing_layer::NP / 2].sqrt();
-    let map = open_loop_map(cfg, c, seed, &calibration_frequencies(), &MAP_DUTY, spec)?;
-    let rep = CalibrationReport::from_map(&map, centre, trailing_edge_peak(c, seed)?);
+    let mut var = 0.0;
+    let mut maps = Vec::with_capacity(seeds.len());
+    for &seed in seeds {
+        let u = run_openloop(&mut p, Forcing::Unforced, seed, spec)?;
+        var += u.profile[super::mixing_layer::NP / 2];
+        maps.push(open_loop_map(
+            cfg,
+            c,
+            seed,
+            &calibration_frequencies(),
+            &MAP_DUTY,
+            spec,
+        )?);
+    }
+    let map = OpenLoopMap::mean(&maps).ok_or(OpenLoopError::OutOfRange {
+        field: "seeds",
+        value: 0.0,
+        allowed: "at least one seed",
+    })?;
+    let centre = (var / seeds.len() as f64).sqrt();
+    let rep = CalibrationReport::from_map(&map, centre, trailing_edge_peak(c, seeds)?);
     Ok((rep, map))
 }
 
@@ -149,8 +173,8 @@ pub fn evaluate(
 pub const TE_STATION: f64 = 0.03;
 
 /// Peak of the unforced centre probe's spectrum at [`TE_STATION`] (LS): Welch average of eight
-/// 1024-sample periodograms (8 s), bins below 5 Hz ignored.
-pub fn trailing_edge_peak(c: MlConstants, seed: u64) -> Result<f64, OpenLoopError> {
+/// 1024-sample periodograms (8 s) per seed over `seeds`, bins below 5 Hz ignored.
+pub fn trailing_edge_peak(c: MlConstants, seeds: &[u64]) -> Result<f64, OpenLoopError> {
     use crate::plant::Plant;
     let mut p = MixingLayer::with_constants(
         MlConfig::new(super::mixing_layer::FlowCondition::ls(), TE_STATION),
@@ -158,19 +182,21 @@ pub fn trailing_edge_peak(c: MlConstants, seed: u64) -> Result<f64, OpenLoopErro
         RigConstants::default(),
     )?;
     let mut s = [0.0; super::mixing_layer::NP];
-    p.reset(seed, &mut s).ok();
     let mut avg = vec![0.0; 513];
     let mut freq = Vec::new();
-    for _ in 0..8 {
-        let rec: Vec<f64> = (0..1024)
-            .map(|_| {
-                p.step(&[0.0], &mut s).ok();
-                s[super::mixing_layer::NP / 2]
-            })
-            .collect();
-        let sp = crate::analysis::spectrum(&rec, 1e-3);
-        avg.iter_mut().zip(&sp.power).for_each(|(a, v)| *a += v);
-        freq = sp.freq;
+    for &seed in seeds {
+        p.reset(seed, &mut s).ok();
+        for _ in 0..8 {
+            let rec: Vec<f64> = (0..1024)
+                .map(|_| {
+                    p.step(&[0.0], &mut s).ok();
+                    s[super::mixing_layer::NP / 2]
+                })
+                .collect();
+            let sp = crate::analysis::spectrum(&rec, 1e-3);
+            avg.iter_mut().zip(&sp.power).for_each(|(a, v)| *a += v);
+            freq = sp.freq;
+        }
     }
     let best = (0..avg.len())
         .filter(|&k| freq[k] >= 5.0)
@@ -248,21 +274,21 @@ pub struct SearchStep {
 }
 
 /// (1+1)-ES with the 1/5 success rule, starting from `start`: each iteration perturbs 1-3
-/// constants (log-normal for scale constants), scores the map with `seed`, keeps the
+/// constants (log-normal for scale constants), scores the mean map over `seeds`, keeps the
 /// better. Returns the best report, its constants and the accepted steps. `progress` sees each
 /// iteration (index, candidate loss, best loss).
 pub fn search(
     start: MlConstants,
     iterations: usize,
     search_seed: u64,
-    seed: u64,
+    seeds: &[u64],
     progress: &mut dyn FnMut(usize, f64, f64),
     on_best: &mut dyn FnMut(&MlConstants),
 ) -> Result<(CalibrationReport, MlConstants, Vec<SearchStep>), OpenLoopError> {
     let ks = knobs();
     let mut rng = ChaCha8Rng::seed_from_u64(search_seed);
     let mut best = start;
-    let (mut best_rep, _) = evaluate(best, seed)?;
+    let (mut best_rep, _) = evaluate(best, seeds)?;
     let mut steps = vec![SearchStep {
         iteration: 0,
         loss: best_rep.loss,
@@ -288,7 +314,7 @@ pub fn search(
             };
             (k.set)(&mut cand, nv.clamp(k.lo, k.hi));
         }
-        let (rep, _) = evaluate(cand, seed)?;
+        let (rep, _) = evaluate(cand, seeds)?;
         if rep.loss < best_rep.loss {
             best = cand;
             best_rep = rep;

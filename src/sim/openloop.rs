@@ -146,6 +146,59 @@ pub struct OpenLoopMap {
 }
 
 impl OpenLoopMap {
+    /// A map of `points` (not empty) with its optima picked (the first of equals wins).
+    fn from_points(k_u: f64, w_u: f64, points: Vec<MapPoint>) -> Self {
+        let pick = |better: &dyn Fn(&MapPoint, &MapPoint) -> bool| {
+            let mut b = points[0];
+            for p in &points {
+                if better(p, &b) {
+                    b = *p;
+                }
+            }
+            b
+        };
+        let best_k = pick(&|a, b| a.j_k > b.j_k);
+        let best_w = pick(&|a, b| a.j_w > b.j_w);
+        let min_k = pick(&|a, b| a.j_k < b.j_k);
+        OpenLoopMap {
+            k_u,
+            w_u,
+            points,
+            best_k,
+            best_w,
+            min_k,
+        }
+    }
+
+    /// The point-by-point mean of maps over the same grid (each normalised by its own unforced
+    /// run), with the optima of the mean: what the map converges to over noise seeds, without
+    /// the upward bias of the maximum of one noisy map. `None` for no maps or different grids.
+    pub fn mean(maps: &[OpenLoopMap]) -> Option<OpenLoopMap> {
+        let first = maps.first()?;
+        let same_grid = maps.iter().all(|m| {
+            m.points.len() == first.points.len()
+                && m.points
+                    .iter()
+                    .zip(&first.points)
+                    .all(|(a, b)| a.f == b.f && a.dc == b.dc)
+        });
+        if !same_grid || first.points.is_empty() {
+            return None;
+        }
+        let n = maps.len() as f64;
+        let avg = |g: &dyn Fn(&OpenLoopMap) -> f64| maps.iter().map(g).sum::<f64>() / n;
+        let points = (0..first.points.len())
+            .map(|i| MapPoint {
+                f: first.points[i].f,
+                dc: first.points[i].dc,
+                j_k: avg(&|m| m.points[i].j_k),
+                j_w: avg(&|m| m.points[i].j_w),
+                c_mu: avg(&|m| m.points[i].c_mu),
+            })
+            .collect();
+        Some(Self::from_points(avg(&|m| m.k_u), avg(&|m| m.w_u), points))
+    }
+
     /// The best point for a goal.
     pub fn best(&self, goal: Goal) -> MapPoint {
         let key = |p: &MapPoint| goal.cost(goal.j(p.j_k, p.j_w));
@@ -206,31 +259,35 @@ pub fn open_loop_map(
             })
         })
         .collect::<Result<Vec<_>, OpenLoopError>>()?;
-    let pick = |better: &dyn Fn(&MapPoint, &MapPoint) -> bool| {
-        let mut b = points[0];
-        for p in &points {
-            if better(p, &b) {
-                b = *p;
-            }
-        }
-        b
-    };
-    let best_k = pick(&|a, b| a.j_k > b.j_k);
-    let best_w = pick(&|a, b| a.j_w > b.j_w);
-    let min_k = pick(&|a, b| a.j_k < b.j_k);
-    Ok(OpenLoopMap {
-        k_u: unforced.k,
-        w_u: unforced.w,
-        points,
-        best_k,
-        best_w,
-        min_k,
-    })
+    Ok(OpenLoopMap::from_points(unforced.k, unforced.w, points))
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn mean_map_needs_maps_on_one_grid() {
+        let p = |f: f64, j: f64| MapPoint {
+            f,
+            dc: 0.5,
+            j_k: j,
+            j_w: 2.0 * j,
+            c_mu: 0.25,
+        };
+        let a = OpenLoopMap::from_points(1.0, 2.0, vec![p(10.0, 1.0), p(20.0, 3.0)]);
+        let b = OpenLoopMap::from_points(3.0, 4.0, vec![p(10.0, 2.0), p(20.0, 0.5)]);
+        let m = OpenLoopMap::mean(&[a.clone(), b]).expect("same grid");
+        assert_eq!((m.k_u, m.w_u), (2.0, 3.0));
+        assert_eq!(m.points[0].j_k, 1.5);
+        assert_eq!(m.points[1].j_w, 3.5);
+        // The optimum of the mean, not of either map.
+        assert_eq!((m.best_k.f, m.best_k.j_k), (20.0, 1.75));
+        assert_eq!(m.min_k.f, 10.0);
+        let other = OpenLoopMap::from_points(1.0, 1.0, vec![p(10.0, 1.0), p(30.0, 1.0)]);
+        assert!(OpenLoopMap::mean(&[a, other]).is_none());
+        assert!(OpenLoopMap::mean(&[]).is_none());
+    }
 
     #[test]
     fn square_wave_fractions_are_exact() {
