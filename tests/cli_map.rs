@@ -69,27 +69,26 @@ fn map_with_a_constants_file() {
     let c = mlc(&["map", "--x", "500", "--json", "--constants", path]);
     assert!(c.status.success());
     assert_ne!(a.stdout, c.stdout);
-    std::fs::write(&file, "{\"mu\": \"high\"}").unwrap();
-    let bad = mlc(&["map", "--constants", path]);
-    assert!(!bad.status.success());
-    let err = String::from_utf8_lossy(&bad.stderr);
-    assert!(
-        err.contains("shipped.json") && err.contains("`mu` must be a number"),
-        "{err}"
-    );
+    // A file that is not a set of constants fails, and the error names the file and the fault.
+    let rejected = |contents: &str| {
+        std::fs::write(&file, contents).unwrap();
+        let out = mlc(&["map", "--constants", path]);
+        assert!(!out.status.success(), "accepted: {contents}");
+        let err = String::from_utf8_lossy(&out.stderr).to_string();
+        assert!(err.contains("shipped.json"), "{err}");
+        err
+    };
+    let err = rejected("{\"mu\": \"high\"}");
+    assert!(err.contains("`mu` must be a number"), "{err}");
     // A misspelt constant is named, not ignored; a missing one too.
     let mut text = serde_json::to_value(shipped).unwrap();
-    let obj = text.as_object_mut().unwrap();
-    let mu = obj.remove("mu").unwrap();
-    std::fs::write(&file, text.to_string()).unwrap();
-    let err = String::from_utf8_lossy(&mlc(&["map", "--constants", path]).stderr).to_string();
+    let mu = text.as_object_mut().unwrap().remove("mu").unwrap();
+    let err = rejected(&text.to_string());
     assert!(err.contains("`mu` is missing"), "{err}");
     text.as_object_mut().unwrap().insert("mu_".into(), mu);
-    std::fs::write(&file, text.to_string()).unwrap();
-    let err = String::from_utf8_lossy(&mlc(&["map", "--constants", path]).stderr).to_string();
+    let err = rejected(&text.to_string());
     assert!(err.contains("unknown constant `mu_`"), "{err}");
-    std::fs::write(&file, "{\"mu\": 1.0,").unwrap();
-    let err = String::from_utf8_lossy(&mlc(&["map", "--constants", path]).stderr).to_string();
+    let err = rejected("{\"mu\": 1.0,");
     assert!(
         err.contains("not valid JSON") && err.contains("column"),
         "{err}"
