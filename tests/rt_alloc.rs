@@ -1,7 +1,12 @@
 //! Zero allocation per tick, proven with a counting global allocator. One test function only, so
-//! no other test of this binary allocates concurrently while the counter is read.
+//! no other test of this binary allocates concurrently while the counter is read. The loop and
+//! episode checks count the test thread's own allocations (a per-thread counter): a
+//! process-wide count once saw one allocation from elsewhere in the process during a loaded
+//! full test run. The live-loop check must count the loop's own thread, so it reads the
+//! process-wide counter.
 
 use std::alloc::{GlobalAlloc, Layout, System};
+use std::cell::Cell;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::Duration;
 
@@ -15,18 +20,27 @@ use mlc::sim::mixing_layer::{MixingLayer, MlConfig};
 
 struct Counting;
 static ALLOCS: AtomicU64 = AtomicU64::new(0);
+thread_local! {
+    // const-initialised and without a destructor: reading it never allocates.
+    static THREAD_ALLOCS: Cell<u64> = const { Cell::new(0) };
+}
+
+fn count() {
+    ALLOCS.fetch_add(1, Ordering::Relaxed);
+    let _ = THREAD_ALLOCS.try_with(|c| c.set(c.get() + 1));
+}
 
 unsafe impl GlobalAlloc for Counting {
     unsafe fn alloc(&self, l: Layout) -> *mut u8 {
-        ALLOCS.fetch_add(1, Ordering::Relaxed);
+        count();
         unsafe { System.alloc(l) }
     }
     unsafe fn alloc_zeroed(&self, l: Layout) -> *mut u8 {
-        ALLOCS.fetch_add(1, Ordering::Relaxed);
+        count();
         unsafe { System.alloc_zeroed(l) }
     }
     unsafe fn realloc(&self, p: *mut u8, l: Layout, n: usize) -> *mut u8 {
-        ALLOCS.fetch_add(1, Ordering::Relaxed);
+        count();
         unsafe { System.realloc(p, l, n) }
     }
     unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
@@ -37,8 +51,14 @@ unsafe impl GlobalAlloc for Counting {
 #[global_allocator]
 static A: Counting = Counting;
 
+/// Allocations in the whole process so far.
 fn allocs() -> u64 {
     ALLOCS.load(Ordering::SeqCst)
+}
+
+/// Allocations made by the calling thread so far.
+fn allocs_here() -> u64 {
+    THREAD_ALLOCS.with(Cell::get)
 }
 
 fn inputs() -> InputConfig {
@@ -73,11 +93,11 @@ fn no_allocation_per_tick() {
         lp.reset(&mut plant, 5).unwrap();
         let mut timing = TimingStats::new(1_000_000);
         lp.tick(law, &mut plant, &mut timing); // warm-up
-        let before = allocs();
+        let before = allocs_here();
         for _ in 0..20_000 {
             lp.tick(law, &mut plant, &mut timing);
         }
-        assert_eq!(allocs() - before, 0, "allocations in 20 000 ticks");
+        assert_eq!(allocs_here() - before, 0, "allocations in 20 000 ticks");
         assert_eq!(lp.ticks(), 20_001);
     }
 
@@ -91,12 +111,12 @@ fn no_allocation_per_tick() {
         lp.reset(&mut plant, 5).unwrap();
         let mut timing = TimingStats::new(1_000_000);
         lp.tick(&law, &mut plant, &mut timing);
-        let before = allocs();
+        let before = allocs_here();
         for _ in 0..20_000 {
             lp.tick(&law, &mut plant, &mut timing);
         }
         assert_eq!(
-            allocs() - before,
+            allocs_here() - before,
             0,
             "allocations in 20 000 mixing-layer ticks"
         );
@@ -115,9 +135,9 @@ fn no_allocation_per_tick() {
             };
             let mut runner = EpisodeRunner::new(&plant, ep_cfg).unwrap();
             runner.run(&jit, &mut plant, 1).unwrap(); // warm-up
-            let before = allocs();
+            let before = allocs_here();
             let ep = runner.run(&jit, &mut plant, 2).unwrap();
-            let n = allocs() - before;
+            let n = allocs_here() - before;
             assert!(ep.costs.is_some());
             n
         };

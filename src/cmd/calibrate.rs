@@ -4,7 +4,7 @@
 use anyhow::Result;
 use clap::Args;
 use mlc::sim::calibrate::{
-    CALIBRATION_SEEDS, CalibrationReport, SHIPPED_SEARCH, evaluate, near_band, search,
+    CALIBRATION_SEEDS, CalibrationReport, SHIPPED_SEARCH, TE_CONTRAST, evaluate, near_band, search,
 };
 use mlc::sim::mixing_layer::MlConstants;
 
@@ -17,7 +17,7 @@ pub struct CalibrateArgs {
     #[arg(long)]
     pub search_seed: Option<u64>,
     /// Plant noise seeds the search scores (the mean map over them), comma-separated
-    /// (default: the shipped run's, 1,2,3).
+    /// (default: the shipped run's, 1-6).
     #[arg(long, value_delimiter = ',')]
     pub seeds: Option<Vec<u64>>,
     /// Only score the shipped constants (no search).
@@ -46,12 +46,18 @@ pub fn load_constants(path: &std::path::Path) -> Result<MlConstants> {
 fn print_report(r: &CalibrationReport) {
     let ok = |b: bool| if b { "ok" } else { "MISSED" };
     println!("{:<44} {:>10}   {:<22}", "quantity", "model", "target");
-    let rows: [(&str, String, &str, bool); 11] = [
+    let rows: [(&str, String, &str, bool); 12] = [
         (
             "unforced spectrum peak at x = 30 mm (Hz)",
             format!("{:.1}", r.te_peak_hz),
             "~90",
             (70.0..=110.0).contains(&r.te_peak_hz),
+        ),
+        (
+            "  its contrast (70-110 Hz / elsewhere)",
+            format!("{:.2}", r.te_contrast),
+            ">= 1.25 (a clear peak)",
+            r.te_contrast >= TE_CONTRAST,
         ),
         (
             "unforced u' rms at the centre (m/s)",

@@ -19,7 +19,7 @@ pub struct MapArgs {
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
     /// Average the maps of this many noise seeds (seed, seed + 1, ...), point by point: the
-    /// mean map the calibration scores (`--seeds 3` with seed 1 = `mlc calibrate --check`).
+    /// mean map the calibration scores (`--seeds 6` with seed 1 = `mlc calibrate --check`).
     #[arg(long, default_value_t = 1)]
     pub seeds: u64,
     /// High-gain PI and 25 mbar set point instead of the nominal 15 mbar.

@@ -20,8 +20,8 @@ pub struct SearchSetting {
     pub search_seed: u64,
 }
 pub const SHIPPED_SEARCH: SearchSetting = SearchSetting {
-    iterations: 600,
-    search_seed: 7,
+    iterations: 400,
+    search_seed: 23,
 };
 
 /// The calibration map's frequencies (Hz): the paper's full 60-point grid. Sparser maps (22
@@ -66,7 +66,14 @@ pub struct CalibrationReport {
     /// Dominant frequency (Hz) of the unforced centre probe [`TE_STATION`] behind the trailing
     /// edge (target ~90 Hz).
     pub te_peak_hz: f64,
+    /// How clearly that spectrum peaks near f_KH: its largest power in 70-110 Hz over its
+    /// largest elsewhere (>= 5 Hz). Scored >= [`TE_CONTRAST`]: a plateau whose 90 Hz bump wins
+    /// by a hair is not a Kelvin-Helmholtz peak.
+    pub te_contrast: f64,
 }
+
+/// The contrast the trailing-edge spectrum must have at f_KH (1 dB).
+pub const TE_CONTRAST: f64 = 1.25;
 
 fn outside(v: f64, lo: f64, hi: f64) -> f64 {
     if v < lo {
@@ -80,7 +87,7 @@ fn outside(v: f64, lo: f64, hi: f64) -> f64 {
 
 impl CalibrationReport {
     /// Score a map, the unforced centre rms and the trailing-edge peak against PLANT.md's table.
-    pub fn from_map(map: &OpenLoopMap, centre_rms: f64, te_peak_hz: f64) -> Self {
+    pub fn from_map(map: &OpenLoopMap, centre_rms: f64, te: TrailingEdgeSpectrum) -> Self {
         let p = &map.points;
         let (bw, bk) = (map.best_w, map.best_k);
         let above = || p.iter().filter(|q| q.f > 75.0).map(|q| q.j_k);
@@ -107,7 +114,8 @@ impl CalibrationReport {
             outside(map.min_k.j_k, 0.6, f64::INFINITY) / 0.05,
             outside(jw_min, 1.02, f64::INFINITY) / 0.05,
             outside(c_mu_50, 0.22, 0.28) / 0.02,
-            outside(te_peak_hz, 70.0, 110.0) / 20.0,
+            outside(te.peak_hz, 70.0, 110.0) / 20.0,
+            outside(te.contrast, TE_CONTRAST, f64::INFINITY) / 0.1,
         ];
         CalibrationReport {
             centre_rms,
@@ -123,15 +131,17 @@ impl CalibrationReport {
             jw_min,
             c_mu_50,
             loss: terms.iter().map(|t| t * t).sum(),
-            te_peak_hz,
+            te_peak_hz: te.peak_hz,
+            te_contrast: te.contrast,
         }
     }
 }
 
 /// The plant noise seeds the calibration scores: the mean map over several seeds, so the search
 /// fits the model's response and not one seed's noise (constants searched on seed 1 alone
-/// scored a loss of 1.8 on seed 1 and 11-15 on seeds 2-6).
-pub const CALIBRATION_SEEDS: [u64; 3] = [1, 2, 3];
+/// scored a loss of 1.8 on seed 1 and 11-15 on seeds 2-6; searched on the mean of seeds 1-3,
+/// their J_K maximum was 0.1 higher on the means of seeds 4-6 and 7-9).
+pub const CALIBRATION_SEEDS: [u64; 6] = [1, 2, 3, 4, 5, 6];
 
 /// Unforced centre rms, trailing-edge peak and the full map of `c` at LS, x = 200 mm, each the
 /// mean over `seeds` (rms of the mean variance; peak of the Welch spectrum over all seeds;
@@ -163,7 +173,7 @@ pub fn evaluate(
         allowed: "at least one seed",
     })?;
     let centre = (var / seeds.len() as f64).sqrt();
-    let rep = CalibrationReport::from_map(&map, centre, trailing_edge_peak(c, seeds)?);
+    let rep = CalibrationReport::from_map(&map, centre, trailing_edge_spectrum(c, seeds)?);
     Ok((rep, map))
 }
 
@@ -172,9 +182,25 @@ pub fn evaluate(
 /// boundary layer's noise but not yet rolled up or paired.
 pub const TE_STATION: f64 = 0.03;
 
-/// Peak of the unforced centre probe's spectrum at [`TE_STATION`] (LS): Welch average of eight
-/// 1024-sample periodograms (8 s) per seed over `seeds`, bins below 5 Hz ignored.
-pub fn trailing_edge_peak(c: MlConstants, seeds: &[u64]) -> Result<f64, OpenLoopError> {
+/// The unforced trailing-edge spectrum's peak and its contrast (see [`CalibrationReport`]).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct TrailingEdgeSpectrum {
+    pub peak_hz: f64,
+    pub contrast: f64,
+}
+
+/// Segments (1024 samples each) of the trailing-edge spectrum per seed: 32 s of plant time,
+/// about 5 ms. With 8 (24 periodograms over three seeds) a bin's power still varied by about
+/// 20 %, as much as the contrast being scored.
+const TE_SEGMENTS: usize = 32;
+
+/// The unforced centre probe's spectrum at [`TE_STATION`] (LS): the Welch average of
+/// [`TE_SEGMENTS`] 1024-sample periodograms per seed over `seeds`, bins below 5 Hz ignored;
+/// its peak frequency and its contrast at f_KH.
+pub fn trailing_edge_spectrum(
+    c: MlConstants,
+    seeds: &[u64],
+) -> Result<TrailingEdgeSpectrum, OpenLoopError> {
     use crate::plant::Plant;
     let mut p = MixingLayer::with_constants(
         MlConfig::new(super::mixing_layer::FlowCondition::ls(), TE_STATION),
@@ -184,24 +210,29 @@ pub fn trailing_edge_peak(c: MlConstants, seeds: &[u64]) -> Result<f64, OpenLoop
     let mut s = [0.0; super::mixing_layer::NP];
     let mut avg = vec![0.0; 513];
     let mut freq = Vec::new();
+    let mut rec = vec![0.0; 1024];
     for &seed in seeds {
         p.reset(seed, &mut s).ok();
-        for _ in 0..8 {
-            let rec: Vec<f64> = (0..1024)
-                .map(|_| {
-                    p.step(&[0.0], &mut s).ok();
-                    s[super::mixing_layer::NP / 2]
-                })
-                .collect();
+        for _ in 0..TE_SEGMENTS {
+            for v in rec.iter_mut() {
+                p.step(&[0.0], &mut s).ok();
+                *v = s[super::mixing_layer::NP / 2];
+            }
             let sp = crate::analysis::spectrum(&rec, 1e-3);
             avg.iter_mut().zip(&sp.power).for_each(|(a, v)| *a += v);
             freq = sp.freq;
         }
     }
-    let best = (0..avg.len())
-        .filter(|&k| freq[k] >= 5.0)
-        .max_by(|&a, &b| avg[a].total_cmp(&avg[b]));
-    Ok(best.map(|k| freq[k]).unwrap_or(f64::NAN))
+    let bins = || (0..avg.len()).filter(|&k| freq[k] >= 5.0);
+    let peak = bins().max_by(|&a, &b| avg[a].total_cmp(&avg[b]));
+    let near_kh = |k: &usize| (70.0..=110.0).contains(&freq[*k]);
+    let max_of = |ks: Vec<usize>| ks.iter().map(|&k| avg[k]).fold(0.0, f64::max);
+    let inside = max_of(bins().filter(near_kh).collect());
+    let elsewhere = max_of(bins().filter(|k| !near_kh(k)).collect());
+    Ok(TrailingEdgeSpectrum {
+        peak_hz: peak.map(|k| freq[k]).unwrap_or(f64::NAN),
+        contrast: inside / elsewhere,
+    })
 }
 
 /// How the search steps a constant.
@@ -262,6 +293,8 @@ fn knobs() -> Vec<Knob> {
         knob!(kappa_q, 0.0, 2.0, Step::Linear),
         knob!(c_in, 0.0, 4.0, Step::Linear),
         knob!(breathe, 0.0, 3.0, Step::Linear),
+        knob!(n_te, 1.0, 10.0, Step::Linear),
+        knob!(a_nw, 0.01, 5.0, Step::Log),
     ]
 }
 

@@ -272,26 +272,29 @@ impl MixingLayer {
         let qm: f64 = qd.iter().sum::<f64>() / SUBSTEPS as f64;
         st.q_mean += self.q_alpha * (qm - st.q_mean);
         // Natural disturbances: one near-Gaussian draw (sum of four 16-bit uniforms), their
-        // level modulated by the tunnel's slow unsteadiness (free-stream turbulence).
+        // level modulated by the tunnel's slow unsteadiness (free-stream turbulence); each band
+        // takes it through its own gain (`bnat`: the near wake's selectivity).
         let r0 = self.rng.next_u64();
         let nat = self.geo.c.eta * (1.0 + st.env).max(0.0) * unit_sum4(r0);
-        // Trailing-edge band bank, fed with the fluctuating part of the momentum flux.
+        // Trailing-edge band bank, fed with the fluctuating part of the momentum flux and the
+        // natural disturbances.
         for m in 0..NB {
             let (pr, pi) = self.geo.pole[m];
             let b = self.geo.bgain[m];
+            let bn = self.geo.bnat[m] * nat;
             let (mut zr, mut zi) = (st.zr[m], st.zi[m]);
             st.zpr[m] = zr;
             st.zpi[m] = zi;
             if m < NTOP {
                 let per = SUBSTEPS / TOP_SUB;
                 for j in 0..TOP_SUB {
-                    let qj = (qd[per * j] + qd[per * j + 1]) * 0.5 - st.q_mean + nat;
-                    let t = pr * zr - pi * zi + b * qj;
+                    let qj = (qd[per * j] + qd[per * j + 1]) * 0.5 - st.q_mean;
+                    let t = pr * zr - pi * zi + (b * qj + bn);
                     zi = pr * zi + pi * zr;
                     zr = t;
                 }
             } else {
-                let t = pr * zr - pi * zi + b * (qm - st.q_mean + nat);
+                let t = pr * zr - pi * zi + (b * (qm - st.q_mean) + bn);
                 zi = pr * zi + pi * zr;
                 zr = t;
             }

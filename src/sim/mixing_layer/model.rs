@@ -64,7 +64,8 @@ pub struct MlConstants {
     pub eps0: f64,
     /// Low-frequency receptivity corner (in units of f_KH at the trailing edge).
     pub s_r: f64,
-    /// Natural disturbance level at the trailing edge (noise into the band bank).
+    /// Broadband natural disturbance level at the trailing edge (noise into the band bank; the
+    /// near wake adds its own part near f_KH, see `n_te`).
     pub eta: f64,
     /// Fine-scale turbulence k/dU^2 leaving a laminar / turbulent boundary layer.
     pub kt_lam: f64,
@@ -96,6 +97,16 @@ pub struct MlConstants {
     /// with is its slow mean (0.5 s) plus `breathe` times the excursion the march gives (the
     /// layer thickening as structures pass); 1 draws the march's thickness as it is.
     pub breathe: f64,
+    /// Natural disturbances near f_KH, amplified in the near wake of the splitter plate: band
+    /// m's natural input is `eta (1 + a_nw exp(n_te (G(F_m / f_KH) - 1)))`, G the growth shape.
+    /// `eta` is the broadband part (free-stream turbulence, the tunnel); the boundary layers'
+    /// small fluctuations grow linearly through the thin near wake, by `n_te` e-folds more at
+    /// f_KH than where G = 0, and add `a_nw` times the broadband level at f_KH. The jets'
+    /// disturbance is of finite amplitude from the start (jet velocity ~0.6 U1) and keeps its
+    /// own receptivity.
+    pub n_te: f64,
+    /// Amplitude of the near wake's part at f_KH relative to the broadband level (see `n_te`).
+    pub a_nw: f64,
 }
 
 impl MlConstants {
@@ -103,32 +114,34 @@ impl MlConstants {
     /// by exploratory searches on earlier versions of this model (docs/plant.md, section 3).
     pub fn initial_guess() -> Self {
         MlConstants {
-            breathe: 1.13,
-            c_eps: 0.0323,
-            c_in: 0.112,
+            a_nw: 0.35,
+            breathe: 1.22,
+            c_eps: 0.0156,
+            c_in: 0.0,
             c_spread: 0.03,
-            c_u: 0.054,
-            chi: 0.0011,
-            core: 0.153,
+            c_u: 0.0853,
+            chi: 0.001,
+            core: 0.173,
             env_sigma: 0.35,
             env_tau: 1.5,
-            eps0: 0.15,
-            eta: 0.343,
-            kappa_b: 0.2,
-            kappa_g: 0.0991,
-            kappa_nu: 0.0155,
-            kappa_p: 1.13,
-            kappa_q: 0.343,
-            kappa_sup: 1.7,
-            kappa_th: 4.9,
-            kt_eq: 0.0604,
+            eps0: 0.158,
+            eta: 0.273,
+            kappa_b: 0.153,
+            kappa_g: 0.0982,
+            kappa_nu: 0.0157,
+            kappa_p: 1.18,
+            kappa_q: 0.373,
+            kappa_sup: 3.43,
+            kappa_th: 5.03,
+            kt_eq: 0.0301,
             kt_lam: 0.0001,
             kt_turb: 0.001,
-            mu: 0.827,
-            pairing_phase: 2.57,
-            q_band: 2.42,
+            mu: 0.763,
+            n_te: 6.19,
+            pairing_phase: 2.6,
+            q_band: 2.39,
             s_neutral: 2.5,
-            s_r: 0.0311,
+            s_r: 0.0258,
             sigma_meas: 0.02,
         }
     }
@@ -187,32 +200,34 @@ impl Default for MlConstants {
     #[allow(clippy::excessive_precision)]
     fn default() -> Self {
         MlConstants {
-            breathe: 1.2067638655632322,
-            c_eps: 0.02649951240754848,
-            c_in: 0.0,
+            a_nw: 0.40918325058489124,
+            breathe: 1.22,
+            c_eps: 0.015071038360146696,
+            c_in: 0.03981224240071569,
             c_spread: 0.03,
-            c_u: 0.072855637202071,
-            chi: 0.0010528595169402657,
-            core: 0.19181898052879992,
+            c_u: 0.08460143092698623,
+            chi: 0.001,
+            core: 0.1820859338902411,
             env_sigma: 0.35,
             env_tau: 1.5,
-            eps0: 0.15565715030309762,
-            eta: 0.3406888448828151,
-            kappa_b: 0.19102527090257743,
-            kappa_g: 0.09731912417668294,
-            kappa_nu: 0.01517624856431748,
-            kappa_p: 1.1789019481955645,
-            kappa_q: 0.520289675893358,
-            kappa_sup: 3.588373654132051,
-            kappa_th: 4.741096395899009,
-            kt_eq: 0.029938020688032686,
+            eps0: 0.15777530374731674,
+            eta: 0.27162854222987276,
+            kappa_b: 0.16223070120088987,
+            kappa_g: 0.0982,
+            kappa_nu: 0.0157,
+            kappa_p: 1.1664335265041244,
+            kappa_q: 0.37635792053566064,
+            kappa_sup: 3.5437076000088434,
+            kappa_th: 5.322443025946876,
+            kt_eq: 0.01949682830043375,
             kt_lam: 0.0001,
             kt_turb: 0.001,
-            mu: 0.7853968199216134,
-            pairing_phase: 2.5857324625609035,
-            q_band: 2.431841817567082,
+            mu: 0.7543301262099691,
+            n_te: 6.021251067280987,
+            pairing_phase: 2.6,
+            q_band: 2.4047302884669386,
             s_neutral: 2.5,
-            s_r: 0.02,
+            s_r: 0.03162534685904238,
             sigma_meas: 0.02,
         }
     }
@@ -291,6 +306,9 @@ pub struct Geometry {
     /// Filter pole (re, im) and input gain per band (per control period, or per top sub-step).
     pub pole: [(f64, f64); NB],
     pub bgain: [f64; NB],
+    /// Input gain of the natural disturbances per band (`bgain` times the near wake's
+    /// selectivity, see [`MlConstants::n_te`]).
+    pub bnat: [f64; NB],
     /// March segment lengths (m).
     pub dx: Vec<f64>,
     /// Probe positions (m) and the decay of each band's irrotational field from the centre,
@@ -328,6 +346,7 @@ impl Geometry {
         let mut eps = [0.0; NB];
         let mut pole = [(0.0, 0.0); NB];
         let mut bgain = [0.0; NB];
+        let mut bnat = [0.0; NB];
         for m in 0..NB {
             f[m] = 2.0 * f_te * 0.5f64.powi(m as i32);
             fs[m] = f[m] / (super::flow::ST_MAX * uc);
@@ -338,6 +357,8 @@ impl Geometry {
             let w = 2.0 * std::f64::consts::PI * f[m] * h;
             pole[m] = (r * w.cos(), r * w.sin());
             bgain[m] = 1.0 - r;
+            let g_te = growth_shape(s0, c.s_neutral);
+            bnat[m] = bgain[m] * (1.0 + c.a_nw * (c.n_te * (g_te - 1.0)).exp());
         }
         // March grid: uniform in ln(theta_base(x)), at most 0.35 per segment (the saturation
         // is exact per segment, so the grid only sets how often the rates are re-evaluated).
@@ -376,6 +397,7 @@ impl Geometry {
             eps,
             pole,
             bgain,
+            bnat,
             dx,
             y,
             phi,
