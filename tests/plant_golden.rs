@@ -38,7 +38,7 @@ fn constants() -> MlConstants {
         kt_lam: 0.0001,
         kt_turb: 0.001,
         mu: 0.8977341029277978,
-        n_te: 0.4,
+        n_nw: 0.4,
         a_nw: 0.5,
         pairing_phase: 2.421800492405902,
         q_band: 2.639902174370682,

@@ -3,7 +3,8 @@
 //! episode checks count the test thread's own allocations (a per-thread counter): a
 //! process-wide count once saw one allocation from elsewhere in the process during a loaded
 //! full test run. The live-loop check must count the loop's own thread, so it reads the
-//! process-wide counter.
+//! process-wide counter: an allocation elsewhere in the process during its 50 ms would still
+//! fail it (not seen so far; a per-thread count would need the loop thread to register).
 
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;

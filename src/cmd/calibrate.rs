@@ -4,7 +4,8 @@
 use anyhow::Result;
 use clap::Args;
 use mlc::sim::calibrate::{
-    CALIBRATION_SEEDS, CalibrationReport, SHIPPED_SEARCH, TE_CONTRAST, evaluate, near_band, search,
+    CALIBRATION_SEEDS, CalibrationReport, SHIPPED_SEARCH, TE_BAND, TE_CONTRAST, evaluate,
+    near_band, search,
 };
 use mlc::sim::mixing_layer::MlConstants;
 
@@ -46,17 +47,20 @@ pub fn load_constants(path: &std::path::Path) -> Result<MlConstants> {
 fn print_report(r: &CalibrationReport) {
     let ok = |b: bool| if b { "ok" } else { "MISSED" };
     println!("{:<44} {:>10}   {:<22}", "quantity", "model", "target");
+    let (lo, hi) = TE_BAND;
+    let contrast_label = format!("  its contrast ({lo:.0}-{hi:.0} Hz / elsewhere)");
+    let contrast_target = format!(">= {TE_CONTRAST} (1 dB; ours)");
     let rows: [(&str, String, &str, bool); 12] = [
         (
             "unforced spectrum peak at x = 30 mm (Hz)",
             format!("{:.1}", r.te_peak_hz),
             "~90",
-            (70.0..=110.0).contains(&r.te_peak_hz),
+            (lo..=hi).contains(&r.te_peak_hz),
         ),
         (
-            "  its contrast (70-110 Hz / elsewhere)",
+            &contrast_label,
             format!("{:.2}", r.te_contrast),
-            ">= 1.25 (a clear peak)",
+            &contrast_target,
             r.te_contrast >= TE_CONTRAST,
         ),
         (

@@ -66,17 +66,25 @@ pub struct CalibrationReport {
     /// Dominant frequency (Hz) of the unforced centre probe [`TE_STATION`] behind the trailing
     /// edge (target ~90 Hz).
     pub te_peak_hz: f64,
-    /// How clearly that spectrum peaks near f_KH: its largest power in 70-110 Hz over its
-    /// largest elsewhere (>= 5 Hz). Scored >= [`TE_CONTRAST`]: a plateau whose 90 Hz bump wins
-    /// by a hair is not a Kelvin-Helmholtz peak.
+    /// How clearly that spectrum peaks near f_KH: its largest power in [`TE_BAND`] over its
+    /// largest elsewhere (>= 5 Hz, the band's own skirt included). Scored >= [`TE_CONTRAST`]: a
+    /// plateau whose 90 Hz bump wins by a hair is not a Kelvin-Helmholtz peak.
     pub te_contrast: f64,
 }
 
-/// The contrast the trailing-edge spectrum must have at f_KH (1 dB).
+/// Where the trailing-edge spectrum's peak must lie (Hz): PLANT.md's "~90 Hz".
+pub const TE_BAND: (f64, f64) = (70.0, 110.0);
+
+/// The contrast the trailing-edge spectrum must have in [`TE_BAND`] (1 dB). The project's own
+/// criterion, not one of PLANT.md's figures; the shipped constants reach 1.22 on the
+/// calibration seeds, so `mlc calibrate --check` reports it as missed.
 pub const TE_CONTRAST: f64 = 1.25;
 
+/// Distance of `v` outside `[lo, hi]`; a non-finite `v` (a run that blew up) is far outside.
 fn outside(v: f64, lo: f64, hi: f64) -> f64 {
-    if v < lo {
+    if !v.is_finite() {
+        1e3
+    } else if v < lo {
         lo - v
     } else if v > hi {
         v - hi
@@ -86,7 +94,8 @@ fn outside(v: f64, lo: f64, hi: f64) -> f64 {
 }
 
 impl CalibrationReport {
-    /// Score a map, the unforced centre rms and the trailing-edge peak against PLANT.md's table.
+    /// Score a map, the unforced centre rms and the trailing-edge spectrum (peak and contrast)
+    /// against PLANT.md's table.
     pub fn from_map(map: &OpenLoopMap, centre_rms: f64, te: TrailingEdgeSpectrum) -> Self {
         let p = &map.points;
         let (bw, bk) = (map.best_w, map.best_k);
@@ -114,7 +123,7 @@ impl CalibrationReport {
             outside(map.min_k.j_k, 0.6, f64::INFINITY) / 0.05,
             outside(jw_min, 1.02, f64::INFINITY) / 0.05,
             outside(c_mu_50, 0.22, 0.28) / 0.02,
-            outside(te.peak_hz, 70.0, 110.0) / 20.0,
+            outside(te.peak_hz, TE_BAND.0, TE_BAND.1) / 20.0,
             outside(te.contrast, TE_CONTRAST, f64::INFINITY) / 0.1,
         ];
         CalibrationReport {
@@ -143,7 +152,7 @@ impl CalibrationReport {
 /// their J_K maximum was 0.1 higher on the means of seeds 4-6 and 7-9).
 pub const CALIBRATION_SEEDS: [u64; 6] = [1, 2, 3, 4, 5, 6];
 
-/// Unforced centre rms, trailing-edge peak and the full map of `c` at LS, x = 200 mm, each the
+/// Unforced centre rms, trailing-edge spectrum and the full map of `c` at LS, x = 200 mm, each the
 /// mean over `seeds` (rms of the mean variance; peak of the Welch spectrum over all seeds;
 /// [`OpenLoopMap::mean`]), scored against the table; the mean map is returned with the report.
 pub fn evaluate(
@@ -225,7 +234,7 @@ pub fn trailing_edge_spectrum(
     }
     let bins = || (0..avg.len()).filter(|&k| freq[k] >= 5.0);
     let peak = bins().max_by(|&a, &b| avg[a].total_cmp(&avg[b]));
-    let near_kh = |k: &usize| (70.0..=110.0).contains(&freq[*k]);
+    let near_kh = |k: &usize| (TE_BAND.0..=TE_BAND.1).contains(&freq[*k]);
     let max_of = |ks: Vec<usize>| ks.iter().map(|&k| avg[k]).fold(0.0, f64::max);
     let inside = max_of(bins().filter(near_kh).collect());
     let elsewhere = max_of(bins().filter(|k| !near_kh(k)).collect());
@@ -293,7 +302,7 @@ fn knobs() -> Vec<Knob> {
         knob!(kappa_q, 0.0, 2.0, Step::Linear),
         knob!(c_in, 0.0, 4.0, Step::Linear),
         knob!(breathe, 0.0, 3.0, Step::Linear),
-        knob!(n_te, 1.0, 10.0, Step::Linear),
+        knob!(n_nw, 1.0, 10.0, Step::Linear),
         knob!(a_nw, 0.01, 5.0, Step::Log),
     ]
 }

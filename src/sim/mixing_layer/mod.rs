@@ -273,7 +273,7 @@ impl MixingLayer {
         st.q_mean += self.q_alpha * (qm - st.q_mean);
         // Natural disturbances: one near-Gaussian draw (sum of four 16-bit uniforms), their
         // level modulated by the tunnel's slow unsteadiness (free-stream turbulence); each band
-        // takes it through its own gain (`bnat`: the near wake's selectivity).
+        // takes it through its own gain (`nat_gain`: the near wake's selectivity).
         let r0 = self.rng.next_u64();
         let nat = self.geo.c.eta * (1.0 + st.env).max(0.0) * unit_sum4(r0);
         // Trailing-edge band bank, fed with the fluctuating part of the momentum flux and the
@@ -281,7 +281,7 @@ impl MixingLayer {
         for m in 0..NB {
             let (pr, pi) = self.geo.pole[m];
             let b = self.geo.bgain[m];
-            let bn = self.geo.bnat[m] * nat;
+            let bn = self.geo.nat_gain[m] * nat;
             let (mut zr, mut zi) = (st.zr[m], st.zi[m]);
             st.zpr[m] = zr;
             st.zpi[m] = zi;

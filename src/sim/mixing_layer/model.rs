@@ -65,7 +65,7 @@ pub struct MlConstants {
     /// Low-frequency receptivity corner (in units of f_KH at the trailing edge).
     pub s_r: f64,
     /// Broadband natural disturbance level at the trailing edge (noise into the band bank; the
-    /// near wake adds its own part near f_KH, see `n_te`).
+    /// near wake adds its own part near f_KH, see `n_nw`).
     pub eta: f64,
     /// Fine-scale turbulence k/dU^2 leaving a laminar / turbulent boundary layer.
     pub kt_lam: f64,
@@ -97,15 +97,16 @@ pub struct MlConstants {
     /// with is its slow mean (0.5 s) plus `breathe` times the excursion the march gives (the
     /// layer thickening as structures pass); 1 draws the march's thickness as it is.
     pub breathe: f64,
-    /// Natural disturbances near f_KH, amplified in the near wake of the splitter plate: band
-    /// m's natural input is `eta (1 + a_nw exp(n_te (G(F_m / f_KH) - 1)))`, G the growth shape.
-    /// `eta` is the broadband part (free-stream turbulence, the tunnel); the boundary layers'
-    /// small fluctuations grow linearly through the thin near wake, by `n_te` e-folds more at
-    /// f_KH than where G = 0, and add `a_nw` times the broadband level at f_KH. The jets'
-    /// disturbance is of finite amplitude from the start (jet velocity ~0.6 U1) and keeps its
-    /// own receptivity.
-    pub n_te: f64,
-    /// Amplitude of the near wake's part at f_KH relative to the broadband level (see `n_te`).
+    /// Spectral shape of the natural disturbances (one white draw per period, coloured per
+    /// band): band m's natural input is `eta (1 + a_nw exp(n_nw (G(F_m / f_KH) - 1)))`, G the
+    /// growth shape. `eta` is the broadband level (free-stream turbulence, the tunnel); the
+    /// second term is an empirical peak at f_KH standing for the boundary layers' fluctuations
+    /// amplified in the near wake of the splitter plate, upstream of the free layer the march
+    /// describes. `n_nw` sets its width (6: 0.22 of its f_KH value at f_KH / 2), `a_nw` its
+    /// height relative to the broadband level. The jets' disturbance is of finite amplitude from
+    /// the start (jet velocity ~0.6 U1) and keeps its own receptivity.
+    pub n_nw: f64,
+    /// Amplitude of the near wake's part at f_KH relative to the broadband level (see `n_nw`).
     pub a_nw: f64,
 }
 
@@ -137,7 +138,7 @@ impl MlConstants {
             kt_lam: 0.0001,
             kt_turb: 0.001,
             mu: 0.763,
-            n_te: 6.19,
+            n_nw: 6.19,
             pairing_phase: 2.6,
             q_band: 2.39,
             s_neutral: 2.5,
@@ -223,7 +224,7 @@ impl Default for MlConstants {
             kt_lam: 0.0001,
             kt_turb: 0.001,
             mu: 0.7543301262099691,
-            n_te: 6.021251067280987,
+            n_nw: 6.021251067280987,
             pairing_phase: 2.6,
             q_band: 2.4047302884669386,
             s_neutral: 2.5,
@@ -307,8 +308,8 @@ pub struct Geometry {
     pub pole: [(f64, f64); NB],
     pub bgain: [f64; NB],
     /// Input gain of the natural disturbances per band (`bgain` times the near wake's
-    /// selectivity, see [`MlConstants::n_te`]).
-    pub bnat: [f64; NB],
+    /// selectivity, see [`MlConstants::n_nw`]).
+    pub nat_gain: [f64; NB],
     /// March segment lengths (m).
     pub dx: Vec<f64>,
     /// Probe positions (m) and the decay of each band's irrotational field from the centre,
@@ -346,7 +347,7 @@ impl Geometry {
         let mut eps = [0.0; NB];
         let mut pole = [(0.0, 0.0); NB];
         let mut bgain = [0.0; NB];
-        let mut bnat = [0.0; NB];
+        let mut nat_gain = [0.0; NB];
         for m in 0..NB {
             f[m] = 2.0 * f_te * 0.5f64.powi(m as i32);
             fs[m] = f[m] / (super::flow::ST_MAX * uc);
@@ -357,8 +358,8 @@ impl Geometry {
             let w = 2.0 * std::f64::consts::PI * f[m] * h;
             pole[m] = (r * w.cos(), r * w.sin());
             bgain[m] = 1.0 - r;
-            let g_te = growth_shape(s0, c.s_neutral);
-            bnat[m] = bgain[m] * (1.0 + c.a_nw * (c.n_te * (g_te - 1.0)).exp());
+            let g_kh = growth_shape(s0, c.s_neutral);
+            nat_gain[m] = bgain[m] * (1.0 + c.a_nw * (c.n_nw * (g_kh - 1.0)).exp());
         }
         // March grid: uniform in ln(theta_base(x)), at most 0.35 per segment (the saturation
         // is exact per segment, so the grid only sets how often the rates are re-evaluated).
@@ -397,7 +398,7 @@ impl Geometry {
             eps,
             pole,
             bgain,
-            bnat,
+            nat_gain,
             dx,
             y,
             phi,
