@@ -4,7 +4,7 @@ use anyhow::{Context, Result};
 use clap::Args;
 use mlc::analysis::CostSpec;
 use mlc::sim::mixing_layer::{FlowCondition, MlConfig, MlConstants};
-use mlc::sim::openloop::{MAP_DUTY, MapPoint, OpenLoopMap, map_frequencies, open_loop_map};
+use mlc::sim::openloop::{MAP_DUTY, MapPoint, map_frequencies, mean_open_loop_map};
 use serde_json::json;
 
 #[derive(Args, Debug)]
@@ -65,10 +65,15 @@ pub fn run(a: MapArgs) -> Result<()> {
         );
     }
     let freqs = map_frequencies();
-    let maps = (a.seed..a.seed + a.seeds)
-        .map(|seed| open_loop_map(cfg, constants, seed, &freqs, &MAP_DUTY, CostSpec::default()))
-        .collect::<Result<Vec<_>, _>>()?;
-    let map = OpenLoopMap::mean(&maps).context("no map to average")?;
+    let seeds: Vec<u64> = (a.seed..a.seed + a.seeds).collect();
+    let map = mean_open_loop_map(
+        cfg,
+        constants,
+        &seeds,
+        &freqs,
+        &MAP_DUTY,
+        CostSpec::default(),
+    )?;
     if let Some(path) = &a.csv {
         let mut s = String::from("f,dc,j_k,j_w,c_mu\n");
         for p in &map.points {

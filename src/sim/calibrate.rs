@@ -7,7 +7,8 @@
 
 use super::mixing_layer::{MixingLayer, MlConfig, MlConstants, RigConstants};
 use super::openloop::{
-    Forcing, MAP_DUTY, OpenLoopError, OpenLoopMap, map_frequencies, open_loop_map, run_openloop,
+    Forcing, MAP_DUTY, OpenLoopError, OpenLoopMap, map_frequencies, mean_open_loop_map,
+    run_openloop,
 };
 use crate::analysis::CostSpec;
 use rand::{RngExt, SeedableRng};
@@ -162,25 +163,12 @@ pub fn evaluate(
     let cfg = MlConfig::ls200();
     let spec = CostSpec::default();
     let mut p = MixingLayer::with_constants(cfg, c, RigConstants::default())?;
+    let map = mean_open_loop_map(cfg, c, seeds, &calibration_frequencies(), &MAP_DUTY, spec)?;
     let mut var = 0.0;
-    let mut maps = Vec::with_capacity(seeds.len());
     for &seed in seeds {
         let u = run_openloop(&mut p, Forcing::Unforced, seed, spec)?;
         var += u.profile[super::mixing_layer::NP / 2];
-        maps.push(open_loop_map(
-            cfg,
-            c,
-            seed,
-            &calibration_frequencies(),
-            &MAP_DUTY,
-            spec,
-        )?);
     }
-    let map = OpenLoopMap::mean(&maps).ok_or(OpenLoopError::OutOfRange {
-        field: "seeds",
-        value: 0.0,
-        allowed: "at least one seed",
-    })?;
     let centre = (var / seeds.len() as f64).sqrt();
     let rep = CalibrationReport::from_map(&map, centre, trailing_edge_spectrum(c, seeds)?);
     Ok((rep, map))
@@ -234,10 +222,16 @@ pub fn trailing_edge_spectrum(
     }
     let bins = || (0..avg.len()).filter(|&k| freq[k] >= 5.0);
     let peak = bins().max_by(|&a, &b| avg[a].total_cmp(&avg[b]));
-    let near_kh = |k: &usize| (TE_BAND.0..=TE_BAND.1).contains(&freq[*k]);
-    let max_of = |ks: Vec<usize>| ks.iter().map(|&k| avg[k]).fold(0.0, f64::max);
-    let inside = max_of(bins().filter(near_kh).collect());
-    let elsewhere = max_of(bins().filter(|k| !near_kh(k)).collect());
+    let near_kh = |k: usize| (TE_BAND.0..=TE_BAND.1).contains(&freq[k]);
+    let (mut inside, mut elsewhere) = (0.0f64, 0.0f64);
+    for k in bins() {
+        let side = if near_kh(k) {
+            &mut inside
+        } else {
+            &mut elsewhere
+        };
+        *side = side.max(avg[k]);
+    }
     Ok(TrailingEdgeSpectrum {
         peak_hz: peak.map(|k| freq[k]).unwrap_or(f64::NAN),
         contrast: inside / elsewhere,

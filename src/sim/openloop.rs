@@ -262,6 +262,27 @@ pub fn open_loop_map(
     Ok(OpenLoopMap::from_points(unforced.k, unforced.w, points))
 }
 
+/// The point-by-point mean ([`OpenLoopMap::mean`]) of the maps of `seeds`, each normalised by
+/// the unforced run of its own seed: the map the calibration scores and `mlc map --seeds` prints.
+pub fn mean_open_loop_map(
+    cfg: MlConfig,
+    constants: MlConstants,
+    seeds: &[u64],
+    freqs: &[f64],
+    dcs: &[f64],
+    spec: CostSpec,
+) -> Result<OpenLoopMap, OpenLoopError> {
+    let maps = seeds
+        .iter()
+        .map(|&seed| open_loop_map(cfg, constants, seed, freqs, dcs, spec))
+        .collect::<Result<Vec<_>, _>>()?;
+    OpenLoopMap::mean(&maps).ok_or(OpenLoopError::OutOfRange {
+        field: "seeds",
+        value: 0.0,
+        allowed: "at least one seed",
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
