@@ -43,6 +43,27 @@ fn map_json_has_points_and_optima() {
         "{text}"
     );
     assert!(text.contains("one noise seed"), "{text}");
+    // At LS, 200 mm the map is also scored against PLANT.md's table, on the same points.
+    assert!(text.contains("PLANT.md's calibration table"), "{text}");
+    let table = &v["calibration_table"];
+    let min_w = pts
+        .iter()
+        .map(|p| p["j_w"].as_f64().unwrap())
+        .fold(f64::INFINITY, f64::min);
+    assert_eq!(table["jw_min"].as_f64(), Some(min_w));
+    assert_eq!(table["jk_max"], v["best_k"]["j_k"]);
+    assert_eq!(table["jw_min_each"].as_array().map(|a| a.len()), Some(1));
+}
+
+/// Elsewhere the table does not apply: the map has no calibration table.
+#[test]
+fn map_elsewhere_has_no_calibration_table() {
+    let out = mlc(&["map", "--flow", "ls", "--x", "500", "--json"]);
+    assert!(out.status.success());
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert!(v["points"].is_array() && v.get("calibration_table").is_none());
+    let text = mlc(&["map", "--flow", "hs", "--x", "200"]);
+    assert!(!String::from_utf8_lossy(&text.stdout).contains("calibration table"));
 }
 
 #[test]

@@ -17,8 +17,8 @@ pub struct CalibrateArgs {
     /// Seed of the search's own random stream (default: the shipped run's).
     #[arg(long)]
     pub search_seed: Option<u64>,
-    /// Plant noise seeds the search scores (the mean map over them), comma-separated
-    /// (default: the shipped run's, 1-6).
+    /// Plant noise seeds the search scores (the mean map over them; the rows over every
+    /// point are also read on each one's map), comma-separated (default: the shipped run's, 1-6).
     #[arg(long, value_delimiter = ',')]
     pub seeds: Option<Vec<u64>>,
     /// Only score the shipped constants (no search).
@@ -44,13 +44,26 @@ pub fn load_constants(path: &std::path::Path) -> Result<MlConstants> {
         .with_context(|| format!("{}: not a set of mixing-layer constants", path.display()))
 }
 
-fn print_report(r: &CalibrationReport) {
+/// Print `r` as a table against PLANT.md's targets (`mlc calibrate` and `mlc map` at LS, 200 mm).
+pub fn print_report(r: &CalibrationReport) {
     let ok = |b: bool| if b { "ok" } else { "MISSED" };
-    println!("{:<44} {:>10}   {:<22}", "quantity", "model", "target");
+    println!("{:<44} {:>20}   {:<22}", "quantity", "model", "target");
     let (lo, hi) = TE_BAND;
     let contrast_label = format!("  its contrast ({lo:.0}-{hi:.0} Hz / elsewhere)");
     let contrast_target = format!(">= {TE_CONTRAST} (1 dB; ours)");
-    let rows: [(&str, String, &str, bool); 12] = [
+    // A per-seed row shows its range over the seeds' maps and how many meet the target.
+    let each = |v: &[f64], good: fn(f64) -> bool| {
+        let lo = v.iter().copied().fold(f64::INFINITY, f64::min);
+        let hi = v.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        let met = v.iter().filter(|&&x| good(x)).count();
+        (
+            format!("{lo:.3}-{hi:.3}, {met} of {}", v.len()),
+            met == v.len(),
+        )
+    };
+    let (jk_each, jk_each_ok) = each(&r.jk_above_75_max_each, |k| k < 1.0);
+    let (jw_each, jw_each_ok) = each(&r.jw_min_each, |w| w > 1.0);
+    let rows: [(&str, String, &str, bool); 14] = [
         (
             "unforced spectrum peak at x = 30 mm (Hz)",
             format!("{:.1}", r.te_peak_hz),
@@ -99,6 +112,7 @@ fn print_report(r: &CalibrationReport) {
             "< 1",
             r.jk_above_75_max < 1.0,
         ),
+        ("  on each seed's map", jk_each, "< 1", jk_each_ok),
         (
             "min J_K for f > 75 Hz",
             format!("{:.3}", r.jk_above_75_min),
@@ -112,6 +126,7 @@ fn print_report(r: &CalibrationReport) {
             r.jk_min >= 0.6,
         ),
         ("min J_W", format!("{:.3}", r.jw_min), "> 1", r.jw_min > 1.0),
+        ("  on each seed's map", jw_each, "> 1", jw_each_ok),
         (
             "C_mu at dc 50 %, f <= 50 Hz",
             format!("{:.3}", r.c_mu_50),
@@ -119,8 +134,18 @@ fn print_report(r: &CalibrationReport) {
             (0.22..=0.28).contains(&r.c_mu_50),
         ),
     ];
+    // With one seed its map is the mean map: the per-seed rows would repeat their rows.
+    let several = r.jw_min_each.len() > 1;
     for (q, v, t, good) in rows {
-        println!("{q:<44} {v:>10}   {t:<22} {}", ok(good));
+        if several || !q.starts_with("  on each seed") {
+            println!("{q:<44} {v:>20}   {t:<22} {}", ok(good));
+        }
+    }
+    if several {
+        println!(
+            "(on the mean map of the seeds; \"each seed's map\": the range over the seeds' own \
+             maps, and how many meet the target)"
+        );
     }
     println!("loss {:.4}", r.loss);
 }

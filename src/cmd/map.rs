@@ -3,6 +3,7 @@
 use anyhow::{Context, Result};
 use clap::Args;
 use mlc::analysis::CostSpec;
+use mlc::sim::calibrate::evaluate;
 use mlc::sim::mixing_layer::{FlowCondition, MlConfig, MlConstants};
 use mlc::sim::openloop::{MAP_DUTY, MapPoint, map_frequencies, mean_open_loop_map};
 use serde_json::json;
@@ -66,14 +67,23 @@ pub fn run(a: MapArgs) -> Result<()> {
     }
     let freqs = map_frequencies();
     let seeds: Vec<u64> = (a.seed..a.seed + a.seeds).collect();
-    let map = mean_open_loop_map(
-        cfg,
-        constants,
-        &seeds,
-        &freqs,
-        &MAP_DUTY,
-        CostSpec::default(),
-    )?;
+    // At the calibration's condition the map is scored against PLANT.md's table, as `mlc
+    // calibrate --check` scores it: the same maps, plus the unforced centre rms and the
+    // trailing-edge spectrum.
+    let (map, table) = if cfg == MlConfig::ls200() {
+        let (report, map) = evaluate(constants, &seeds)?;
+        (map, Some(report))
+    } else {
+        let map = mean_open_loop_map(
+            cfg,
+            constants,
+            &seeds,
+            &freqs,
+            &MAP_DUTY,
+            CostSpec::default(),
+        )?;
+        (map, None)
+    };
     if let Some(path) = &a.csv {
         let mut s = String::from("f,dc,j_k,j_w,c_mu\n");
         for p in &map.points {
@@ -85,12 +95,15 @@ pub fn run(a: MapArgs) -> Result<()> {
         std::fs::write(path, s).with_context(|| format!("writing {}", path.display()))?;
     }
     if a.json {
-        let v = json!({
+        let mut v = json!({
             "flow": a.flow.to_ascii_lowercase(), "x_mm": a.x, "seed": a.seed, "seeds": a.seeds,
             "k_u": map.k_u, "w_u": map.w_u,
             "points": map.points.iter().map(point_json).collect::<Vec<_>>(),
             "best_k": point_json(&map.best_k), "best_w": point_json(&map.best_w), "min_k": point_json(&map.min_k),
         });
+        if let Some(report) = &table {
+            v["calibration_table"] = serde_json::to_value(report)?;
+        }
         println!("{}", serde_json::to_string_pretty(&v)?);
         return Ok(());
     }
@@ -144,11 +157,15 @@ pub fn run(a: MapArgs) -> Result<()> {
         map.points.iter().filter(|q| q.j_w < 1.0).count(),
         map.points.len()
     );
+    if let Some(report) = &table {
+        println!();
+        println!("PLANT.md's calibration table (LS, x = 200 mm) on this map:");
+        super::calibrate::print_report(report);
+    }
     if a.seeds == 1 {
         println!(
             "one noise seed: a single map scatters by the evaluation-to-evaluation spread \
-             (docs/plant.md, section 3.3); --seeds 6 prints the mean map the calibration scores, \
-             and `mlc calibrate --check` compares it with PLANT.md's table"
+             (docs/plant.md, section 3.3); --seeds 6 prints the mean map the calibration scores"
         );
     }
     Ok(())

@@ -7,8 +7,7 @@
 
 use super::mixing_layer::{MixingLayer, MlConfig, MlConstants, RigConstants};
 use super::openloop::{
-    Forcing, MAP_DUTY, OpenLoopError, OpenLoopMap, map_frequencies, mean_open_loop_map,
-    run_openloop,
+    Forcing, MAP_DUTY, OpenLoopError, OpenLoopMap, map_frequencies, open_loop_map, run_openloop,
 };
 use crate::analysis::CostSpec;
 use rand::{RngExt, SeedableRng};
@@ -60,6 +59,13 @@ pub struct CalibrationReport {
     pub jk_min: f64,
     /// Smallest J_W on the map (target > 1).
     pub jw_min: f64,
+    /// The two rows that bound every point of a map, read on each seed's own map (in the order
+    /// of the seeds): its smallest J_W (> 1) and its largest J_K above 75 Hz (< 1). The paper
+    /// saw them on one measured map, and one seed's map scatters by the evaluation spread, so
+    /// the mean map meeting them does not say that `mlc map` on one seed does. Reported, not
+    /// scored: the loss is the mean map's (docs/plant.md, section 3.1).
+    pub jw_min_each: Vec<f64>,
+    pub jk_above_75_max_each: Vec<f64>,
     /// Mean C_mu at dc 50 %, f <= 50 Hz (target ~0.25).
     pub c_mu_50: f64,
     /// Weighted squared distance to the targets (0 = all met).
@@ -95,14 +101,32 @@ fn outside(v: f64, lo: f64, hi: f64) -> f64 {
 }
 
 impl CalibrationReport {
-    /// Score a map, the unforced centre rms and the trailing-edge spectrum (peak and contrast)
-    /// against PLANT.md's table.
-    pub fn from_map(map: &OpenLoopMap, centre_rms: f64, te: TrailingEdgeSpectrum) -> Self {
+    /// Score the mean map of `each` (one map per seed, on one grid), the unforced centre rms
+    /// and the trailing-edge spectrum (peak and contrast) against PLANT.md's table, and read the
+    /// two rows over every point on each seed's map too. Returns the report and the mean map;
+    /// `None` when `each` is empty or its maps' grids differ.
+    pub fn from_maps(
+        each: &[OpenLoopMap],
+        centre_rms: f64,
+        te: TrailingEdgeSpectrum,
+    ) -> Option<(Self, OpenLoopMap)> {
+        let map = OpenLoopMap::mean(each)?;
+        let mut rep = Self::from_mean_map(&map, centre_rms, te);
+        rep.jw_min_each = each.iter().map(|m| m.min_w().j_w).collect();
+        rep.jk_above_75_max_each = each.iter().map(jk_above_75_max).collect();
+        Some((rep, map))
+    }
+
+    /// The mean map's part of [`Self::from_maps`] (the per-seed rows empty).
+    fn from_mean_map(map: &OpenLoopMap, centre_rms: f64, te: TrailingEdgeSpectrum) -> Self {
         let p = &map.points;
         let (bw, bk) = (map.best_w, map.best_k);
-        let above = || p.iter().filter(|q| q.f > 75.0).map(|q| q.j_k);
-        let jk_above = above().fold(0.0, f64::max);
-        let jk_above_min = above().fold(f64::INFINITY, f64::min);
+        let jk_above = jk_above_75_max(map);
+        let jk_above_min = p
+            .iter()
+            .filter(|q| q.f > 75.0)
+            .map(|q| q.j_k)
+            .fold(f64::INFINITY, f64::min);
         let jw_min = map.min_w().j_w;
         let c50: Vec<f64> = p
             .iter()
@@ -139,12 +163,23 @@ impl CalibrationReport {
             jk_above_75_min: jk_above_min,
             jk_min: map.min_k.j_k,
             jw_min,
+            jw_min_each: Vec::new(),
+            jk_above_75_max_each: Vec::new(),
             c_mu_50,
             loss: terms.iter().map(|t| t * t).sum(),
             te_peak_hz: te.peak_hz,
             te_contrast: te.contrast,
         }
     }
+}
+
+/// The largest J_K of `map` above 75 Hz (0 if it has no point there).
+fn jk_above_75_max(map: &OpenLoopMap) -> f64 {
+    map.points
+        .iter()
+        .filter(|q| q.f > 75.0)
+        .map(|q| q.j_k)
+        .fold(0.0, f64::max)
 }
 
 /// The plant noise seeds the calibration scores: the mean map over several seeds, so the search
@@ -163,15 +198,23 @@ pub fn evaluate(
     let cfg = MlConfig::ls200();
     let spec = CostSpec::default();
     let mut p = MixingLayer::with_constants(cfg, c, RigConstants::default())?;
-    let map = mean_open_loop_map(cfg, c, seeds, &calibration_frequencies(), &MAP_DUTY, spec)?;
+    let each = seeds
+        .iter()
+        .map(|&seed| open_loop_map(cfg, c, seed, &calibration_frequencies(), &MAP_DUTY, spec))
+        .collect::<Result<Vec<_>, _>>()?;
     let mut var = 0.0;
     for &seed in seeds {
         let u = run_openloop(&mut p, Forcing::Unforced, seed, spec)?;
         var += u.profile[super::mixing_layer::NP / 2];
     }
     let centre = (var / seeds.len() as f64).sqrt();
-    let rep = CalibrationReport::from_map(&map, centre, trailing_edge_spectrum(c, seeds)?);
-    Ok((rep, map))
+    CalibrationReport::from_maps(&each, centre, trailing_edge_spectrum(c, seeds)?).ok_or(
+        OpenLoopError::OutOfRange {
+            field: "seeds",
+            value: 0.0,
+            allowed: "at least one seed",
+        },
+    )
 }
 
 /// Station of the trailing-edge spectrum (m): about one Kelvin-Helmholtz wavelength
@@ -377,4 +420,43 @@ pub fn search(
 /// Names of the searched constants (for the report).
 pub fn knob_names() -> Vec<&'static str> {
     knobs().iter().map(|k| k.name).collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::sim::openloop::MapPoint;
+
+    /// Two seeds' maps whose mean meets "J_W > 1 everywhere" while one of them does not: the
+    /// per-seed row sees it (the loss, the mean map's, does not).
+    #[test]
+    fn rows_over_every_point_are_read_on_each_seed_map() {
+        let map = |j_w_hf: f64, j_k_hf: f64| {
+            let p = |f: f64, j_k: f64, j_w: f64| MapPoint {
+                f,
+                dc: 0.5,
+                j_k,
+                j_w,
+                c_mu: 0.25,
+            };
+            OpenLoopMap::from_points(1.0, 1.0, vec![p(20.0, 2.3, 2.2), p(200.0, j_k_hf, j_w_hf)])
+        };
+        let te = TrailingEdgeSpectrum {
+            peak_hz: 90.0,
+            contrast: 2.0,
+        };
+        let both_fine = [map(1.05, 0.7), map(1.05, 0.7)];
+        let one_low = [map(0.95, 0.7), map(1.15, 0.7)];
+        let one_high_k = [map(1.05, 1.1), map(1.05, 0.7)];
+        let (fine, _) = CalibrationReport::from_maps(&both_fine, 0.6, te).unwrap();
+        let (low, mean) = CalibrationReport::from_maps(&one_low, 0.6, te).unwrap();
+        let (high_k, _) = CalibrationReport::from_maps(&one_high_k, 0.6, te).unwrap();
+        assert!((mean.points[1].j_w - 1.05).abs() < 1e-12);
+        assert!((low.jw_min - fine.jw_min).abs() < 1e-12);
+        assert_eq!(low.jw_min_each, vec![0.95, 1.15]);
+        assert!((low.loss - fine.loss).abs() < 1e-9, "{low:?} {fine:?}");
+        assert_eq!(high_k.jk_above_75_max_each, vec![1.1, 0.7]);
+        assert!((high_k.jk_above_75_max - 0.9).abs() < 1e-12);
+        assert!(CalibrationReport::from_maps(&[], 0.6, te).is_none());
+    }
 }

@@ -164,7 +164,7 @@ pub struct OpenLoopMap {
 
 impl OpenLoopMap {
     /// A map of `points` (not empty) with its optima picked (the first of equals wins).
-    fn from_points(k_u: f64, w_u: f64, points: Vec<MapPoint>) -> Self {
+    pub(crate) fn from_points(k_u: f64, w_u: f64, points: Vec<MapPoint>) -> Self {
         let pick = |better: &dyn Fn(&MapPoint, &MapPoint) -> bool| {
             let mut b = points[0];
             for p in &points {
