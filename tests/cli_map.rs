@@ -9,6 +9,17 @@ fn mlc(args: &[&str]) -> std::process::Output {
         .expect("run mlc")
 }
 
+/// `mlc ARGS` that must succeed, its stdout parsed as JSON.
+fn json(args: &[&str]) -> serde_json::Value {
+    let out = mlc(args);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_slice(&out.stdout).unwrap()
+}
+
 #[test]
 fn map_json_has_points_and_optima() {
     let out = mlc(&["map", "--flow", "ls", "--x", "200", "--seed", "3", "--json"]);
@@ -62,8 +73,49 @@ fn map_elsewhere_has_no_calibration_table() {
     assert!(out.status.success());
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     assert!(v["points"].is_array() && v.get("calibration_table").is_none());
-    let text = mlc(&["map", "--flow", "hs", "--x", "200"]);
-    assert!(!String::from_utf8_lossy(&text.stdout).contains("calibration table"));
+    let hs = mlc(&["map", "--flow", "hs", "--x", "200"]);
+    let text = String::from_utf8_lossy(&hs.stdout);
+    assert!(
+        hs.status.success() && text.contains("open-loop map"),
+        "{text}"
+    );
+    assert!(!text.contains("calibration table"), "{text}");
+}
+
+/// With several seeds the table also reads its rows over every point on each seed's own map:
+/// the smallest J_W of each equals that seed's single map's.
+#[test]
+fn map_of_several_seeds_reads_each_seed_map() {
+    let both = json(&["map", "--seed", "4", "--seeds", "2", "--json"]);
+    let each: Vec<f64> = ["4", "5"]
+        .iter()
+        .map(|s| {
+            json(&["map", "--seed", s, "--json"])["calibration_table"]["jw_min"]
+                .as_f64()
+                .unwrap()
+        })
+        .collect();
+    let table = &both["calibration_table"];
+    let read: Vec<f64> = table["jw_min_each"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v.as_f64().unwrap())
+        .collect();
+    assert_eq!(read, each);
+    // The mean map's own minimum is not below the smallest of the seeds' minima.
+    assert!(table["jw_min"].as_f64().unwrap() >= each[0].min(each[1]));
+    let text = mlc(&["map", "--seed", "4", "--seeds", "2"]);
+    let text = String::from_utf8_lossy(&text.stdout);
+    let rows: Vec<&str> = text
+        .lines()
+        .filter(|l| l.contains("on each seed's map"))
+        .collect();
+    assert_eq!(rows.len(), 2, "{text}");
+    assert!(rows.iter().all(|l| l.contains(" of 2 ")), "{text}");
+    // One seed: its map is the mean map, and the per-seed rows are left out.
+    let one = mlc(&["map", "--seed", "4"]);
+    assert!(!String::from_utf8_lossy(&one.stdout).contains("on each seed's map"));
 }
 
 #[test]
@@ -137,15 +189,6 @@ fn map_with_a_constants_file() {
 /// optima of the mean; a count out of range is named.
 #[test]
 fn map_over_several_seeds_is_the_mean_map() {
-    let json = |args: &[&str]| -> serde_json::Value {
-        let out = mlc(args);
-        assert!(
-            out.status.success(),
-            "{}",
-            String::from_utf8_lossy(&out.stderr)
-        );
-        serde_json::from_slice(&out.stdout).unwrap()
-    };
     let a = json(&["map", "--x", "500", "--seed", "4", "--json"]);
     let b = json(&["map", "--x", "500", "--seed", "5", "--json"]);
     let m = json(&["map", "--x", "500", "--seed", "4", "--seeds", "2", "--json"]);

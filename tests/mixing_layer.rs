@@ -227,19 +227,19 @@ fn calibration_targets_hold_at_ls_200() {
     assert!((0.22..=0.28).contains(&r.c_mu_50), "[~0.25] {msg}");
     assert!(r.te_contrast >= 1.25, "[>= 1.25] {msg}");
     assert!(r.jw_min > 1.0, "[> 1] {msg}");
-    // The rows over every point, on each seed's own map (what `mlc map` prints for one seed):
-    // J_K < 1 above 75 Hz holds on each; J_W > 1 everywhere only on the mean map, each seed's
-    // map dips below 1 by up to its scatter (docs/plant.md, section 3.3).
+    // J_K < 1 above 75 Hz also on each seed's own map (what `mlc map` prints for one seed).
     assert_eq!(r.jw_min_each.len(), CALIBRATION_SEEDS.len(), "{msg}");
     assert!(
         r.jk_above_75_max_each.iter().all(|&k| k < 1.0),
         "[< 1] {msg}"
     );
-    assert!(r.jw_min_each.iter().all(|&w| w > 0.94), "[> 1] {msg}");
     // Missed narrowly.
     assert!((0.45..=0.7).contains(&r.centre_rms), "[0.5-0.7] {msg}");
     assert!((2.0..=2.3).contains(&r.jw_max), "[2.1-2.3] {msg}");
     assert!((2.2..=2.55).contains(&r.jk_max), "[2.2-2.45] {msg}");
     assert!((0.55..=0.8).contains(&r.jk_above_75_min), "[~0.7] {msg}");
     assert!(r.jk_min >= 0.55, "[no deeper minimum below 75 Hz] {msg}");
+    // J_W > 1 everywhere holds on the mean map only: each seed's map dips below 1 by up to its
+    // scatter (docs/plant.md, section 3.3).
+    assert!(r.jw_min_each.iter().all(|&w| w > 0.94), "[> 1] {msg}");
 }

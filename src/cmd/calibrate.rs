@@ -51,19 +51,23 @@ pub fn print_report(r: &CalibrationReport) {
     let (lo, hi) = TE_BAND;
     let contrast_label = format!("  its contrast ({lo:.0}-{hi:.0} Hz / elsewhere)");
     let contrast_target = format!(">= {TE_CONTRAST} (1 dB; ours)");
-    // A per-seed row shows its range over the seeds' maps and how many meet the target.
-    let each = |v: &[f64], good: fn(f64) -> bool| {
-        let lo = v.iter().copied().fold(f64::INFINITY, f64::min);
-        let hi = v.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+    // A per-seed row shows its range over the seeds' maps and how many meet the target (a NaN,
+    // a map that blew up, does not). With one seed its map is the mean map: no per-seed rows.
+    let several = r.jw_min_each.len() > 1;
+    let each = |label, v: &[f64], target, good: fn(f64) -> bool| {
+        let smallest = v.iter().copied().fold(f64::INFINITY, f64::min);
+        let largest = v.iter().copied().fold(f64::NEG_INFINITY, f64::max);
         let met = v.iter().filter(|&&x| good(x)).count();
-        (
-            format!("{lo:.3}-{hi:.3}, {met} of {}", v.len()),
-            met == v.len(),
-        )
+        several.then(|| {
+            (
+                label,
+                format!("{smallest:.3}-{largest:.3}, {met} of {}", v.len()),
+                target,
+                met == v.len(),
+            )
+        })
     };
-    let (jk_each, jk_each_ok) = each(&r.jk_above_75_max_each, |k| k < 1.0);
-    let (jw_each, jw_each_ok) = each(&r.jw_min_each, |w| w > 1.0);
-    let rows: [(&str, String, &str, bool); 14] = [
+    let mut rows: Vec<(&str, String, &str, bool)> = vec![
         (
             "unforced spectrum peak at x = 30 mm (Hz)",
             format!("{:.1}", r.te_peak_hz),
@@ -112,7 +116,14 @@ pub fn print_report(r: &CalibrationReport) {
             "< 1",
             r.jk_above_75_max < 1.0,
         ),
-        ("  on each seed's map", jk_each, "< 1", jk_each_ok),
+    ];
+    rows.extend(each(
+        "  on each seed's map",
+        &r.jk_above_75_max_each,
+        "< 1",
+        |k| k < 1.0,
+    ));
+    rows.extend([
         (
             "min J_K for f > 75 Hz",
             format!("{:.3}", r.jk_above_75_min),
@@ -126,20 +137,18 @@ pub fn print_report(r: &CalibrationReport) {
             r.jk_min >= 0.6,
         ),
         ("min J_W", format!("{:.3}", r.jw_min), "> 1", r.jw_min > 1.0),
-        ("  on each seed's map", jw_each, "> 1", jw_each_ok),
-        (
-            "C_mu at dc 50 %, f <= 50 Hz",
-            format!("{:.3}", r.c_mu_50),
-            "~0.25",
-            (0.22..=0.28).contains(&r.c_mu_50),
-        ),
-    ];
-    // With one seed its map is the mean map: the per-seed rows would repeat their rows.
-    let several = r.jw_min_each.len() > 1;
+    ]);
+    rows.extend(each("  on each seed's map", &r.jw_min_each, "> 1", |w| {
+        w > 1.0
+    }));
+    rows.push((
+        "C_mu at dc 50 %, f <= 50 Hz",
+        format!("{:.3}", r.c_mu_50),
+        "~0.25",
+        (0.22..=0.28).contains(&r.c_mu_50),
+    ));
     for (q, v, t, good) in rows {
-        if several || !q.starts_with("  on each seed") {
-            println!("{q:<44} {v:>20}   {t:<22} {}", ok(good));
-        }
+        println!("{q:<44} {v:>20}   {t:<22} {}", ok(good));
     }
     if several {
         println!(

@@ -126,10 +126,13 @@ pub fn run(a: MapArgs) -> Result<()> {
         print!("| dc {:>2.0}%: J_K   J_W   C_mu ", dc * 100.0);
     }
     println!();
-    for (i, f) in freqs.iter().enumerate() {
-        print!("{f:>8.2} ");
+    // The points run frequency-fastest per duty cycle (the map's own grid, which at LS, 200 mm
+    // is the calibration's).
+    let nf = map.points.len() / MAP_DUTY.len();
+    for i in 0..nf {
+        print!("{:>8.2} ", map.points[i].f);
         for d in 0..MAP_DUTY.len() {
-            let p = &map.points[d * freqs.len() + i];
+            let p = &map.points[d * nf + i];
             print!("|        {:5.2} {:5.2} {:5.3} ", p.j_k, p.j_w, p.c_mu);
         }
         println!();
@@ -162,7 +165,7 @@ pub fn run(a: MapArgs) -> Result<()> {
         println!("PLANT.md's calibration table (LS, x = 200 mm) on this map:");
         super::calibrate::print_report(report);
     }
-    if a.seeds == 1 {
+    if a.seeds == 1 && table.is_some() {
         println!(
             "one noise seed: a single map scatters by the evaluation-to-evaluation spread \
              (docs/plant.md, section 3.3); --seeds 6 prints the mean map the calibration scores"

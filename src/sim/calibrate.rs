@@ -7,7 +7,7 @@
 
 use super::mixing_layer::{MixingLayer, MlConfig, MlConstants, RigConstants};
 use super::openloop::{
-    Forcing, MAP_DUTY, OpenLoopError, OpenLoopMap, map_frequencies, open_loop_map, run_openloop,
+    Forcing, MAP_DUTY, OpenLoopError, OpenLoopMap, map_frequencies, open_loop_maps, run_openloop,
 };
 use crate::analysis::CostSpec;
 use rand::{RngExt, SeedableRng};
@@ -111,22 +111,34 @@ impl CalibrationReport {
         te: TrailingEdgeSpectrum,
     ) -> Option<(Self, OpenLoopMap)> {
         let map = OpenLoopMap::mean(each)?;
-        let mut rep = Self::from_mean_map(&map, centre_rms, te);
-        rep.jw_min_each = each.iter().map(|m| m.min_w().j_w).collect();
-        rep.jk_above_75_max_each = each.iter().map(jk_above_75_max).collect();
+        // A seed's map with a non-finite point above 75 Hz does not meet its row.
+        let jk_above_75_max_each = each
+            .iter()
+            .map(|m| {
+                let a = AboveKh::of(m);
+                if a.non_finite { f64::NAN } else { a.max }
+            })
+            .collect();
+        let jw_min_each = each.iter().map(|m| m.min_w().j_w).collect();
+        let rep = Self::score(&map, centre_rms, te, jw_min_each, jk_above_75_max_each);
         Some((rep, map))
     }
 
-    /// The mean map's part of [`Self::from_maps`] (the per-seed rows empty).
-    fn from_mean_map(map: &OpenLoopMap, centre_rms: f64, te: TrailingEdgeSpectrum) -> Self {
+    /// The mean map's figures and loss, with the per-seed rows as given.
+    fn score(
+        map: &OpenLoopMap,
+        centre_rms: f64,
+        te: TrailingEdgeSpectrum,
+        jw_min_each: Vec<f64>,
+        jk_above_75_max_each: Vec<f64>,
+    ) -> Self {
         let p = &map.points;
         let (bw, bk) = (map.best_w, map.best_k);
-        let jk_above = jk_above_75_max(map);
-        let jk_above_min = p
-            .iter()
-            .filter(|q| q.f > 75.0)
-            .map(|q| q.j_k)
-            .fold(f64::INFINITY, f64::min);
+        let AboveKh {
+            max: jk_above,
+            min: jk_above_min,
+            ..
+        } = AboveKh::of(map);
         let jw_min = map.min_w().j_w;
         let c50: Vec<f64> = p
             .iter()
@@ -163,8 +175,8 @@ impl CalibrationReport {
             jk_above_75_min: jk_above_min,
             jk_min: map.min_k.j_k,
             jw_min,
-            jw_min_each: Vec::new(),
-            jk_above_75_max_each: Vec::new(),
+            jw_min_each,
+            jk_above_75_max_each,
             c_mu_50,
             loss: terms.iter().map(|t| t * t).sum(),
             te_peak_hz: te.peak_hz,
@@ -173,13 +185,25 @@ impl CalibrationReport {
     }
 }
 
-/// The largest J_K of `map` above 75 Hz (0 if it has no point there).
-fn jk_above_75_max(map: &OpenLoopMap) -> f64 {
-    map.points
-        .iter()
-        .filter(|q| q.f > 75.0)
-        .map(|q| q.j_k)
-        .fold(0.0, f64::max)
+/// J_K above 75 Hz on a map (the table's row "J_K for f > 75 Hz").
+struct AboveKh {
+    /// Largest and smallest, NaN points skipped (as the shipped search scored them); 0 and
+    /// infinity if no point is there.
+    max: f64,
+    min: f64,
+    /// Whether a point there is not finite (a run that blew up).
+    non_finite: bool,
+}
+
+impl AboveKh {
+    fn of(map: &OpenLoopMap) -> Self {
+        let above = || map.points.iter().filter(|q| q.f > 75.0).map(|q| q.j_k);
+        AboveKh {
+            max: above().fold(0.0, f64::max),
+            min: above().fold(f64::INFINITY, f64::min),
+            non_finite: above().any(|k| !k.is_finite()),
+        }
+    }
 }
 
 /// The plant noise seeds the calibration scores: the mean map over several seeds, so the search
@@ -198,23 +222,15 @@ pub fn evaluate(
     let cfg = MlConfig::ls200();
     let spec = CostSpec::default();
     let mut p = MixingLayer::with_constants(cfg, c, RigConstants::default())?;
-    let each = seeds
-        .iter()
-        .map(|&seed| open_loop_map(cfg, c, seed, &calibration_frequencies(), &MAP_DUTY, spec))
-        .collect::<Result<Vec<_>, _>>()?;
+    let each = open_loop_maps(cfg, c, seeds, &calibration_frequencies(), &MAP_DUTY, spec)?;
     let mut var = 0.0;
     for &seed in seeds {
         let u = run_openloop(&mut p, Forcing::Unforced, seed, spec)?;
         var += u.profile[super::mixing_layer::NP / 2];
     }
     let centre = (var / seeds.len() as f64).sqrt();
-    CalibrationReport::from_maps(&each, centre, trailing_edge_spectrum(c, seeds)?).ok_or(
-        OpenLoopError::OutOfRange {
-            field: "seeds",
-            value: 0.0,
-            allowed: "at least one seed",
-        },
-    )
+    CalibrationReport::from_maps(&each, centre, trailing_edge_spectrum(c, seeds)?)
+        .ok_or_else(OpenLoopError::not_one_grid)
 }
 
 /// Station of the trailing-edge spectrum (m): about one Kelvin-Helmholtz wavelength
@@ -458,5 +474,17 @@ mod tests {
         assert_eq!(high_k.jk_above_75_max_each, vec![1.1, 0.7]);
         assert!((high_k.jk_above_75_max - 0.9).abs() < 1e-12);
         assert!(CalibrationReport::from_maps(&[], 0.6, te).is_none());
+        // A blown-up point above 75 Hz fails its seed's row.
+        let (blown, _) =
+            CalibrationReport::from_maps(&[map(1.05, f64::NAN), map(1.05, 0.7)], 0.6, te).unwrap();
+        assert!(blown.jk_above_75_max_each[0].is_nan());
+        assert_eq!(blown.jk_above_75_max_each[1], 0.7);
+    }
+
+    /// No seeds is an error naming them, not a panic.
+    #[test]
+    fn evaluate_needs_a_seed() {
+        let e = evaluate(MlConstants::default(), &[]).unwrap_err();
+        assert!(e.to_string().contains("at least one seed"), "{e}");
     }
 }

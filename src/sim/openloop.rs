@@ -25,6 +25,18 @@ pub enum OpenLoopError {
     },
 }
 
+impl OpenLoopError {
+    /// Maps to be averaged point by point lie on different grids (or there are none): not
+    /// reachable from maps of one `freqs` x `dcs`, but a mean of maps must not panic.
+    pub fn not_one_grid() -> Self {
+        OpenLoopError::OutOfRange {
+            field: "maps",
+            value: 0.0,
+            allowed: "at least one map, all on one grid of frequencies and duty cycles",
+        }
+    }
+}
+
 /// What drives the jets in an open-loop run.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "kind", rename_all = "snake_case")]
@@ -290,8 +302,30 @@ pub fn open_loop_map(
     Ok(OpenLoopMap::from_points(unforced.k, unforced.w, points))
 }
 
-/// The point-by-point mean ([`OpenLoopMap::mean`]) of the maps of `seeds`, each normalised by
-/// the unforced run of its own seed: the map the calibration scores and `mlc map --seeds` prints.
+/// The maps of `seeds` (at least one), each normalised by the unforced run of its own seed.
+pub fn open_loop_maps(
+    cfg: MlConfig,
+    constants: MlConstants,
+    seeds: &[u64],
+    freqs: &[f64],
+    dcs: &[f64],
+    spec: CostSpec,
+) -> Result<Vec<OpenLoopMap>, OpenLoopError> {
+    if seeds.is_empty() {
+        return Err(OpenLoopError::OutOfRange {
+            field: "seeds",
+            value: 0.0,
+            allowed: "at least one seed",
+        });
+    }
+    seeds
+        .iter()
+        .map(|&seed| open_loop_map(cfg, constants, seed, freqs, dcs, spec))
+        .collect()
+}
+
+/// The point-by-point mean ([`OpenLoopMap::mean`]) of the maps of `seeds` ([`open_loop_maps`]):
+/// the map the calibration scores and `mlc map --seeds` prints.
 pub fn mean_open_loop_map(
     cfg: MlConfig,
     constants: MlConstants,
@@ -300,15 +334,8 @@ pub fn mean_open_loop_map(
     dcs: &[f64],
     spec: CostSpec,
 ) -> Result<OpenLoopMap, OpenLoopError> {
-    let maps = seeds
-        .iter()
-        .map(|&seed| open_loop_map(cfg, constants, seed, freqs, dcs, spec))
-        .collect::<Result<Vec<_>, _>>()?;
-    OpenLoopMap::mean(&maps).ok_or(OpenLoopError::OutOfRange {
-        field: "seeds",
-        value: 0.0,
-        allowed: "at least one seed",
-    })
+    let maps = open_loop_maps(cfg, constants, seeds, freqs, dcs, spec)?;
+    OpenLoopMap::mean(&maps).ok_or_else(OpenLoopError::not_one_grid)
 }
 
 #[cfg(test)]
