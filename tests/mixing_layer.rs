@@ -243,3 +243,25 @@ fn calibration_targets_hold_at_ls_200() {
     // scatter (docs/plant.md, section 3.3).
     assert!(r.jw_min_each.iter().all(|&w| w > 0.94), "[> 1] {msg}");
 }
+
+/// The candidate calibration of docs/plant.md, section 3.2, is a complete set of constants (a
+/// constant added to the model must be added to it) and still scores below the shipped one on
+/// the calibration seeds, as the docs say.
+#[test]
+fn candidate_calibration_parses_and_fits_the_mean_map_better() {
+    let read = |name: &str| {
+        let path = format!("{}/docs/calibration/{name}", env!("CARGO_MANIFEST_DIR"));
+        let text = std::fs::read_to_string(&path).unwrap();
+        MlConstants::from_json_str(&text).unwrap_or_else(|e| panic!("{path}: {e}"))
+    };
+    let _start = read("candidate-start.json");
+    let candidate = read("candidate.json");
+    let (shipped, _) = evaluate(MlConstants::default(), &CALIBRATION_SEEDS).unwrap();
+    let (cand, _) = evaluate(candidate, &CALIBRATION_SEEDS).unwrap();
+    assert!(
+        cand.loss < shipped.loss,
+        "{} vs {}",
+        cand.loss,
+        shipped.loss
+    );
+}
