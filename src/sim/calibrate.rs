@@ -115,7 +115,7 @@ impl CalibrationReport {
         let jk_above_75_max_each = each
             .iter()
             .map(|m| {
-                let a = AboveKh::of(m);
+                let a = JkAbove75::of(m);
                 if a.non_finite { f64::NAN } else { a.max }
             })
             .collect();
@@ -134,11 +134,11 @@ impl CalibrationReport {
     ) -> Self {
         let p = &map.points;
         let (bw, bk) = (map.best_w, map.best_k);
-        let AboveKh {
+        let JkAbove75 {
             max: jk_above,
             min: jk_above_min,
             ..
-        } = AboveKh::of(map);
+        } = JkAbove75::of(map);
         let jw_min = map.min_w().j_w;
         let c50: Vec<f64> = p
             .iter()
@@ -186,7 +186,7 @@ impl CalibrationReport {
 }
 
 /// J_K above 75 Hz on a map (the table's row "J_K for f > 75 Hz").
-struct AboveKh {
+struct JkAbove75 {
     /// Largest and smallest, NaN points skipped (as the shipped search scored them); 0 and
     /// infinity if no point is there.
     max: f64,
@@ -195,10 +195,10 @@ struct AboveKh {
     non_finite: bool,
 }
 
-impl AboveKh {
+impl JkAbove75 {
     fn of(map: &OpenLoopMap) -> Self {
         let above = || map.points.iter().filter(|q| q.f > 75.0).map(|q| q.j_k);
-        AboveKh {
+        JkAbove75 {
             max: above().fold(0.0, f64::max),
             min: above().fold(f64::INFINITY, f64::min),
             non_finite: above().any(|k| !k.is_finite()),
