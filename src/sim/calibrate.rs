@@ -6,9 +6,7 @@
 //! the model's scalings.
 
 use super::mixing_layer::{MixingLayer, MlConfig, MlConstants, RigConstants};
-use super::openloop::{
-    Forcing, MAP_DUTY, OpenLoopError, OpenLoopMap, map_frequencies, open_loop_maps, run_openloop,
-};
+use super::openloop::{MAP_DUTY, OpenLoopError, OpenLoopMap, map_frequencies, open_loop_maps};
 use crate::analysis::CostSpec;
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -102,15 +100,17 @@ fn outside(v: f64, lo: f64, hi: f64) -> f64 {
 
 impl CalibrationReport {
     /// Score the mean map of `each` (one map per seed, on one grid), the unforced centre rms
-    /// and the trailing-edge spectrum (peak and contrast) against PLANT.md's table, and read the
-    /// two rows over every point on each seed's map too. Returns the report and the mean map;
+    /// (from the mean of the maps' unforced profiles, at the middle probe) and the
+    /// trailing-edge spectrum (peak and contrast) against PLANT.md's table, and read the two
+    /// rows over every point on each seed's map too. Returns the report and the mean map;
     /// `None` when `each` is empty or its maps' grids differ.
     pub fn from_maps(
         each: &[OpenLoopMap],
-        centre_rms: f64,
         te: TrailingEdgeSpectrum,
     ) -> Option<(Self, OpenLoopMap)> {
         let map = OpenLoopMap::mean(each)?;
+        let centre_var = map.profile_u.get(map.profile_u.len() / 2);
+        let centre_rms = centre_var.map_or(f64::NAN, |v| v.sqrt());
         // A seed's map with a non-finite point above 75 Hz does not meet its row.
         let jk_above_75_max_each = each
             .iter()
@@ -221,15 +221,8 @@ pub fn evaluate(
 ) -> Result<(CalibrationReport, OpenLoopMap), OpenLoopError> {
     let cfg = MlConfig::ls200();
     let spec = CostSpec::default();
-    let mut p = MixingLayer::with_constants(cfg, c, RigConstants::default())?;
     let each = open_loop_maps(cfg, c, seeds, &calibration_frequencies(), &MAP_DUTY, spec)?;
-    let mut var = 0.0;
-    for &seed in seeds {
-        let u = run_openloop(&mut p, Forcing::Unforced, seed, spec)?;
-        var += u.profile[super::mixing_layer::NP / 2];
-    }
-    let centre = (var / seeds.len() as f64).sqrt();
-    CalibrationReport::from_maps(&each, centre, trailing_edge_spectrum(c, seeds)?)
+    CalibrationReport::from_maps(&each, trailing_edge_spectrum(c, seeds)?)
         .ok_or_else(OpenLoopError::not_one_grid)
 }
 
@@ -455,7 +448,12 @@ mod tests {
                 j_w,
                 c_mu: 0.25,
             };
-            OpenLoopMap::from_points(1.0, 1.0, vec![p(20.0, 2.3, 2.2), p(200.0, j_k_hf, j_w_hf)])
+            OpenLoopMap::from_points(
+                1.0,
+                1.0,
+                vec![0.36],
+                vec![p(20.0, 2.3, 2.2), p(200.0, j_k_hf, j_w_hf)],
+            )
         };
         let te = TrailingEdgeSpectrum {
             peak_hz: 90.0,
@@ -464,19 +462,19 @@ mod tests {
         let both_fine = [map(1.05, 0.7), map(1.05, 0.7)];
         let one_low = [map(0.95, 0.7), map(1.15, 0.7)];
         let one_high_k = [map(1.05, 1.1), map(1.05, 0.7)];
-        let (fine, _) = CalibrationReport::from_maps(&both_fine, 0.6, te).unwrap();
-        let (low, mean) = CalibrationReport::from_maps(&one_low, 0.6, te).unwrap();
-        let (high_k, _) = CalibrationReport::from_maps(&one_high_k, 0.6, te).unwrap();
+        let (fine, _) = CalibrationReport::from_maps(&both_fine, te).unwrap();
+        let (low, mean) = CalibrationReport::from_maps(&one_low, te).unwrap();
+        let (high_k, _) = CalibrationReport::from_maps(&one_high_k, te).unwrap();
         assert!((mean.points[1].j_w - 1.05).abs() < 1e-12);
         assert!((low.jw_min - fine.jw_min).abs() < 1e-12);
         assert_eq!(low.jw_min_each, vec![0.95, 1.15]);
         assert!((low.loss - fine.loss).abs() < 1e-9, "{low:?} {fine:?}");
         assert_eq!(high_k.jk_above_75_max_each, vec![1.1, 0.7]);
         assert!((high_k.jk_above_75_max - 0.9).abs() < 1e-12);
-        assert!(CalibrationReport::from_maps(&[], 0.6, te).is_none());
+        assert!(CalibrationReport::from_maps(&[], te).is_none());
         // A blown-up point above 75 Hz fails its seed's row.
         let (blown, _) =
-            CalibrationReport::from_maps(&[map(1.05, f64::NAN), map(1.05, 0.7)], 0.6, te).unwrap();
+            CalibrationReport::from_maps(&[map(1.05, f64::NAN), map(1.05, 0.7)], te).unwrap();
         assert!(blown.jk_above_75_max_each[0].is_nan());
         assert_eq!(blown.jk_above_75_max_each[1], 0.7);
     }

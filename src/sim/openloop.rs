@@ -168,6 +168,8 @@ pub struct MapPoint {
 pub struct OpenLoopMap {
     pub k_u: f64,
     pub w_u: f64,
+    /// The unforced reference's variance profile `<u'^2>` per probe.
+    pub profile_u: Vec<f64>,
     pub points: Vec<MapPoint>,
     pub best_k: MapPoint,
     pub best_w: MapPoint,
@@ -176,7 +178,12 @@ pub struct OpenLoopMap {
 
 impl OpenLoopMap {
     /// A map of `points` (not empty) with its optima picked (the first of equals wins).
-    pub(crate) fn from_points(k_u: f64, w_u: f64, points: Vec<MapPoint>) -> Self {
+    pub(crate) fn from_points(
+        k_u: f64,
+        w_u: f64,
+        profile_u: Vec<f64>,
+        points: Vec<MapPoint>,
+    ) -> Self {
         let pick = |better: &dyn Fn(&MapPoint, &MapPoint) -> bool| {
             let mut b = points[0];
             for p in &points {
@@ -192,6 +199,7 @@ impl OpenLoopMap {
         OpenLoopMap {
             k_u,
             w_u,
+            profile_u,
             points,
             best_k,
             best_w,
@@ -201,11 +209,13 @@ impl OpenLoopMap {
 
     /// The point-by-point mean of maps over the same grid (each normalised by its own unforced
     /// run), with the optima of the mean: what the map converges to over noise seeds, without
-    /// the upward bias of the maximum of one noisy map. `None` for no maps or different grids.
+    /// the upward bias of the maximum of one noisy map, and the mean unforced profile. `None`
+    /// for no maps or different grids (or unforced profiles of different lengths).
     pub fn mean(maps: &[OpenLoopMap]) -> Option<OpenLoopMap> {
         let first = maps.first()?;
         let same_grid = maps.iter().all(|m| {
-            m.points.len() == first.points.len()
+            m.profile_u.len() == first.profile_u.len()
+                && m.points.len() == first.points.len()
                 && m.points
                     .iter()
                     .zip(&first.points)
@@ -225,7 +235,15 @@ impl OpenLoopMap {
                 c_mu: avg(&|m| m.points[i].c_mu),
             })
             .collect();
-        Some(Self::from_points(avg(&|m| m.k_u), avg(&|m| m.w_u), points))
+        let profile_u = (0..first.profile_u.len())
+            .map(|i| avg(&|m| m.profile_u[i]))
+            .collect();
+        Some(Self::from_points(
+            avg(&|m| m.k_u),
+            avg(&|m| m.w_u),
+            profile_u,
+            points,
+        ))
     }
 
     /// The point of smallest J_W (the first of equals; NaN points are skipped, as
@@ -299,7 +317,12 @@ pub fn open_loop_map(
             })
         })
         .collect::<Result<Vec<_>, OpenLoopError>>()?;
-    Ok(OpenLoopMap::from_points(unforced.k, unforced.w, points))
+    Ok(OpenLoopMap::from_points(
+        unforced.k,
+        unforced.w,
+        unforced.profile,
+        points,
+    ))
 }
 
 /// The maps of `seeds` (at least one), each normalised by the unforced run of its own seed.
@@ -351,16 +374,17 @@ mod tests {
             j_w: 2.0 * j,
             c_mu: 0.25,
         };
-        let a = OpenLoopMap::from_points(1.0, 2.0, vec![p(10.0, 1.0), p(20.0, 3.0)]);
-        let b = OpenLoopMap::from_points(3.0, 4.0, vec![p(10.0, 2.0), p(20.0, 0.5)]);
+        let a = OpenLoopMap::from_points(1.0, 2.0, vec![0.5], vec![p(10.0, 1.0), p(20.0, 3.0)]);
+        let b = OpenLoopMap::from_points(3.0, 4.0, vec![1.5], vec![p(10.0, 2.0), p(20.0, 0.5)]);
         let m = OpenLoopMap::mean(&[a.clone(), b]).expect("same grid");
         assert_eq!((m.k_u, m.w_u), (2.0, 3.0));
+        assert_eq!(m.profile_u, vec![1.0]);
         assert_eq!(m.points[0].j_k, 1.5);
         assert_eq!(m.points[1].j_w, 3.5);
         // The optimum of the mean, not of either map.
         assert_eq!((m.best_k.f, m.best_k.j_k), (20.0, 1.75));
         assert_eq!(m.min_k.f, 10.0);
-        let other = OpenLoopMap::from_points(1.0, 1.0, vec![p(10.0, 1.0), p(30.0, 1.0)]);
+        let other = OpenLoopMap::from_points(1.0, 1.0, vec![0.5], vec![p(10.0, 1.0), p(30.0, 1.0)]);
         assert!(OpenLoopMap::mean(&[a, other]).is_none());
         assert!(OpenLoopMap::mean(&[]).is_none());
     }
