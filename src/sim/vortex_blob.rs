@@ -71,11 +71,7 @@ impl VortexBlobLayer {
                 allowed: "0 < x <= 2 m",
             });
         }
-        let mut probes = [0.0; NP];
-        for (i, y) in probes.iter_mut().enumerate() {
-            *y = (i as f64 - (NP - 1) as f64 / 2.0) * super::mixing_layer::model::RAKE_SPAN
-                / (NP - 1) as f64;
-        }
+        let probes = super::mixing_layer::model::rake_y();
         Ok(VortexBlobLayer {
             flow,
             x,

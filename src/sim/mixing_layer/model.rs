@@ -25,6 +25,11 @@ pub const NP: usize = 21;
 pub const MARCH_EVERY: usize = 8;
 /// Rake span (m): 21 probes, 9.2 mm apart, centred on the layer.
 pub const RAKE_SPAN: f64 = 0.184;
+
+/// The probes' transverse positions (m), y > 0 on the U1 side.
+pub fn rake_y() -> [f64; NP] {
+    std::array::from_fn(|i| (i as f64 - (NP - 1) as f64 / 2.0) * RAKE_SPAN / (NP - 1) as f64)
+}
 /// Hot-wire resolution (m/s).
 pub const RESOLUTION: f64 = 0.05;
 
@@ -391,11 +396,8 @@ impl Geometry {
             .map(|j| theta0 * (ratio.powf(j as f64 / n as f64) - 1.0) / growth)
             .collect();
         let dx = xs.windows(2).map(|w| w[1] - w[0]).collect();
-        let mut y = [0.0; NP];
+        let y = rake_y();
         let mut phi = [[0.0; NP]; NB];
-        for (i, yi) in y.iter_mut().enumerate() {
-            *yi = (i as f64 - (NP - 1) as f64 / 2.0) * RAKE_SPAN / (NP - 1) as f64;
-        }
         for m in 0..NB {
             for i in 0..NP {
                 let lam = uc / f[m];
