@@ -183,8 +183,7 @@ fn optimum_frequency_scales_with_theta_and_speed() {
     let ls200 = optimum_frequency(&map_at(FlowCondition::ls(), 0.2));
     let ls500 = optimum_frequency(&map_at(FlowCondition::ls(), 0.5));
     let hs200 = optimum_frequency(&map_at(FlowCondition::hs(), 0.2));
-    let theta =
-        |f: FlowCondition, x: f64| f.theta0() + MlConstants::default().c_spread * f.lambda() * x;
+    let theta = |f: FlowCondition, x: f64| MlConstants::default().theta_base(&f, x);
     // Downstream: down roughly like 1/theta(x).
     let expect_x = theta(FlowCondition::ls(), 0.2) / theta(FlowCondition::ls(), 0.5);
     let r_x = ls500 / ls200;

@@ -371,7 +371,7 @@ pub fn scaling_check(seed: u64) -> Result<Vec<ScalingRow>, OpenLoopError> {
             flow: name.to_string(),
             x,
             uc: flow.uc(),
-            theta_base: flow.theta0() + c.c_spread * flow.lambda() * x,
+            theta_base: c.theta_base(&flow, x),
             blob_hz: blob.optimum_hz,
             fast_hz: jw_weighted_optimum(map.points.iter().map(|p| (p.f, p.j_w))),
             blob,

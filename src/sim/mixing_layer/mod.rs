@@ -214,7 +214,7 @@ impl MixingLayer {
     }
     /// Base momentum thickness `theta_0 + c lambda x` at the rake (without forced thickening).
     pub fn theta_base(&self) -> f64 {
-        self.geo.theta0 + self.geo.c.c_spread * self.geo.lambda * self.cfg.x
+        self.geo.c.theta_base(&self.cfg.flow, self.cfg.x)
     }
     /// Fine-scale turbulence k / dU^2 at the rake after the last march.
     pub fn kt_at_rake(&self) -> f64 {

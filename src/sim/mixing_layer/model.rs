@@ -131,6 +131,12 @@ pub struct MlConstants {
 }
 
 impl MlConstants {
+    /// The base momentum thickness `theta_0 + c_spread lambda x` of `flow` at `x` (m): the
+    /// natural layer's, without the forced thickening (PLANT.md's mechanism 2).
+    pub fn theta_base(&self, flow: &super::flow::FlowCondition, x: f64) -> f64 {
+        flow.theta0() + self.c_spread * flow.lambda() * x
+    }
+
     /// The starting point of the shipped calibration search: literature-range values, refined
     /// by exploratory searches on earlier versions of this model (docs/plant.md, section 3).
     pub fn initial_guess() -> Self {
