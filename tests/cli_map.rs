@@ -127,6 +127,21 @@ fn bad_input_gives_clear_errors() {
         err.contains("unknown flow condition") && err.contains("\"ls\""),
         "{err}"
     );
+    // A custom flow names the field at fault, by position, or the range it breaks.
+    let out = mlc(&["map", "--flow", "6,fast,0.8"]);
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("field 2 (u2, m/s)") && err.contains("\"fast\""),
+        "{err}"
+    );
+    let out = mlc(&["map", "--flow", "6,7,0.8"]);
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("u2 = 7") && err.contains("u2 < u1"), "{err}");
+    let out = mlc(&["law", "(- S3 0.1)", "--flow", "6,1.5"]);
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("U1,U2,THETA_MM"));
     let out = mlc(&["map", "--x", "-5"]);
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("--x = -5"));
@@ -214,4 +229,26 @@ fn map_over_several_seeds_is_the_mean_map() {
     let out = mlc(&["map", "--seeds", "0"]);
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("--seeds = 0"));
+}
+
+/// `--flow U1,U2,THETA_MM`: a custom flow with the high-speed condition's numbers runs the
+/// high-speed flow (the same law, seed and costs), and other numbers another flow.
+#[test]
+fn law_on_a_custom_flow() {
+    let run = |flow: &str| json(&["law", "(- S3 0.1)", "--flow", flow, "--x", "500", "--json"]);
+    let hs = run("hs");
+    let like_hs = run("9,1.7,0.81");
+    for key in ["j_k", "j_w", "k", "w", "k_u", "w_u", "duty_cycle"] {
+        assert_eq!(like_hs[key], hs[key], "{key}");
+    }
+    // C_mu divides by theta, and 0.81 mm * 1e-3 is not the double 0.81e-3 m.
+    let (a, b) = (
+        like_hs["c_mu"].as_f64().unwrap(),
+        hs["c_mu"].as_f64().unwrap(),
+    );
+    assert!((a - b).abs() < 1e-12 * b, "{a} {b}");
+    assert_eq!(like_hs["flow"], "9,1.7,0.81");
+    let other = run("6,1.5,0.8");
+    assert_ne!(other["k_u"], hs["k_u"]);
+    assert!(other["k_u"].as_f64().unwrap() > 0.0 && other["j_w"].as_f64().unwrap() > 0.0);
 }

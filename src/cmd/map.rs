@@ -10,7 +10,8 @@ use serde_json::json;
 
 #[derive(Args, Debug)]
 pub struct MapArgs {
-    /// Flow condition: ls (low speed) or hs (high speed).
+    /// Flow condition: ls (low speed), hs (high speed) or a custom U1,U2,THETA_MM (m/s, m/s,
+    /// trailing-edge boundary layer in mm; e.g. 6,1.5,0.8).
     #[arg(long, default_value = "ls")]
     pub flow: String,
     /// Rake station downstream of the trailing edge, in mm (> 0).
@@ -43,7 +44,7 @@ fn point_json(p: &MapPoint) -> serde_json::Value {
 }
 
 pub fn run(a: MapArgs) -> Result<()> {
-    let flow = FlowCondition::by_name(&a.flow)?;
+    let flow = FlowCondition::from_spec(&a.flow)?;
     if !(a.x.is_finite() && a.x > 0.0) {
         anyhow::bail!(
             "--x = {} mm is out of range: the station must be > 0 mm downstream",

@@ -41,7 +41,8 @@ pub struct SimArgs {
 /// The mixing layer's flow condition and station.
 #[derive(Args, Debug, Clone)]
 pub struct FlowArgs {
-    /// Flow condition of the mixing layer: ls (low speed) or hs (high speed).
+    /// Flow condition of the mixing layer: ls (low speed), hs (high speed) or a custom
+    /// U1,U2,THETA_MM (m/s, m/s, trailing-edge boundary layer in mm; e.g. 6,1.5,0.8).
     #[arg(long, default_value = "ls")]
     pub flow: String,
     /// Rake station downstream of the trailing edge, in mm (> 0).
@@ -54,7 +55,7 @@ pub struct FlowArgs {
 
 impl FlowArgs {
     pub fn mixing_layer(&self) -> Result<MixingLayer> {
-        let flow = FlowCondition::by_name(&self.flow)?;
+        let flow = FlowCondition::from_spec(&self.flow)?;
         if !(self.x.is_finite() && self.x > 0.0) {
             bail!(
                 "--x = {} mm is out of range: the station must be > 0 mm downstream",

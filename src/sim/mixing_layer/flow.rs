@@ -8,6 +8,17 @@ use thiserror::Error;
 /// Strouhal number of the locally most amplified frequency, `f theta / Uc` (Ho & Huerre 1984).
 pub const ST_MAX: f64 = 0.032;
 
+/// Kinematic viscosity of air at the tunnel's temperature (m^2/s).
+pub const NU_AIR: f64 = 1.5e-5;
+
+/// `U1 theta / nu` from which a custom flow's trailing-edge boundary layer counts as turbulent.
+/// The paper's facts fix the side of each condition: LS is laminar (229 by this definition),
+/// HS turbulent (486); the paper's own Re_theta figures (500, 2000) use a definition it does
+/// not give. 350 lies between them (their geometric mean is 334). The textbook natural
+/// transition of a flat-plate layer (Re_theta ~ 470 at Re_x = 5e5) separates them too, but
+/// within 3 % of HS.
+pub const RE_THETA_TRANSITION: f64 = 350.0;
+
 /// The paper's two rake stations (m downstream of the trailing edge).
 pub const X200: f64 = 0.2;
 pub const X500: f64 = 0.5;
@@ -15,8 +26,18 @@ pub const X500: f64 = 0.5;
 /// Invalid flow condition or plant configuration.
 #[derive(Clone, Debug, PartialEq, Error)]
 pub enum FlowError {
-    #[error("unknown flow condition {0:?}: allowed are \"ls\" (low speed) and \"hs\" (high speed)")]
+    #[error(
+        "unknown flow condition {0:?}: allowed are \"ls\" (low speed), \"hs\" (high speed) and a custom \"U1,U2,THETA_MM\" (e.g. \"6,1.5,0.8\")"
+    )]
     UnknownFlow(String),
+    /// A custom `U1,U2,THETA_MM` whose field `position` (1-based) is not a number.
+    #[error("flow {spec:?}: field {position} ({field}) is {got:?}, not a number")]
+    BadCustomField {
+        spec: String,
+        position: usize,
+        field: &'static str,
+        got: String,
+    },
     #[error("{field} = {value} is out of range: {allowed}")]
     OutOfRange {
         field: &'static str,
@@ -80,17 +101,41 @@ impl FlowCondition {
             f_kh: None,
         }
     }
-    /// Any two streams `u1 > u2 >= 0` and a boundary-layer thickness (laminar if Re_theta < 1000).
+    /// Any two streams `u1 > u2 >= 0` and a boundary-layer thickness, laminar below
+    /// [`RE_THETA_TRANSITION`].
     pub fn custom(u1: f64, u2: f64, theta_bl: f64) -> Result<Self, FlowError> {
         let f = FlowCondition {
             u1,
             u2,
             theta_bl,
-            turbulent_bl: u1 * theta_bl / 1.5e-5 >= 1000.0,
+            turbulent_bl: u1 * theta_bl / NU_AIR >= RE_THETA_TRANSITION,
             f_kh: None,
         };
         f.validate()?;
         Ok(f)
+    }
+    /// A flow condition as the command line names it: `"ls"`, `"hs"` (see [`Self::by_name`]) or
+    /// a custom `"U1,U2,THETA_MM"` (m/s, m/s, trailing-edge boundary layer in mm, as a campaign
+    /// config's `custom` gives them), e.g. `"6,1.5,0.8"`; see [`Self::custom`].
+    pub fn from_spec(spec: &str) -> Result<Self, FlowError> {
+        if !spec.contains(',') {
+            return Self::by_name(spec);
+        }
+        const FIELDS: [&str; 3] = ["u1, m/s", "u2, m/s", "theta, mm"];
+        let parts: Vec<&str> = spec.split(',').map(str::trim).collect();
+        if parts.len() != FIELDS.len() {
+            return Err(FlowError::UnknownFlow(spec.to_string()));
+        }
+        let mut v = [0.0; 3];
+        for (i, (part, field)) in parts.iter().zip(FIELDS).enumerate() {
+            v[i] = part.parse().map_err(|_| FlowError::BadCustomField {
+                spec: spec.to_string(),
+                position: i + 1,
+                field,
+                got: part.to_string(),
+            })?;
+        }
+        Self::custom(v[0], v[1], v[2] * 1e-3)
     }
     /// `"ls"` or `"hs"` (case-insensitive).
     pub fn by_name(name: &str) -> Result<Self, FlowError> {
@@ -247,6 +292,45 @@ mod tests {
                 .is_err()
         );
         assert!(FlowCondition::custom(1.0, 2.0, 1e-3).is_err());
+        // The command line's custom form, in the config's units (theta in mm).
+        let f = FlowCondition::from_spec(" 6, 1.5 ,0.8").unwrap();
+        assert_eq!(f, FlowCondition::custom(6.0, 1.5, 0.8e-3).unwrap());
+        assert!(!f.turbulent_bl, "Re_theta = 320 is laminar");
+        assert!(FlowCondition::from_spec("9,1.7,2").unwrap().turbulent_bl);
+        // A custom flow with a paper condition's numbers is that condition.
+        let hs = FlowCondition::hs();
+        let like_hs = FlowCondition::custom(hs.u1, hs.u2, hs.theta_bl).unwrap();
+        assert_eq!(like_hs, hs);
+        let ls = FlowCondition::ls();
+        let like_ls = FlowCondition::custom(ls.u1, ls.u2, ls.theta_bl).unwrap();
+        assert!(!like_ls.turbulent_bl);
+        assert!(
+            (like_ls.f_te() - ls.f_te()).abs() < 1e-9,
+            "{}",
+            like_ls.f_te()
+        );
+        assert_eq!(FlowCondition::from_spec("HS"), Ok(FlowCondition::hs()));
+        assert_eq!(
+            FlowCondition::from_spec("6,fast,0.8"),
+            Err(FlowError::BadCustomField {
+                spec: "6,fast,0.8".into(),
+                position: 2,
+                field: "u2, m/s",
+                got: "fast".into()
+            })
+        );
+        assert!(matches!(
+            FlowCondition::from_spec("6,1.5"),
+            Err(FlowError::UnknownFlow(_))
+        ));
+        assert!(matches!(
+            FlowCondition::from_spec("1.5,6,0.8"),
+            Err(FlowError::OutOfRange { field: "u2", .. })
+        ));
+        assert!(matches!(
+            FlowCondition::from_spec("6,1.5,NaN"),
+            Err(FlowError::OutOfRange { field: "theta", .. })
+        ));
         assert!(FlowCondition::custom(6.0, 2.0, 1e-3).is_ok());
     }
 }
