@@ -47,6 +47,7 @@ fn constants() -> MlConstants {
         s_r: 0.05496418585070952,
         sigma_meas: 0.02,
         wire_drift: 0.015,
+        turb_flat: 0.0,
     }
 }
 

@@ -85,6 +85,11 @@ pub const TE_BAND: (f64, f64) = (70.0, 110.0);
 /// calibration seeds).
 pub const TE_CONTRAST: f64 = 1.25;
 
+/// The mean map's J_W minimum the loss asks for. PLANT.md asks J_W > 1 everywhere, and the
+/// paper saw it on one measured map: a single map's points scatter by 2-4.5 % about the mean
+/// map's where J_W is lowest (docs/plant.md 3.2), so the mean map needs a margin.
+pub const JW_MIN_TARGET: f64 = 1.06;
+
 /// Distance of `v` outside `[lo, hi]`; a non-finite `v` (a run that blew up) is far outside.
 fn outside(v: f64, lo: f64, hi: f64) -> f64 {
     if !v.is_finite() {
@@ -158,7 +163,7 @@ impl CalibrationReport {
             outside(jk_above, 0.0, 0.95) / 0.02,
             outside(jk_above_min, 0.6, 0.8) / 0.05,
             outside(map.min_k.j_k, 0.6, f64::INFINITY) / 0.05,
-            outside(jw_min, 1.02, f64::INFINITY) / 0.05,
+            outside(jw_min, JW_MIN_TARGET, f64::INFINITY) / 0.05,
             outside(c_mu_50, 0.22, 0.28) / 0.02,
             outside(te.peak_hz, TE_BAND.0, TE_BAND.1) / 20.0,
             outside(te.contrast, TE_CONTRAST, f64::INFINITY) / 0.1,
@@ -351,6 +356,7 @@ fn knobs() -> Vec<Knob> {
         knob!(n_nw, 1.0, 10.0, Step::Linear),
         knob!(a_nw, 0.01, 5.0, Step::Log),
         knob!(c_nut, 0.0, 0.08, Step::Linear),
+        knob!(turb_flat, 0.0, 3.0, Step::Linear),
     ]
 }
 

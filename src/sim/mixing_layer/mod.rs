@@ -367,11 +367,18 @@ impl MixingLayer {
         let ub = 0.5 * (self.cfg.flow.u1 + self.cfg.flow.u2);
         let amp = g.du * g.c.c_u * kt.sqrt();
         let inv = 0.5 / theta_probe;
+        let h_t = g.c.turb_flat * theta_probe;
         for i in 0..NP {
             let t = fast_tanh(g.y[i] * inv);
             st.ubar[i] = ub + 0.5 * g.du * t;
-            // Fine scales follow the mean shear, sech^2 = 1 - tanh^2.
-            st.turb[i] = amp * (1.0 - t * t) * std::f64::consts::FRAC_1_SQRT_2;
+            // Fine scales fill the turbulent core (half height h_t) and fall off beyond it like
+            // the mean shear, sech^2 = 1 - tanh^2 (h_t = 0: the mean shear's own profile).
+            let tt = if h_t > 0.0 {
+                fast_tanh((g.y[i].abs() - h_t).max(0.0) * inv)
+            } else {
+                t
+            };
+            st.turb[i] = amp * (1.0 - tt * tt) * std::f64::consts::FRAC_1_SQRT_2;
         }
         // Transverse shapes: a band's u' is flat across the vorticity layer (half height
         // c_in theta) and, once it has rolled up (saturation degree r), across its vortex cores
