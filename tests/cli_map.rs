@@ -141,7 +141,18 @@ fn bad_input_gives_clear_errors() {
     assert!(err.contains("u2 = 7") && err.contains("u2 < u1"), "{err}");
     let out = mlc(&["law", "(- S3 0.1)", "--flow", "6,1.5"]);
     assert!(!out.status.success());
-    assert!(String::from_utf8_lossy(&out.stderr).contains("U1,U2,THETA_MM"));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("U1,U2,THETA_MM") && err.contains("got 2"),
+        "{err}"
+    );
+    let out = mlc(&["map", "--flow", "6,1.5,60"]);
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("theta (field 3, mm) = 60") && err.contains("< 50 mm"),
+        "{err}"
+    );
     let out = mlc(&["map", "--x", "-5"]);
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("--x = -5"));

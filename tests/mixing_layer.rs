@@ -4,7 +4,7 @@
 
 use mlc::analysis::CostSpec;
 use mlc::plant::Plant;
-use mlc::sim::calibrate::{CALIBRATION_SEEDS, evaluate, near_band};
+use mlc::sim::calibrate::{CALIBRATION_SEEDS, JW_MIN_TARGET, evaluate, near_band};
 use mlc::sim::mixing_layer::{FlowCondition, FlowError, MixingLayer, MlConfig, MlConstants};
 use mlc::sim::openloop::{Forcing, OpenLoopMap, map_frequencies, open_loop_map, run_openloop};
 
@@ -223,10 +223,9 @@ fn calibration_targets_hold_at_ls_200() {
         near_band(r.jk_max_f, 10.0, 14.0) && r.jk_max_dc == 0.7,
         "{msg}"
     );
-    assert!(r.jk_above_75_max < 1.0, "[< 1] {msg}");
+    assert!(r.jk_above_75_max <= 0.95, "[< 1, scored from 0.95] {msg}");
     assert!((0.22..=0.28).contains(&r.c_mu_50), "[~0.25] {msg}");
     assert!(r.te_contrast >= 1.25, "[>= 1.25] {msg}");
-    assert!(r.jw_min > 1.0, "[> 1] {msg}");
     // J_K < 1 above 75 Hz also on each seed's own map (what `mlc map` prints for one seed).
     assert_eq!(r.jw_min_each.len(), CALIBRATION_SEEDS.len(), "{msg}");
     assert!(
@@ -240,7 +239,7 @@ fn calibration_targets_hold_at_ls_200() {
     assert!(r.jk_min >= 0.6, "[no deeper minimum below 75 Hz] {msg}");
     // J_W > 1 with the margin the loss asks, so that single maps hold it too: on five of the
     // six seeds' maps; seed 1's dips to 0.993 at three points (docs/plant.md, section 3.3).
-    assert!(r.jw_min > 1.05, "[> 1, scored from 1.06] {msg}");
+    assert!(r.jw_min >= JW_MIN_TARGET, "[> 1, scored from 1.06] {msg}");
     assert!(r.jw_min_each.iter().all(|&w| w > 0.99), "[> 1] {msg}");
     assert!(
         r.jw_min_each.iter().filter(|&&w| w > 1.0).count() >= 5,

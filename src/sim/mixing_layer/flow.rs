@@ -38,6 +38,9 @@ pub enum FlowError {
         field: &'static str,
         got: String,
     },
+    /// A custom flow with another number of fields than `U1,U2,THETA_MM`.
+    #[error("flow {spec:?}: expected 3 comma-separated fields U1,U2,THETA_MM, got {got}")]
+    CustomFieldCount { spec: String, got: usize },
     #[error("{field} = {value} is out of range: {allowed}")]
     OutOfRange {
         field: &'static str,
@@ -124,7 +127,10 @@ impl FlowCondition {
         const FIELDS: [&str; 3] = ["u1, m/s", "u2, m/s", "theta, mm"];
         let parts: Vec<&str> = spec.split(',').map(str::trim).collect();
         if parts.len() != FIELDS.len() {
-            return Err(FlowError::UnknownFlow(spec.to_string()));
+            return Err(FlowError::CustomFieldCount {
+                spec: spec.to_string(),
+                got: parts.len(),
+            });
         }
         let mut v = [0.0; 3];
         for (i, (part, field)) in parts.iter().zip(FIELDS).enumerate() {
@@ -135,6 +141,13 @@ impl FlowCondition {
                 got: part.to_string(),
             })?;
         }
+        // The thickness's range in the unit it was typed in (`custom` checks it in metres).
+        check(
+            "theta (field 3, mm)",
+            v[2],
+            v[2] > 0.01 && v[2] < 50.0,
+            "0.01 < theta < 50 mm",
+        )?;
         Self::custom(v[0], v[1], v[2] * 1e-3)
     }
     /// `"ls"` or `"hs"` (case-insensitive).
@@ -319,9 +332,19 @@ mod tests {
                 got: "fast".into()
             })
         );
+        assert_eq!(
+            FlowCondition::from_spec("6,1.5,0.8,1"),
+            Err(FlowError::CustomFieldCount {
+                spec: "6,1.5,0.8,1".into(),
+                got: 4
+            })
+        );
         assert!(matches!(
-            FlowCondition::from_spec("6,1.5"),
-            Err(FlowError::UnknownFlow(_))
+            FlowCondition::from_spec("6,1.5,60"),
+            Err(FlowError::OutOfRange {
+                field: "theta (field 3, mm)",
+                ..
+            })
         ));
         assert!(matches!(
             FlowCondition::from_spec("1.5,6,0.8"),
@@ -329,7 +352,10 @@ mod tests {
         ));
         assert!(matches!(
             FlowCondition::from_spec("6,1.5,NaN"),
-            Err(FlowError::OutOfRange { field: "theta", .. })
+            Err(FlowError::OutOfRange {
+                field: "theta (field 3, mm)",
+                ..
+            })
         ));
         assert!(FlowCondition::custom(6.0, 2.0, 1e-3).is_ok());
     }

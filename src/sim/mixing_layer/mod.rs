@@ -576,6 +576,51 @@ impl Plant for MixingLayer {
 mod tests {
     use super::*;
 
+    /// The fine scales' profile with a turbulent core: the same as the mean shear's at the
+    /// centre, flat across the core, never below the mean shear's profile, and falling beyond
+    /// the core; the flow itself (the march) is the same with and without it.
+    #[test]
+    fn the_turbulent_core_is_flat_then_falls() {
+        let mk = |flat: f64| {
+            let c = MlConstants {
+                turb_flat: flat,
+                ..MlConstants::default()
+            };
+            MixingLayer::with_constants(MlConfig::ls200(), c, RigConstants::default())
+                .expect("valid config")
+        };
+        let (shear, core) = (mk(0.0), mk(3.0));
+        assert_eq!(shear.st.theta.to_bits(), core.st.theta.to_bits());
+        let (a, b) = (&shear.st.turb, &core.st.turb);
+        let c = NP / 2;
+        assert!(b[c] > 0.0);
+        assert_eq!(a[c].to_bits(), b[c].to_bits());
+        // The core's half height, 3 theta, spans the probes at +-9.2 mm (theta ~ 9 mm at 200 mm).
+        let h = 3.0 * core.st.theta;
+        let inside: Vec<usize> = (0..NP).filter(|&i| core.geo.y[i].abs() < h).collect();
+        assert!(inside.len() >= 3, "{inside:?}");
+        for &i in &inside {
+            assert!(
+                (b[i] - b[c]).abs() < 1e-3 * b[c],
+                "probe {i}: {} vs {}",
+                b[i],
+                b[c]
+            );
+        }
+        for i in 0..NP {
+            assert!(b[i] >= a[i], "probe {i}");
+            if i != c {
+                assert!(a[i] < a[c], "the mean shear's profile peaks at the centre");
+            }
+        }
+        // Beyond the core it falls towards the edges on both sides.
+        let last = inside[inside.len() - 1];
+        for i in last + 1..NP - 1 {
+            assert!(b[i + 1] < b[i], "probe {i}");
+        }
+        assert!(b[NP - 1] < 0.1 * b[c]);
+    }
+
     /// The hot wires' calibration drift changes what the wires read, by a gain per wire and
     /// seed with the configured rms, and nothing of the flow: the march and the bands of a seed
     /// are the same bits with and without it.
