@@ -259,6 +259,14 @@ fn law_on_a_custom_flow() {
     );
     assert!((a - b).abs() < 1e-12 * b, "{a} {b}");
     assert_eq!(like_hs["flow"], "9,1.7,0.81");
+    // What the text resolved to: the high-speed condition's numbers and its turbulent layer.
+    let fc = &like_hs["flow_condition"];
+    assert_eq!(
+        (fc["u1"].as_f64(), fc["u2"].as_f64()),
+        (Some(9.0), Some(1.7))
+    );
+    assert_eq!(fc["turbulent_bl"], true);
+    assert_eq!(hs["flow_condition"]["turbulent_bl"], true);
     let other = run("6,1.5,0.8");
     assert_ne!(other["k_u"], hs["k_u"]);
     assert!(other["k_u"].as_f64().unwrap() > 0.0 && other["j_w"].as_f64().unwrap() > 0.0);

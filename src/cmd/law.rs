@@ -39,6 +39,8 @@ pub struct LawArgs {
 
 pub fn run(a: LawArgs) -> Result<()> {
     let mut ml = a.flow.mixing_layer()?;
+    // The condition the flow text resolved to (a custom one's boundary-layer class included).
+    let flow = ml.config().flow;
     let cfg = EpisodeConfig {
         settle: a.settle,
         duration: a.t,
@@ -64,7 +66,7 @@ pub fn run(a: LawArgs) -> Result<()> {
     let duty = ep.duty_cycle.first().copied().unwrap_or(f64::NAN);
     if a.json {
         let v = json!({
-            "law": a.law, "flow": a.flow.flow.to_ascii_lowercase(), "x_mm": a.flow.x, "seed": a.seed,
+            "law": a.law, "flow": a.flow.flow.to_ascii_lowercase(), "flow_condition": flow, "x_mm": a.flow.x, "seed": a.seed,
             "j_k": num(jk), "j_w": num(jw), "k": num(c.k), "w": num(c.w),
             "k_u": num(u.k), "w_u": num(u.w),
             "c_mu": c_mu.map(num), "duty_cycle": num(duty),

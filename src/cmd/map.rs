@@ -97,7 +97,7 @@ pub fn run(a: MapArgs) -> Result<()> {
     }
     if a.json {
         let mut v = json!({
-            "flow": a.flow.to_ascii_lowercase(), "x_mm": a.x, "seed": a.seed, "seeds": a.seeds,
+            "flow": a.flow.to_ascii_lowercase(), "flow_condition": flow, "x_mm": a.x, "seed": a.seed, "seeds": a.seeds,
             "k_u": map.k_u, "w_u": map.w_u,
             "points": map.points.iter().map(point_json).collect::<Vec<_>>(),
             "best_k": point_json(&map.best_k), "best_w": point_json(&map.best_w), "min_k": point_json(&map.min_k),
@@ -109,10 +109,16 @@ pub fn run(a: MapArgs) -> Result<()> {
         return Ok(());
     }
     println!(
-        "open-loop map: flow {} (U1 {} m/s, U2 {} m/s), x = {} mm, {}; unforced K_u = {:.4} m^2/s^2, W_u = {:.3}",
+        "open-loop map: flow {} (U1 {} m/s, U2 {} m/s, {} boundary layer theta {} mm), x = {} mm, {}; unforced K_u = {:.4} m^2/s^2, W_u = {:.3}",
         a.flow,
         flow.u1,
         flow.u2,
+        if flow.turbulent_bl {
+            "turbulent"
+        } else {
+            "laminar"
+        },
+        flow.theta_bl * 1e3,
         a.x,
         if a.seeds == 1 {
             format!("seed {}", a.seed)
