@@ -614,11 +614,14 @@ mod tests {
             }
         }
         // Beyond the core it falls towards the edges on both sides.
-        let last = inside[inside.len() - 1];
+        let (first, last) = (inside[0], inside[inside.len() - 1]);
         for i in last + 1..NP - 1 {
             assert!(b[i + 1] < b[i], "probe {i}");
         }
-        assert!(b[NP - 1] < 0.1 * b[c]);
+        for i in 1..first {
+            assert!(b[i - 1] < b[i], "probe {i}");
+        }
+        assert!(b[0] < 0.1 * b[c] && b[NP - 1] < 0.1 * b[c]);
     }
 
     /// The hot wires' calibration drift changes what the wires read, by a gain per wire and
