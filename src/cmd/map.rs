@@ -66,7 +66,6 @@ pub fn run(a: MapArgs) -> Result<()> {
             a.seeds
         );
     }
-    let freqs = map_frequencies();
     let seeds: Vec<u64> = (a.seed..a.seed + a.seeds).collect();
     // At the calibration's condition the map is scored against PLANT.md's table, as `mlc
     // calibrate --check` scores it: the same maps, plus the unforced centre rms and the
@@ -79,7 +78,7 @@ pub fn run(a: MapArgs) -> Result<()> {
             cfg,
             constants,
             &seeds,
-            &freqs,
+            &map_frequencies(),
             &MAP_DUTY,
             CostSpec::default(),
         )?;
