@@ -3,7 +3,8 @@
 //!
 //! Layers, lowest first (see STYLE.md): [`law`], [`plant`] and [`analysis`] import nothing of ours;
 //! [`gp`] knows laws only; [`jit`] compiles gp expressions; [`sim`] are plants; [`rt`] runs a law
-//! against a plant; [`store`] keeps rows; `campaign` ties them together.
+//! against a plant; [`store`] keeps rows; `campaign` ties them together; [`web`] serves it all over
+//! HTTP.
 
 pub mod analysis;
 pub mod campaign;
@@ -14,3 +15,4 @@ pub mod plant;
 pub mod rt;
 pub mod sim;
 pub mod store;
+pub mod web;

@@ -20,6 +20,8 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
+    /// Serve the REST API, live event streams and the dashboard (127.0.0.1:8080 by default).
+    Serve(cmd::serve::ServeArgs),
     /// Run (or resume) a campaign: the MLC loop on a plant, persisted in SQLite.
     Run(cmd::campaign::RunArgs),
     /// Export a stored campaign as JSON or CSV.
@@ -61,6 +63,7 @@ fn main() -> ExitCode {
 
 fn dispatch(cli: Cli) -> Result<()> {
     match cli.command {
+        Command::Serve(a) => cmd::serve::run(a),
         Command::Run(a) => cmd::campaign::run(a),
         Command::Export(a) => cmd::campaign::export(a),
         Command::Presets(a) => cmd::campaign::presets(a),

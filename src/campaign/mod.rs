@@ -7,7 +7,7 @@
 pub mod config;
 mod evaluate;
 pub mod openloop;
-mod plants;
+pub mod plants;
 pub mod presets;
 mod run;
 pub mod summary;

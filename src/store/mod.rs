@@ -500,6 +500,27 @@ impl Store {
         )
     }
 
+    /// Every evaluation of a campaign in the order of [`Store::evaluations`], handed to `f` one
+    /// row at a time so a reader (an export stream) never holds the whole campaign in memory.
+    /// An error from `f` stops the walk and is returned.
+    pub fn for_each_evaluation(
+        &self,
+        campaign: i64,
+        f: &mut dyn FnMut(&EvaluationRow) -> Result<()>,
+    ) -> Result<()> {
+        let mut st = self.conn.prepare_cached(
+            "SELECT i.hash, e.generation, e.slot, e.repetition, e.seed, e.cost, e.j, e.k, e.w, \
+             e.c_mu, e.duty, e.dominant_hz, e.bad, e.wall_ns FROM evaluations e JOIN individuals i \
+             ON i.id = e.individual_id WHERE e.campaign_id = ?1 \
+             ORDER BY e.generation, e.slot, e.repetition",
+        )?;
+        let mut rows = st.query(params![campaign])?;
+        while let Some(r) = rows.next()? {
+            f(&evaluation_from_row(r)?)?;
+        }
+        Ok(())
+    }
+
     pub fn evaluation_count(&self, campaign: i64) -> Result<u64> {
         let n: i64 = self.conn.query_row(
             "SELECT COUNT(*) FROM evaluations WHERE campaign_id = ?1",
@@ -520,24 +541,7 @@ impl Store {
              ON i.id = e.individual_id {tail}"
         );
         let mut st = self.conn.prepare_cached(&sql)?;
-        let rows = st.query_map(p, |r| {
-            Ok(EvaluationRow {
-                individual: r.get::<_, i64>(0)? as u64,
-                generation: r.get(1)?,
-                slot: r.get(2)?,
-                repetition: r.get(3)?,
-                seed: r.get::<_, i64>(4)? as u64,
-                cost: nan_null(r, 5)?,
-                j: nan_null(r, 6)?,
-                k: nan_null(r, 7)?,
-                w: nan_null(r, 8)?,
-                c_mu: nan_null(r, 9)?,
-                duty: nan_null(r, 10)?,
-                dominant_hz: nan_null(r, 11)?,
-                bad: r.get(12)?,
-                wall_ns: r.get::<_, i64>(13)?.max(0) as u64,
-            })
-        })?;
+        let rows = st.query_map(p, evaluation_from_row)?;
         Ok(rows.collect::<rusqlite::Result<Vec<_>>>()?)
     }
 
@@ -826,7 +830,7 @@ impl Store {
             out,
             "generation,slot,repetition,individual,seed,cost,j,k,w,c_mu,duty,dominant_hz,bad,wall_ns,lisp"
         )?;
-        for e in self.evaluations(campaign)? {
+        self.for_each_evaluation(campaign, &mut |e| {
             let law = lisp.get(&e.individual).map(String::as_str).unwrap_or("");
             writeln!(
                 out,
@@ -847,8 +851,8 @@ impl Store {
                 e.wall_ns,
                 csv_quote(law)
             )?;
-        }
-        Ok(())
+            Ok(())
+        })
     }
 
     /// A hash of a campaign's results: config, seed, individuals, evaluations, generations,
@@ -945,6 +949,25 @@ fn campaign_from_row(r: &Row<'_>) -> rusqlite::Result<Result<CampaignRow>> {
         code_version: r.get(8)?,
         message: r.get(9)?,
     }))
+}
+
+fn evaluation_from_row(r: &Row<'_>) -> rusqlite::Result<EvaluationRow> {
+    Ok(EvaluationRow {
+        individual: r.get::<_, i64>(0)? as u64,
+        generation: r.get(1)?,
+        slot: r.get(2)?,
+        repetition: r.get(3)?,
+        seed: r.get::<_, i64>(4)? as u64,
+        cost: nan_null(r, 5)?,
+        j: nan_null(r, 6)?,
+        k: nan_null(r, 7)?,
+        w: nan_null(r, 8)?,
+        c_mu: nan_null(r, 9)?,
+        duty: nan_null(r, 10)?,
+        dominant_hz: nan_null(r, 11)?,
+        bad: r.get(12)?,
+        wall_ns: r.get::<_, i64>(13)?.max(0) as u64,
+    })
 }
 
 fn individual_from_row(r: &Row<'_>) -> rusqlite::Result<Result<IndividualRow>> {
