@@ -113,7 +113,7 @@ fn stop_request_then_resume_matches_an_uninterrupted_run() {
     let stop = opts.stop.clone();
     let mut seen = 0;
     let end = campaign::run(&mut store, id, &opts, &mut |e| {
-        if let campaign::Event::Evaluation { .. } = e {
+        if let campaign::EventKind::Evaluation { .. } = e.kind {
             seen += 1;
             if seen == 70 {
                 stop.store(true, std::sync::atomic::Ordering::SeqCst);
@@ -319,7 +319,7 @@ fn small_mixing_layer_campaign_stores_map_references_and_traces_and_resumes_exac
     let opts = RunOptions::default();
     let stop = opts.stop.clone();
     let end = campaign::run(&mut store, id, &opts, &mut |e| {
-        if let campaign::Event::Evaluation { generation: 2, .. } = e {
+        if let campaign::EventKind::Evaluation { generation: 2, .. } = e.kind {
             stop.store(true, std::sync::atomic::Ordering::SeqCst);
         }
     })

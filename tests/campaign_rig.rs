@@ -10,7 +10,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::thread::JoinHandle;
 use std::time::Duration;
 
-use mlc::campaign::{self, CampaignConfig, CampaignError, Event, RunEnd, RunOptions};
+use mlc::campaign::{self, CampaignConfig, CampaignError, EventKind, RunEnd, RunOptions};
 use mlc::gp::config::{FirstRest, PopulationSizes};
 use mlc::plant::{ActuatorKind, Plant, PlantFault};
 use mlc::rt::{RigServer, RigServerConfig, RigServerStats};
@@ -141,18 +141,23 @@ fn a_campaign_runs_on_a_rig_one_evaluation_at_a_time() {
     let id = campaign::create(&store, &cfg).unwrap();
     let mut refs = Vec::new();
     let mut evaluated = 0;
-    let end = campaign::run(&mut store, id, &RunOptions::default(), &mut |e| match e {
-        Event::References {
-            generation,
-            unforced,
-            open_loop,
-        } => refs.push((*generation, *unforced, *open_loop)),
-        Event::Evaluation { replayed, .. } => {
-            assert!(!replayed);
-            evaluated += 1;
-        }
-        _ => {}
-    })
+    let end = campaign::run(
+        &mut store,
+        id,
+        &RunOptions::default(),
+        &mut |e| match &e.kind {
+            EventKind::References {
+                generation,
+                unforced,
+                open_loop,
+            } => refs.push((*generation, *unforced, *open_loop)),
+            EventKind::Evaluation { replayed, .. } => {
+                assert!(!replayed);
+                evaluated += 1;
+            }
+            _ => {}
+        },
+    )
     .unwrap();
     let stats = rig.stop().unwrap();
     let RunEnd::Finished(summary) = end else {
@@ -219,7 +224,7 @@ fn a_rig_that_goes_away_stops_the_campaign_with_an_error_and_keeps_what_it_measu
     let mut evaluated = 0;
     let mut rig_stop = Some(rig.stop.clone());
     let err = campaign::run(&mut store, id, &RunOptions::default(), &mut |e| {
-        if let Event::Evaluation { .. } = e {
+        if let EventKind::Evaluation { .. } = e.kind {
             evaluated += 1;
             if evaluated == 3
                 && let Some(s) = rig_stop.take()
@@ -253,11 +258,16 @@ fn a_rig_that_goes_away_stops_the_campaign_with_an_error_and_keeps_what_it_measu
     let mut back = Rig::start_at(rig.addr, None);
     let mut replayed = 0u64;
     let mut measured_refs = Vec::new();
-    let end = campaign::run(&mut store, id, &RunOptions::default(), &mut |e| match e {
-        Event::Evaluation { replayed: true, .. } => replayed += 1,
-        Event::References { generation, .. } => measured_refs.push(*generation),
-        _ => {}
-    })
+    let end = campaign::run(
+        &mut store,
+        id,
+        &RunOptions::default(),
+        &mut |e| match &e.kind {
+            EventKind::Evaluation { replayed: true, .. } => replayed += 1,
+            EventKind::References { generation, .. } => measured_refs.push(*generation),
+            _ => {}
+        },
+    )
     .unwrap();
     let stats = back.stop().unwrap();
     assert!(matches!(end, RunEnd::Finished(_)), "{end:?}");

@@ -6,6 +6,7 @@
 
 pub mod config;
 mod evaluate;
+pub mod event;
 pub mod openloop;
 mod plants;
 pub mod presets;
@@ -16,9 +17,11 @@ use thiserror::Error;
 
 pub use config::{CampaignConfig, ConfigError, Objective, PlantKind, Violation, Violations};
 pub use evaluate::{ConstantLaw, Outcome, PeriodicLaw, Unforced, Worker};
-pub use run::{
-    Event, RunEnd, RunOptions, create, expected_evaluations, find_unfinished, j_of_cost, run,
+pub use event::{
+    BreedingStatistics, CostStatistics, EndReason, Event, EventKind, GenerationStatistics,
+    JQuartiles,
 };
+pub use run::{RunEnd, RunOptions, create, expected_evaluations, find_unfinished, j_of_cost, run};
 pub use summary::{Summary, summary};
 
 /// Version of the code that computes results, independent of git: a hash of the crate's sources
@@ -64,6 +67,13 @@ pub enum CampaignError {
         generation: u32,
         what: String,
     },
+    /// The request conflicts with what the campaign is doing (deleting a running campaign,
+    /// resuming a queued one, anything after a shutdown).
+    #[error("conflict: {0}")]
+    Conflict(String),
+    /// The run panicked (a bug): the campaign is marked failed, nothing else is affected.
+    #[error("the campaign's run panicked: {0}")]
+    Panic(String),
     #[error("internal error: {0}")]
     Internal(&'static str),
 }

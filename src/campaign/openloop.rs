@@ -15,8 +15,8 @@ use crate::store::{OpenLoopPointRow, Store, TraceRole, TraceRow};
 use super::CampaignError;
 use super::config::{CampaignConfig, OpenLoopSource};
 use super::evaluate::{Outcome, Raw, Unforced, combine};
+use super::event::EventKind;
 use super::plants;
-use super::run::Event;
 
 /// Seed tag of the open-loop map (see `run::TAG_REFERENCE`).
 const TAG_MAP: u64 = u64::MAX - 2;
@@ -42,7 +42,7 @@ pub fn reference_forcing(
     cfg: &CampaignConfig,
     pool: &rayon::ThreadPool,
     stop: &AtomicBool,
-    on_event: &mut dyn FnMut(&Event),
+    on_event: &mut dyn FnMut(EventKind),
 ) -> Result<Option<(f64, f64)>, CampaignError> {
     let grid = match &cfg.references.open_loop {
         OpenLoopSource::None => return Ok(None),
@@ -113,7 +113,7 @@ pub fn reference_forcing(
         .iter()
         .min_by(|a, b| goal.cost(a.j).total_cmp(&goal.cost(b.j)))
         .ok_or(CampaignError::Internal("an empty open-loop map"))?;
-    on_event(&Event::OpenLoopMap {
+    on_event(EventKind::OpenLoopMap {
         points: points.len(),
         f: best.f,
         dc: best.dc,

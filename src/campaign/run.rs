@@ -33,6 +33,7 @@ mod rig;
 use super::CampaignError;
 use super::config::{CampaignConfig, Objective, PlantKind, ReferencePolicy, StopRule};
 use super::evaluate::{ConstantLaw, Outcome, Unforced, Worker};
+use super::event::{EndReason, Event, EventKind, GenerationStatistics};
 use super::openloop;
 use super::summary::{Summary, summary};
 
@@ -53,6 +54,10 @@ pub struct RunOptions {
     /// Worker threads for this run instead of the stored config's (results do not depend on
     /// it, so a resume may use another machine's cores).
     pub parallelism: Option<usize>,
+    /// Set together with `stop` when the process shuts down: the run stops the same way, but
+    /// the campaign keeps status `running`, so the next start resumes it as interrupted (a
+    /// plain `stop` makes it `stopped`: a user's decision, not resumed by itself).
+    pub interrupt: Arc<AtomicBool>,
 }
 
 impl Default for RunOptions {
@@ -62,61 +67,9 @@ impl Default for RunOptions {
             commit_every: 16,
             commit_interval: Duration::from_millis(200),
             parallelism: None,
+            interrupt: Arc::new(AtomicBool::new(false)),
         }
     }
-}
-
-/// What a campaign reports while it runs (for the store's observers, the CLI progress bar and
-/// the web's event stream).
-#[derive(Clone, Debug, PartialEq, Serialize)]
-#[serde(tag = "event", rename_all = "snake_case")]
-pub enum Event {
-    Started {
-        campaign_id: i64,
-        resumed: bool,
-        /// Evaluations already committed (a resume replays them).
-        committed: u64,
-        /// Evaluations of the whole campaign if it runs to N_g.
-        expected: u64,
-        generations: usize,
-    },
-    /// The open-loop map is measured (or was loaded) and its best point chosen.
-    OpenLoopMap {
-        points: usize,
-        f: f64,
-        dc: f64,
-        j: f64,
-        measured: bool,
-    },
-    References {
-        generation: u32,
-        unforced: ReferenceRow,
-        open_loop: Option<OpenLoopRefRow>,
-    },
-    Evaluation {
-        generation: u32,
-        slot: u32,
-        repetition: u32,
-        individual: String,
-        j: f64,
-        cost: f64,
-        bad: bool,
-        /// Told from the store rather than measured now.
-        replayed: bool,
-    },
-    Generation {
-        generation: u32,
-        best: String,
-        best_lisp: String,
-        best_j: f64,
-        median_cost: Option<f64>,
-        /// The median's figure of merit.
-        median_j: Option<f64>,
-        bad: usize,
-        replayed: bool,
-    },
-    /// The run ended: `finished`, `converged`, `target reached` or `stopped`.
-    Ended { reason: String },
 }
 
 /// How a run ended.
@@ -166,7 +119,11 @@ pub fn find_unfinished(store: &Store, cfg: &CampaignConfig) -> Result<Option<i64
         .map(|c| c.id))
 }
 
-/// Run (or resume) campaign `id` to its end or until `opts.stop` is set.
+/// Run (or resume) campaign `id` to its end or until `opts.stop` is set. Every event goes to
+/// `on_event` on this thread, carrying the campaign's id. A run that ends on an error sets the
+/// status `failed` (with the error as its message) and emits [`EventKind::Failed`] before it
+/// returns the error; a stopped run emits `Ended { Stopped }` with status `stopped` (or still
+/// `running` when `opts.interrupt` was set).
 pub fn run(
     store: &mut Store,
     id: i64,
@@ -175,9 +132,6 @@ pub fn run(
 ) -> Result<RunEnd, CampaignError> {
     let started = Instant::now();
     let row = store.campaign(id)?.ok_or(CampaignError::NoCampaign(id))?;
-    let cfg: CampaignConfig = serde_json::from_str(&row.config_json)
-        .map_err(|e| CampaignError::StoredConfig { id, source: e })?;
-    cfg.validate()?;
     if row.status == CampaignStatus::Finished {
         return Ok(RunEnd::Finished(Box::new(summary(
             store,
@@ -185,6 +139,50 @@ pub fn run(
             started.elapsed(),
         )?)));
     }
+    let mut emit = |kind: EventKind| {
+        on_event(&Event {
+            campaign_id: id,
+            kind,
+        })
+    };
+    let result = run_stored(store, &row, opts, &mut emit);
+    match result {
+        Ok(RunEnd::Stopped) => {
+            if !opts.interrupt.load(Ordering::SeqCst) {
+                store.set_status(id, CampaignStatus::Stopped, None)?;
+            }
+            emit(EventKind::Ended {
+                reason: EndReason::Stopped,
+            });
+            Ok(RunEnd::Stopped)
+        }
+        Ok(RunEnd::Finished(_)) => Ok(RunEnd::Finished(Box::new(summary(
+            store,
+            id,
+            started.elapsed(),
+        )?))),
+        Err(e) => {
+            let error = e.to_string();
+            // Best effort: the error itself is what the caller needs to see.
+            let _ = store.set_status(id, CampaignStatus::Failed, Some(&error));
+            emit(EventKind::Failed { error });
+            Err(e)
+        }
+    }
+}
+
+/// The run of a stored, unfinished campaign, up to its end, a stop or an error (whose status
+/// the caller sets).
+fn run_stored(
+    store: &mut Store,
+    row: &crate::store::CampaignRow,
+    opts: &RunOptions,
+    on_event: &mut dyn FnMut(EventKind),
+) -> Result<RunEnd, CampaignError> {
+    let id = row.id;
+    let cfg: CampaignConfig = serde_json::from_str(&row.config_json)
+        .map_err(|e| CampaignError::StoredConfig { id, source: e })?;
+    cfg.validate()?;
     if row.code_version != super::CODE_VERSION {
         // A resume with other code may measure differently; the reference check below stops
         // it if it does.
@@ -197,30 +195,9 @@ pub fn run(
     }
     store.set_status(id, CampaignStatus::Running, None)?;
     // A rig that cannot be reached fails the campaign too (with a status saying so).
-    let result = Runner::new(store, id, cfg.clone(), opts)
+    Runner::new(store, id, cfg.clone(), opts)
         .and_then(|r| r.run(on_event))
-        .map_err(|e| rig::rig_error(&cfg, e));
-    match &result {
-        Ok(RunEnd::Stopped) => store.set_status(id, CampaignStatus::Stopped, None)?,
-        Ok(RunEnd::Finished(_)) => {}
-        Err(e) => {
-            // Best effort: the error itself is what the caller needs to see.
-            let _ = store.set_status(id, CampaignStatus::Failed, Some(&e.to_string()));
-        }
-    }
-    match result? {
-        RunEnd::Stopped => {
-            on_event(&Event::Ended {
-                reason: "stopped".into(),
-            });
-            Ok(RunEnd::Stopped)
-        }
-        RunEnd::Finished(_) => Ok(RunEnd::Finished(Box::new(summary(
-            store,
-            id,
-            started.elapsed(),
-        )?))),
-    }
+        .map_err(|e| rig::rig_error(&cfg, e))
 }
 
 /// References of one generation as the evaluations need them.
@@ -317,10 +294,9 @@ impl<'s> Runner<'s> {
         self.opts.stop.load(Ordering::Relaxed)
     }
 
-    fn run(mut self, on_event: &mut dyn FnMut(&Event)) -> Result<RunEnd, CampaignError> {
+    fn run(mut self, on_event: &mut dyn FnMut(EventKind)) -> Result<RunEnd, CampaignError> {
         let committed = self.store.evaluation_count(self.id)?;
-        on_event(&Event::Started {
-            campaign_id: self.id,
+        on_event(EventKind::Started {
             resumed: committed > 0 || !self.store.generations(self.id)?.is_empty(),
             committed,
             expected: expected_evaluations(&self.cfg),
@@ -391,7 +367,7 @@ impl<'s> Runner<'s> {
                         });
                     }
                     told.push((r.id, e.cost));
-                    on_event(&Event::Evaluation {
+                    on_event(EventKind::Evaluation {
                         generation: g,
                         slot: r.id.slot,
                         repetition: r.id.repetition,
@@ -423,24 +399,22 @@ impl<'s> Runner<'s> {
                 if let Some(reason) =
                     self.complete_generation(generation as u32, &snap, on_event)?
                 {
-                    return self.finish(&reason, on_event);
+                    return self.finish(reason, on_event);
                 }
             }
         }
-        self.finish("finished", on_event)
+        self.finish(EndReason::Finished, on_event)
     }
 
     fn finish(
         &mut self,
-        reason: &str,
-        on_event: &mut dyn FnMut(&Event),
+        reason: EndReason,
+        on_event: &mut dyn FnMut(EventKind),
     ) -> Result<RunEnd, CampaignError> {
-        let message = (reason != "finished").then_some(reason);
+        let message = reason.message(&self.cfg);
         self.store
-            .set_status(self.id, CampaignStatus::Finished, message)?;
-        on_event(&Event::Ended {
-            reason: reason.into(),
-        });
+            .set_status(self.id, CampaignStatus::Finished, message.as_deref())?;
+        on_event(EventKind::Ended { reason });
         Ok(RunEnd::Finished(Box::new(summary(
             self.store,
             self.id,
@@ -467,7 +441,7 @@ impl<'s> Runner<'s> {
         &mut self,
         g: u32,
         stored: bool,
-        on_event: &mut dyn FnMut(&Event),
+        on_event: &mut dyn FnMut(EventKind),
     ) -> Result<(), CampaignError> {
         if self.refs.as_ref().is_some_and(|r| r.generation == g) {
             return Ok(());
@@ -571,9 +545,9 @@ impl<'s> Runner<'s> {
         unforced_row: ReferenceRow,
         open_loop: Option<OpenLoopRefRow>,
         unforced: Vec<Unforced>,
-        on_event: &mut dyn FnMut(&Event),
+        on_event: &mut dyn FnMut(EventKind),
     ) {
-        on_event(&Event::References {
+        on_event(EventKind::References {
             generation: g,
             unforced: unforced_row,
             open_loop,
@@ -635,7 +609,7 @@ impl<'s> Runner<'s> {
         workers: &Workers,
         todo: &[&EvalRequest],
         refs: &GenRefs,
-        on_event: &mut dyn FnMut(&Event),
+        on_event: &mut dyn FnMut(EventKind),
     ) -> Result<Vec<(RequestId, f64)>, CampaignError> {
         if self.cfg.plant == PlantKind::Rig {
             return self.evaluate_on_rig(todo, refs, on_event);
@@ -725,8 +699,8 @@ impl<'s> Runner<'s> {
         &mut self,
         g: u32,
         snap: &GenerationSnapshot,
-        on_event: &mut dyn FnMut(&Event),
-    ) -> Result<Option<String>, CampaignError> {
+        on_event: &mut dyn FnMut(EventKind),
+    ) -> Result<Option<EndReason>, CampaignError> {
         let t0 = Instant::now();
         let best = snap.best.as_ref().ok_or(CampaignError::Internal(
             "a complete generation without a best",
@@ -735,6 +709,7 @@ impl<'s> Runner<'s> {
         let best_j = j_of_cost(self.cfg.goal, cost);
         let row = self.store.generation(self.id, g)?;
         let replayed = row.as_ref().is_some_and(|r| r.complete);
+        let stats = GenerationStatistics::new(self.cfg.goal, &snap.stats, &snap.breeding);
         if !replayed {
             if self.cfg.trace_seconds > 0.0 {
                 // A resume may land here with every evaluation of `g` committed and nothing
@@ -752,45 +727,18 @@ impl<'s> Runner<'s> {
                 let seed = best.evaluations.first().map_or(0, |e| e.seed);
                 self.store_trace(g, TraceRole::Best, &law, seed, &refs.unforced)?;
             }
-            // The same quartiles as figures of merit (for the cost-history plot): J is monotonic
-            // in the cost, so the quartiles carry over (reversed for the Max goals).
-            let goal = self.cfg.goal;
-            let j = |c: Option<f64>| c.map(|c| j_of_cost(goal, c));
-            let st = &snap.stats;
-            let (lo, hi) = if goal.is_max() {
-                (st.worst, st.best)
-            } else {
-                (st.best, st.worst)
-            };
-            let (q1, q3) = if goal.is_max() {
-                (st.q3, st.q1)
-            } else {
-                (st.q1, st.q3)
-            };
-            let stats = serde_json::json!({
-                "cost": snap.stats,
-                "j": {
-                    "best": j(st.best),
-                    "q1": j(q1),
-                    "median": j(st.median),
-                    "q3": j(q3),
-                    "min": j(lo),
-                    "max": j(hi),
-                },
-                "breeding": snap.breeding,
-            });
             self.store
-                .complete_generation(self.id, g, best.id.0, best_j, &stats.to_string())?;
+                .complete_generation(self.id, g, best.id.0, best_j, &stats.to_json())?;
         }
-        on_event(&Event::Generation {
+        on_event(EventKind::Generation {
             generation: g,
             best: best.id.to_string(),
             best_lisp: best.lisp.clone(),
             best_j,
-            median_cost: snap.stats.median,
-            median_j: snap.stats.median.map(|c| j_of_cost(self.cfg.goal, c)),
+            median_j: stats.j.median,
             bad: snap.stats.bad,
             replayed,
+            stats: Box::new(stats),
         });
         self.history.push(cost);
         tracing::debug!(
@@ -801,7 +749,7 @@ impl<'s> Runner<'s> {
         Ok(self.stop_reason())
     }
 
-    fn stop_reason(&self) -> Option<String> {
+    fn stop_reason(&self) -> Option<EndReason> {
         stop_reason(&self.cfg.stop, self.cfg.goal, &self.history)
     }
 }
@@ -809,9 +757,10 @@ impl<'s> Runner<'s> {
 /// The stop rules, from the history of each generation's best cost alone (so a resume stops at
 /// the same generation): the best J reached `target_j`, or the best cost has not improved by
 /// the relative `min_improvement` over the last `patience` generations.
-fn stop_reason(rule: &StopRule, goal: Objective, history: &[f64]) -> Option<String> {
+fn stop_reason(rule: &StopRule, goal: Objective, history: &[f64]) -> Option<EndReason> {
     let last = *history.last()?;
     let g = history.len();
+    let generation = g as u32;
     if let Some(target) = rule.target_j {
         let reached = if goal.is_max() {
             j_of_cost(goal, last) >= target
@@ -819,7 +768,7 @@ fn stop_reason(rule: &StopRule, goal: Objective, history: &[f64]) -> Option<Stri
             last <= target
         };
         if reached {
-            return Some(format!("target reached at generation {g}"));
+            return Some(EndReason::TargetReached { generation });
         }
     }
     if let Some(p) = rule.patience
@@ -827,9 +776,7 @@ fn stop_reason(rule: &StopRule, goal: Objective, history: &[f64]) -> Option<Stri
     {
         let before = history[g - 1 - p];
         if last >= before * (1.0 - rule.min_improvement) {
-            return Some(format!(
-                "converged at generation {g}: no improvement in {p} generations"
-            ));
+            return Some(EndReason::Converged { generation });
         }
     }
     None
@@ -887,11 +834,11 @@ fn record(
     o: &Outcome,
     pending: &mut Vec<EvaluationRow>,
     results: &mut Vec<(RequestId, f64)>,
-    on_event: &mut dyn FnMut(&Event),
+    on_event: &mut dyn FnMut(EventKind),
 ) {
     pending.push(evaluation_row(r, o));
     results.push((r.id, o.cost));
-    on_event(&Event::Evaluation {
+    on_event(EventKind::Evaluation {
         generation: r.id.generation,
         slot: r.id.slot,
         repetition: r.id.repetition,

@@ -11,7 +11,7 @@ use anyhow::{Context, Result, bail};
 use clap::{Args, ValueEnum};
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 
-use mlc::campaign::{self, CampaignConfig, Event, RunEnd, RunOptions, Summary, presets};
+use mlc::campaign::{self, CampaignConfig, Event, EventKind, RunEnd, RunOptions, Summary, presets};
 use mlc::store::{Durability, Store};
 
 #[derive(Args, Debug)]
@@ -178,9 +178,8 @@ pub fn run(args: RunArgs) -> Result<()> {
         b
     };
     let mut n_g = 0usize;
-    let mut on_event = |e: &Event| match e {
-        Event::Started {
-            campaign_id,
+    let mut on_event = |e: &Event| match &e.kind {
+        EventKind::Started {
             committed,
             expected,
             generations,
@@ -188,15 +187,15 @@ pub fn run(args: RunArgs) -> Result<()> {
         } => {
             n_g = *generations;
             bar.set_length(*expected);
-            bar.set_prefix(format!("campaign {campaign_id}, gen 1/{n_g}"));
+            bar.set_prefix(format!("campaign {id}, gen 1/{n_g}"));
             bar.set_message("best J -");
             if *resumed {
                 bar.println(format!(
-                    "resuming campaign {campaign_id}: {committed} evaluations committed"
+                    "resuming campaign {id}: {committed} evaluations committed"
                 ));
             }
         }
-        Event::OpenLoopMap {
+        EventKind::OpenLoopMap {
             f, dc, j, points, ..
         } => {
             bar.println(format!(
@@ -204,18 +203,18 @@ pub fn run(args: RunArgs) -> Result<()> {
                 dc * 100.0
             ));
         }
-        Event::References { generation, .. } => {
+        EventKind::References { generation, .. } => {
             bar.set_prefix(format!("campaign {id}, gen {generation}/{n_g}"));
         }
-        Event::Evaluation { .. } => bar.inc(1),
-        Event::Generation {
+        EventKind::Evaluation { .. } => bar.inc(1),
+        EventKind::Generation {
             generation,
             best_j: j,
             ..
         } => {
             bar.set_message(format!("gen {generation} best J {j:.4}"));
         }
-        Event::Ended { .. } => {}
+        EventKind::Ended { .. } | EventKind::Failed { .. } => {}
     };
     let end = campaign::run(&mut store, id, &opts, &mut on_event)?;
     bar.finish_and_clear();

@@ -16,7 +16,7 @@ use crate::store::{EvaluationRow, OpenLoopRefRow, ReferenceRow, TraceRole};
 use super::super::CampaignError;
 use super::super::config::{CampaignConfig, PlantKind, ReferencePolicy};
 use super::super::evaluate::{ConstantLaw, PeriodicLaw, Raw, Unforced, combine};
-use super::{Event, GenRefs, Runner, record, reference_row, trace_row};
+use super::{EventKind, GenRefs, Runner, record, reference_row, trace_row};
 
 /// Attempts of a reference run before the campaign gives up on the rig.
 const REFERENCE_ATTEMPTS: usize = 3;
@@ -49,7 +49,7 @@ impl Runner<'_> {
         &mut self,
         g: u32,
         stored: bool,
-        on_event: &mut dyn FnMut(&Event),
+        on_event: &mut dyn FnMut(EventKind),
     ) -> Result<(), CampaignError> {
         let row = if stored {
             self.store.generation(self.id, g)?
@@ -157,7 +157,7 @@ impl Runner<'_> {
         &mut self,
         todo: &[&EvalRequest],
         refs: &GenRefs,
-        on_event: &mut dyn FnMut(&Event),
+        on_event: &mut dyn FnMut(EventKind),
     ) -> Result<Vec<(RequestId, f64)>, CampaignError> {
         let exprs: Vec<Expr> = todo.iter().map(|r| r.expr.clone()).collect();
         let laws = self.compile(&exprs)?;
