@@ -7,6 +7,7 @@
 pub mod config;
 mod evaluate;
 pub mod event;
+pub mod manager;
 pub mod openloop;
 mod plants;
 pub mod presets;
@@ -21,6 +22,7 @@ pub use event::{
     BreedingStatistics, CostStatistics, EndReason, Event, EventKind, GenerationStatistics,
     JQuartiles,
 };
+pub use manager::{EventSink, Manager, ManagerOptions, Progress, RunState};
 pub use run::{RunEnd, RunOptions, create, expected_evaluations, find_unfinished, j_of_cost, run};
 pub use summary::{Summary, summary};
 
