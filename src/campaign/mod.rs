@@ -9,6 +9,7 @@ mod evaluate;
 pub mod event;
 pub mod manager;
 pub mod openloop;
+pub mod overrides;
 mod plants;
 pub mod presets;
 mod run;
@@ -23,6 +24,7 @@ pub use event::{
     JQuartiles,
 };
 pub use manager::{EventSink, Manager, ManagerOptions, Progress, RunState};
+pub use overrides::ConfigRequestError;
 pub use run::{RunEnd, RunOptions, create, expected_evaluations, find_unfinished, j_of_cost, run};
 pub use summary::{Summary, summary};
 

@@ -1,18 +1,22 @@
 //! `mlc run`, `mlc export`, `mlc presets`: campaigns from the command line. Parses arguments
-//! into library calls, draws the progress bar, prints the summary; the work is in `campaign`.
+//! into library calls, draws the progress bar, prints the summary; the work is in `campaign`,
+//! and `mlc run` drives it through the same manager (create or resume, stop) as the server.
 
 use std::io::{IsTerminal, Write};
 use std::path::PathBuf;
 use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, Ordering};
-use std::time::Duration;
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result, bail};
 use clap::{Args, ValueEnum};
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 
-use mlc::campaign::{self, CampaignConfig, Event, EventKind, RunEnd, RunOptions, Summary, presets};
-use mlc::store::{Durability, Store};
+use mlc::campaign::{
+    self, CampaignConfig, Event, EventKind, EventSink, Manager, ManagerOptions, Summary, overrides,
+    presets,
+};
+use mlc::store::{CampaignStatus, Durability, Store};
 
 #[derive(Args, Debug)]
 pub struct RunArgs {
@@ -34,6 +38,10 @@ pub struct RunArgs {
     /// Override the config's worker threads (0 = every core).
     #[arg(long)]
     pub parallelism: Option<usize>,
+    /// Override one config field, `PATH=VALUE` with a dotted path (repeatable): VALUE is read
+    /// as JSON, else taken as a string, e.g. `--set gp.generations=3 --set name=trial`.
+    #[arg(long = "set", value_name = "PATH=VALUE", conflicts_with = "resume")]
+    pub set: Vec<String>,
     /// Start a new campaign even when an unfinished one with the same config and seed exists
     /// (by default `mlc run` resumes it).
     #[arg(long)]
@@ -79,38 +87,48 @@ extern "C" fn on_sigint(_: libc::c_int) {
     }
 }
 
-/// Ctrl-C stops after the evaluations in flight; the campaign can be resumed.
-fn stop_on_sigint() -> Arc<AtomicBool> {
-    let stop = Arc::new(AtomicBool::new(false));
+/// Ctrl-C stops campaign `id` after the evaluations in flight; it can be resumed.
+fn stop_on_sigint(manager: Manager, id: i64) {
     unsafe {
         libc::signal(
             libc::SIGINT,
             on_sigint as extern "C" fn(libc::c_int) as libc::sighandler_t,
         );
     }
-    let s = stop.clone();
     std::thread::spawn(move || {
         while !INTERRUPTED.load(Ordering::SeqCst) {
             std::thread::sleep(Duration::from_millis(50));
         }
-        s.store(true, Ordering::SeqCst);
+        if let Err(e) = manager.stop(id) {
+            eprintln!("stopping campaign {id}: {e}");
+        }
     });
-    stop
 }
 
+/// The config from --preset or --config, with the --set overrides (then --seed and
+/// --parallelism) merged in and validated as a whole: the same path as the server's
+/// `{"preset": ..., "set": {...}}` requests.
 fn load_config(args: &RunArgs) -> Result<CampaignConfig> {
-    let mut cfg = if let Some(name) = &args.preset {
-        presets::get(name).with_context(|| {
-            format!(
-                "unknown preset {name:?}; known: {}",
-                presets::names().join(", ")
-            )
-        })?
+    let mut set = args
+        .set
+        .iter()
+        .map(|a| overrides::parse_set_argument(a))
+        .collect::<Result<Vec<_>, _>>()?;
+    if let Some(seed) = args.seed {
+        set.push(("seed".into(), serde_json::json!(seed)));
+    }
+    if let Some(p) = args.parallelism {
+        set.push(("parallelism".into(), serde_json::json!(p)));
+    }
+    let base = if let Some(name) = &args.preset {
+        CampaignConfig::from_preset_request(&overrides::preset_request(name, &[]))?
     } else if let Some(path) = &args.config {
         let text =
             std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
-        let mut cfg =
-            CampaignConfig::from_json(&text).with_context(|| format!("in {}", path.display()))?;
+        let v: serde_json::Value =
+            serde_json::from_str(&text).with_context(|| format!("in {}", path.display()))?;
+        let mut cfg = CampaignConfig::from_preset_request(&v)
+            .with_context(|| format!("in {}", path.display()))?;
         if cfg.name.is_empty() {
             cfg.name = path
                 .file_stem()
@@ -121,14 +139,7 @@ fn load_config(args: &RunArgs) -> Result<CampaignConfig> {
     } else {
         bail!("give --preset NAME, --config FILE or --resume ID");
     };
-    if let Some(seed) = args.seed {
-        cfg.seed = seed;
-    }
-    if let Some(p) = args.parallelism {
-        cfg.parallelism = p;
-    }
-    cfg.validate()?;
-    Ok(cfg)
+    Ok(base.with_overrides(&set)?)
 }
 
 pub fn run(args: RunArgs) -> Result<()> {
@@ -140,28 +151,6 @@ pub fn run(args: RunArgs) -> Result<()> {
             campaign::config::MAX_PARALLELISM
         );
     }
-    let mut store = Store::open(&args.db, Durability::Normal)
-        .with_context(|| format!("opening {}", args.db.display()))?;
-    let id = match args.resume {
-        Some(id) => id,
-        None => {
-            let cfg = load_config(&args)?;
-            let existing = if args.new {
-                None
-            } else {
-                campaign::find_unfinished(&store, &cfg)?
-            };
-            match existing {
-                Some(id) => id,
-                None => campaign::create(&store, &cfg)?,
-            }
-        }
-    };
-    let opts = RunOptions {
-        stop: stop_on_sigint(),
-        parallelism: args.parallelism,
-        ..RunOptions::default()
-    };
     let bar = if args.quiet || !std::io::stderr().is_terminal() {
         ProgressBar::hidden()
     } else {
@@ -177,17 +166,91 @@ pub fn run(args: RunArgs) -> Result<()> {
         b.set_message("best J -");
         b
     };
-    let mut n_g = 0usize;
-    let mut on_event = |e: &Event| match &e.kind {
+    // The sink runs on the campaign's thread; indicatif's bar is thread-safe and never blocks
+    // for long.
+    let n_g = Arc::new(AtomicUsize::new(0));
+    let sink: EventSink = {
+        let (bar, n_g) = (bar.clone(), n_g.clone());
+        Arc::new(move |e: &Event| progress(&bar, &n_g, e))
+    };
+    let manager = Manager::new(
+        ManagerOptions {
+            parallelism: args.parallelism,
+            ..ManagerOptions::new(&args.db)
+        },
+        sink,
+    )
+    .with_context(|| format!("opening {}", args.db.display()))?;
+    let store = Store::open(&args.db, Durability::Normal)
+        .with_context(|| format!("opening {}", args.db.display()))?;
+    // Create or resume: an unfinished campaign with the same config and seed is resumed
+    // (unless --new), exactly as the server resumes one by id.
+    let id = match args.resume {
+        Some(id) => {
+            manager.resume(id)?;
+            id
+        }
+        None => {
+            let cfg = load_config(&args)?;
+            let existing = if args.new {
+                None
+            } else {
+                campaign::find_unfinished(&store, &cfg)?
+            };
+            match existing {
+                Some(id) => {
+                    manager.resume(id)?;
+                    id
+                }
+                None => manager.submit(cfg)?,
+            }
+        }
+    };
+    stop_on_sigint(manager.clone(), id);
+    let started = Instant::now();
+    manager.wait(id, None);
+    bar.finish_and_clear();
+    let row = store
+        .campaign(id)?
+        .with_context(|| format!("campaign {id} vanished"))?;
+    match row.status {
+        CampaignStatus::Finished => {
+            let s = campaign::summary(&store, id, started.elapsed())?;
+            if args.json {
+                println!("{}", serde_json::to_string_pretty(&s)?);
+            } else {
+                print_summary(&s);
+            }
+            Ok(())
+        }
+        CampaignStatus::Stopped => {
+            eprintln!(
+                "campaign {id} stopped; `mlc run --resume {id} --db {}` continues it",
+                args.db.display()
+            );
+            std::process::exit(130);
+        }
+        CampaignStatus::Failed => bail!(
+            "campaign {id} failed: {}",
+            row.message.as_deref().unwrap_or("no message")
+        ),
+        s => bail!("campaign {id} ended with status {}", s.as_str()),
+    }
+}
+
+/// Draw one event on the progress bar.
+fn progress(bar: &ProgressBar, n_g: &AtomicUsize, e: &Event) {
+    let id = e.campaign_id;
+    match &e.kind {
         EventKind::Started {
             committed,
             expected,
             generations,
             resumed,
         } => {
-            n_g = *generations;
+            n_g.store(*generations, Ordering::Relaxed);
             bar.set_length(*expected);
-            bar.set_prefix(format!("campaign {id}, gen 1/{n_g}"));
+            bar.set_prefix(format!("campaign {id}, gen 1/{generations}"));
             bar.set_message("best J -");
             if *resumed {
                 bar.println(format!(
@@ -204,6 +267,7 @@ pub fn run(args: RunArgs) -> Result<()> {
             ));
         }
         EventKind::References { generation, .. } => {
+            let n_g = n_g.load(Ordering::Relaxed);
             bar.set_prefix(format!("campaign {id}, gen {generation}/{n_g}"));
         }
         EventKind::Evaluation { .. } => bar.inc(1),
@@ -215,26 +279,7 @@ pub fn run(args: RunArgs) -> Result<()> {
             bar.set_message(format!("gen {generation} best J {j:.4}"));
         }
         EventKind::Ended { .. } | EventKind::Failed { .. } => {}
-    };
-    let end = campaign::run(&mut store, id, &opts, &mut on_event)?;
-    bar.finish_and_clear();
-    match end {
-        RunEnd::Stopped => {
-            eprintln!(
-                "campaign {id} stopped; `mlc run --resume {id} --db {}` continues it",
-                args.db.display()
-            );
-            std::process::exit(130);
-        }
-        RunEnd::Finished(s) => {
-            if args.json {
-                println!("{}", serde_json::to_string_pretty(&s)?);
-            } else {
-                print_summary(&s);
-            }
-        }
     }
-    Ok(())
 }
 
 fn print_summary(s: &Summary) {
