@@ -206,6 +206,7 @@ impl From<CampaignError> for ApiError {
         match e {
             CampaignError::Config(v) => v.into(),
             CampaignError::NoCampaign(id) => ApiError::no_campaign(id),
+            CampaignError::Conflict(m) => ApiError::Conflict(m),
             CampaignError::Store(s) => s.into(),
             CampaignError::NothingYet(id) => {
                 ApiError::NotFound(format!("campaign {id} has no complete generation yet"))

@@ -15,7 +15,6 @@ pub mod hub;
 pub mod openapi;
 mod routes;
 pub mod server;
-pub mod shim;
 
 use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex};
@@ -33,7 +32,7 @@ pub struct App {
     pub hub: Arc<hub::Hub>,
     /// The bearer token; `None` on loopback without one.
     pub token: Option<String>,
-    pub manager: shim::Manager,
+    pub manager: crate::campaign::Manager,
     /// Set once on shutdown: event streams end.
     pub shutdown: tokio::sync::watch::Receiver<bool>,
     pub maps: routes::maps::MapJobs,

@@ -12,8 +12,8 @@ use thiserror::Error;
 use tokio::net::TcpListener;
 use tokio::sync::watch;
 
-use super::shim::{Event, EventSink, Manager, ManagerOptions};
 use crate::campaign::CampaignError;
+use crate::campaign::{Event, EventSink, Manager, ManagerOptions};
 use crate::store::Durability;
 
 use super::App;

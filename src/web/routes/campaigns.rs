@@ -10,7 +10,7 @@ use axum::http::{StatusCode, header};
 use axum::response::{IntoResponse, Response};
 use serde_json::{Value, json};
 
-use super::super::shim::RunState;
+use crate::campaign::RunState;
 use crate::campaign::{CampaignConfig, expected_evaluations};
 use crate::store::{CampaignStatus, Store};
 
@@ -88,7 +88,10 @@ pub fn campaign_row(
             .as_ref()
             .and_then(|p| p.eta_s)
             .filter(|x| x.is_finite()),
-        rate: progress.as_ref().map(|p| p.rate).filter(|x| x.is_finite()),
+        rate: progress
+            .as_ref()
+            .and_then(|p| p.rate)
+            .filter(|x| x.is_finite()),
         queue_position,
         message: row.message.clone(),
     })
@@ -146,17 +149,16 @@ pub async fn get(
 
 /// A config from a request body: a full config object, or `{"preset", "set"}`.
 pub fn config_from_body(value: &Value) -> Result<CampaignConfig, ApiError> {
-    use super::super::shim::ConfigRequestError as E;
-    super::super::shim::from_preset_request(value).map_err(|e| match e {
-        E::UnknownPreset(name) => ApiError::field(
-            "preset",
-            format!(
-                "no preset {name:?}; one of {}",
-                crate::campaign::presets::names().join(", ")
-            ),
-        ),
+    use crate::campaign::ConfigRequestError as E;
+    CampaignConfig::from_preset_request(value).map_err(|e| match e {
+        E::UnknownPreset { name, known } => {
+            ApiError::field("preset", format!("no preset {name:?}; one of {known}"))
+        }
         E::UnknownField { path } => ApiError::field(path.clone(), format!("unknown field {path}")),
-        E::Type { path, message } => ApiError::field(path, message),
+        E::Type { path, message } => ApiError::InvalidField {
+            field: (!path.is_empty()).then_some(path),
+            message,
+        },
         E::Invalid(v) => v.into(),
     })
 }

@@ -19,7 +19,7 @@ use serde_json::json;
 use tokio::sync::broadcast::error::RecvError;
 use utoipa::IntoParams;
 
-use super::super::shim::RunState;
+use crate::campaign::RunState;
 use crate::store::CampaignStatus;
 
 use super::super::App;
