@@ -2,14 +2,17 @@
 //!
 //! [`costs`] turns probe records into the paper's costs (u', K, W, J_K, J_W) with a streaming
 //! accumulator the control loop feeds one tick at a time; [`stats`] holds the small statistics,
-//! actuator figures (duty cycle, C_mu) and the actuation spectrum. Nothing here may know about a
+//! actuator figures (duty cycle, C_mu) and the actuation spectrum; [`figures`] assembles a run's
+//! figures (variance profile, spectrum, pseudo-visualisation, plenum trace). Nothing here may know about a
 //! plant, a law or GP: callers pass numbers.
 
 pub mod costs;
+pub mod figures;
 pub mod stats;
 
 pub use costs::{
     BAD_COST, CostAccumulator, CostError, CostSpec, Costs, Goal, MovingMean, costs_of_record, j_k,
     j_w,
 };
+pub use figures::{FigureWindow, Figures, PseudoVis, RunRecord, SpectrumFigure, TraceFigure};
 pub use stats::{Spectrum, c_mu, dominant_frequency, duty_cycle, mean, rms, spectrum, std_dev};

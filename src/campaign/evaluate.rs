@@ -55,6 +55,17 @@ pub(super) struct Raw {
     pub bad: bool,
 }
 
+/// One condition's run as [`Worker::evaluate_recorded`] keeps it.
+pub(super) struct Recorded {
+    pub spec: crate::analysis::CostSpec,
+    /// The loop primed its cost mean with the reset values (see `rt::EpisodeRunner`).
+    pub primed: bool,
+    pub probes: Vec<usize>,
+    pub aux_names: Vec<&'static str>,
+    pub raw: Raw,
+    pub episode: Episode,
+}
+
 /// A raw run: its numbers, the episode's status, its traces and settle ticks (when kept).
 pub(super) type RawRun = (Raw, String, Option<(Traces, usize)>);
 
@@ -168,6 +179,33 @@ impl Worker {
         self.dt
     }
 
+    /// Run `law` with `seed` on every condition as [`Worker::evaluate`] does (the same numbers,
+    /// bit for bit) and keep each condition's episode (with traces when the worker keeps them)
+    /// and what its figures need.
+    pub(super) fn evaluate_recorded(
+        &mut self,
+        law: &dyn Law,
+        seed: u64,
+        unforced: &[Unforced],
+    ) -> Result<(Outcome, Vec<Recorded>), CampaignError> {
+        let mut raws = Vec::with_capacity(self.conditions.len());
+        let mut runs = Vec::with_capacity(self.conditions.len());
+        for c in &mut self.conditions {
+            let ep = c.runner.run(law, c.plant.as_mut(), seed)?;
+            let raw = raw_of(&ep, self.dt, self.nonfinite_is_bad, c.c_mu);
+            raws.push(raw);
+            runs.push(Recorded {
+                spec: c.runner.cost_spec(),
+                primed: c.runner.primes_costs(),
+                probes: c.plant.cost_probes().to_vec(),
+                aux_names: c.plant.aux_names().to_vec(),
+                raw,
+                episode: ep,
+            });
+        }
+        Ok((combine(self.objective, &raws, unforced), runs))
+    }
+
     /// Run `law` once on the first condition (a rig's only one): its raw numbers, the episode's
     /// status sentence, and the traces when the worker keeps them (with the settle ticks).
     pub(super) fn run_raw(&mut self, law: &dyn Law, seed: u64) -> Result<RawRun, CampaignError> {
@@ -182,7 +220,11 @@ impl Worker {
     }
 }
 
-fn episode_config(cfg: &CampaignConfig, plant: &dyn Plant, traces: bool) -> EpisodeConfig {
+pub(super) fn episode_config(
+    cfg: &CampaignConfig,
+    plant: &dyn Plant,
+    traces: bool,
+) -> EpisodeConfig {
     let own = plant.own_cost_steps();
     EpisodeConfig {
         settle: cfg.settle_time(),

@@ -6,6 +6,7 @@
 
 pub mod config;
 mod evaluate;
+pub mod law_run;
 pub mod openloop;
 mod plants;
 pub mod presets;
@@ -66,4 +67,13 @@ pub enum CampaignError {
     },
     #[error("internal error: {0}")]
     Internal(&'static str),
+    /// A law as typed does not parse (the error names the column).
+    #[error("law: {0}")]
+    Parse(#[from] crate::gp::ParseError),
+    /// What was asked needs a simulated plant (a rig's runs cannot be repeated).
+    #[error("{0}")]
+    NotSimulated(&'static str),
+    /// A stored row that was asked for does not exist.
+    #[error("{0}")]
+    NotFound(String),
 }

@@ -1,16 +1,20 @@
 //! `mlc law`: run one law on the simulated mixing layer for settle + T, as an evaluation of a
 //! campaign would, and print J_K, J_W, K, W, C_mu and the duty cycle. J is normalised by an
 //! unforced run with the same seed and the same stepping (the loop with the safe command), so
-//! J = 1 means "no better than no forcing". The law runs exactly as typed.
+//! J = 1 means "no better than no forcing". The law runs exactly as typed. The work is
+//! `campaign::law_run::run_law`, which the server's `/laws/run` calls too.
 
-use anyhow::Result;
+use anyhow::{Result, anyhow};
 use clap::Args;
-use serde_json::json;
+use serde::Serialize;
 
-use mlc::analysis::{j_k, j_w};
-use mlc::rt::{EpisodeConfig, EpisodeRunner, Unforced};
+use mlc::campaign::config::{CustomFlow, FlowCondition, PiGain};
+use mlc::campaign::law_run::{ConditionReport, LawRunRequest, run_law};
+use mlc::campaign::{CampaignConfig, CampaignError};
+use mlc::sim::mixing_layer as ml;
 
-use super::plant_args::{FlowArgs, InputArgs, build_law, num};
+use super::eval::describe_parse_error;
+use super::plant_args::{FlowArgs, InputArgs};
 
 #[derive(Args, Debug)]
 pub struct LawArgs {
@@ -37,61 +41,129 @@ pub struct LawArgs {
     pub json: bool,
 }
 
-pub fn run(a: LawArgs) -> Result<()> {
-    let mut ml = a.flow.mixing_layer()?;
-    // The condition the flow text resolved to (a custom one's boundary-layer class included).
-    let flow = ml.config().flow;
-    let cfg = EpisodeConfig {
-        settle: a.settle,
-        duration: a.t,
+/// What `mlc law --json` prints (non-finite numbers as null).
+#[derive(Serialize)]
+struct LawOutput<'a> {
+    law: &'a str,
+    flow: String,
+    /// The condition the flow text resolved to (a custom one's boundary-layer class included).
+    flow_condition: ml::FlowCondition,
+    x_mm: f64,
+    seed: u64,
+    j_k: f64,
+    j_w: f64,
+    k: f64,
+    w: f64,
+    k_u: f64,
+    w_u: f64,
+    c_mu: f64,
+    duty_cycle: f64,
+    profile: &'a [f64],
+    nonfinite: u64,
+    valid: bool,
+    status: &'a str,
+    settle_s: f64,
+    t_s: f64,
+}
+
+/// The campaign config that runs what the flags describe.
+fn config(a: &LawArgs) -> Result<CampaignConfig> {
+    // Parsed first for its error messages (field by position, unit) and the resolved condition.
+    ml::FlowCondition::from_spec(&a.flow.flow)?;
+    let flow = if a.flow.flow.contains(',') {
+        let v: Vec<f64> = a
+            .flow
+            .flow
+            .split(',')
+            .map(|p| p.trim().parse::<f64>())
+            .collect::<Result<_, _>>()?;
+        FlowCondition::Custom(CustomFlow {
+            u1: v[0],
+            u2: v[1],
+            theta_mm: v[2],
+        })
+    } else if ml::FlowCondition::by_name(&a.flow.flow)? == ml::FlowCondition::hs() {
+        FlowCondition::Hs
+    } else {
+        FlowCondition::Ls
+    };
+    let mut cfg = CampaignConfig {
+        settle: Some(a.settle),
+        t: Some(a.t),
         inputs: a.inputs.config(false),
-        ..Default::default()
+        ..CampaignConfig::default()
     };
-    let mut runner = EpisodeRunner::new(&ml, cfg)?;
-    let layout = runner.layout();
-    let law = build_law(&a.law, &layout, a.interp)?;
-    let ep = runner.run(law.as_ref(), &mut ml, a.seed)?;
-    let mdot = ep
-        .aux_mean
-        .iter()
-        .find(|(n, _)| n == "mass_flow_kg_s")
-        .map(|&(_, v)| v);
-    let c_mu = mdot.map(|m| ml.c_mu_of(m));
-    let unforced = runner.run(&Unforced::for_plant(&ml, layout.len()), &mut ml, a.seed)?;
-    let (c, u) = match (&ep.costs, &unforced.costs) {
-        (Some(c), Some(u)) => (c, u),
-        _ => anyhow::bail!("the mixing layer returned no probe costs"),
+    cfg.mixing_layer.flow = vec![flow];
+    cfg.mixing_layer.station_mm = a.flow.x;
+    if a.flow.high_gain {
+        cfg.mixing_layer.pi = PiGain::HighGain;
+        cfg.mixing_layer.plenum_mbar = 25.0;
+    }
+    Ok(cfg)
+}
+
+pub fn run(a: LawArgs) -> Result<()> {
+    // The flow and station checks of the plant itself, with their messages.
+    let flow_condition = a.flow.mixing_layer()?.config().flow;
+    let req = LawRunRequest {
+        config: config(&a)?,
+        lisp: a.law.clone(),
+        seed: a.seed,
+        interpreter: a.interp,
+        figures: None,
     };
-    let (jk, jw) = (j_k(c.k, u.k), j_w(c.w, u.w));
-    let duty = ep.duty_cycle.first().copied().unwrap_or(f64::NAN);
+    let report = run_law(&req).map_err(|e| match e {
+        CampaignError::Parse(p) => anyhow!("{}", describe_parse_error(&a.law, &p)),
+        e => e.into(),
+    })?;
+    let c: &ConditionReport = report
+        .conditions
+        .first()
+        .ok_or_else(|| anyhow!("the mixing layer returned no condition"))?;
     if a.json {
-        let v = json!({
-            "law": a.law, "flow": a.flow.flow.to_ascii_lowercase(), "flow_condition": flow, "x_mm": a.flow.x, "seed": a.seed,
-            "j_k": num(jk), "j_w": num(jw), "k": num(c.k), "w": num(c.w),
-            "k_u": num(u.k), "w_u": num(u.w),
-            "c_mu": c_mu.map(num), "duty_cycle": num(duty),
-            "profile": c.profile.iter().map(|&x| num(x)).collect::<Vec<_>>(),
-            "nonfinite": ep.counters.nonfinite, "valid": ep.valid, "status": ep.status,
-            "settle_s": a.settle, "t_s": a.t,
-        });
-        println!("{}", serde_json::to_string_pretty(&v)?);
+        let out = LawOutput {
+            law: &a.law,
+            flow: a.flow.flow.to_ascii_lowercase(),
+            flow_condition,
+            x_mm: a.flow.x,
+            seed: a.seed,
+            j_k: c.j_k,
+            j_w: c.j_w,
+            k: c.k,
+            w: c.w,
+            k_u: c.k_u,
+            w_u: c.w_u,
+            c_mu: c.c_mu,
+            duty_cycle: c.duty,
+            profile: &c.profile,
+            nonfinite: c.nonfinite,
+            valid: c.valid,
+            status: &c.status,
+            settle_s: a.settle,
+            t_s: a.t,
+        };
+        println!("{}", serde_json::to_string_pretty(&out)?);
         return Ok(());
     }
     println!(
         "law {} on the mixing layer, flow {} x = {} mm, seed {}, settle {} s + T {} s",
         a.law, a.flow.flow, a.flow.x, a.seed, a.settle, a.t
     );
-    println!("J_K   {jk:.4}   (K {:.5} / K_u {:.5} m^2/s^2)", c.k, u.k);
-    println!("J_W   {jw:.4}   (W {:.4} / W_u {:.4})", c.w, u.w);
-    match c_mu {
-        Some(v) => println!("C_mu  {v:.4}"),
-        None => println!("C_mu  (no mass-flow signal)"),
+    println!(
+        "J_K   {:.4}   (K {:.5} / K_u {:.5} m^2/s^2)",
+        c.j_k, c.k, c.k_u
+    );
+    println!("J_W   {:.4}   (W {:.4} / W_u {:.4})", c.j_w, c.w, c.w_u);
+    if c.c_mu.is_finite() {
+        println!("C_mu  {:.4}", c.c_mu);
+    } else {
+        println!("C_mu  (no mass-flow signal)");
     }
-    println!("duty  {:.1} %", 100.0 * duty);
-    if ep.counters.nonfinite > 0 {
+    println!("duty  {:.1} %", 100.0 * c.duty);
+    if c.nonfinite > 0 {
         println!(
             "non-finite outputs on {} ticks (safe command sent)",
-            ep.counters.nonfinite
+            c.nonfinite
         );
     }
     Ok(())

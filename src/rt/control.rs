@@ -514,6 +514,17 @@ impl EpisodeRunner {
         &self.cfg
     }
 
+    /// The timing of the costs this runner accumulates.
+    pub fn cost_spec(&self) -> CostSpec {
+        self.cfg.cost_spec(self.lp.dt())
+    }
+
+    /// True when the costs' moving mean is primed with the reset values (it is shared with the
+    /// law's inputs), so a figure recomputing u' from the traces must prime it too.
+    pub fn primes_costs(&self) -> bool {
+        self.shared.is_some()
+    }
+
     /// Run `law` on `plant` (reset with `seed`) for settle + T.
     pub fn run<L, P>(&mut self, law: &L, plant: &mut P, seed: u64) -> Result<Episode, RtError>
     where
