@@ -10,6 +10,7 @@ pub mod law_run;
 pub mod openloop;
 mod plants;
 pub mod presets;
+pub mod robust;
 mod run;
 pub mod summary;
 

@@ -8,13 +8,13 @@ use anyhow::{Result, anyhow};
 use clap::Args;
 use serde::Serialize;
 
-use mlc::campaign::config::{CustomFlow, FlowCondition, PiGain};
+use mlc::campaign::config::PiGain;
 use mlc::campaign::law_run::{ConditionReport, LawRunRequest, run_law};
 use mlc::campaign::{CampaignConfig, CampaignError};
 use mlc::sim::mixing_layer as ml;
 
 use super::eval::describe_parse_error;
-use super::plant_args::{FlowArgs, InputArgs};
+use super::plant_args::{FlowArgs, InputArgs, campaign_flow};
 
 #[derive(Args, Debug)]
 pub struct LawArgs {
@@ -68,25 +68,7 @@ struct LawOutput<'a> {
 
 /// The campaign config that runs what the flags describe.
 fn config(a: &LawArgs) -> Result<CampaignConfig> {
-    // Parsed first for its error messages (field by position, unit) and the resolved condition.
-    ml::FlowCondition::from_spec(&a.flow.flow)?;
-    let flow = if a.flow.flow.contains(',') {
-        let v: Vec<f64> = a
-            .flow
-            .flow
-            .split(',')
-            .map(|p| p.trim().parse::<f64>())
-            .collect::<Result<_, _>>()?;
-        FlowCondition::Custom(CustomFlow {
-            u1: v[0],
-            u2: v[1],
-            theta_mm: v[2],
-        })
-    } else if ml::FlowCondition::by_name(&a.flow.flow)? == ml::FlowCondition::hs() {
-        FlowCondition::Hs
-    } else {
-        FlowCondition::Ls
-    };
+    let flow = campaign_flow(&a.flow.flow)?;
     let mut cfg = CampaignConfig {
         settle: Some(a.settle),
         t: Some(a.t),

@@ -129,6 +129,29 @@ pub fn build_law(text: &str, layout: &InputLayout, interp: bool) -> Result<Box<d
     Ok(Box::new(compiler.compile(&expr, layout)?))
 }
 
+/// A `--flow` text (`ls`, `hs` or `U1,U2,THETA_MM`) as a campaign config's flow condition,
+/// checked by the plant's own parser first for its messages (field by position, unit).
+pub fn campaign_flow(spec: &str) -> Result<mlc::campaign::config::FlowCondition> {
+    use mlc::campaign::config::{CustomFlow, FlowCondition as Cfg};
+    FlowCondition::from_spec(spec)?;
+    if spec.contains(',') {
+        let v: Vec<f64> = spec
+            .split(',')
+            .map(|p| p.trim().parse::<f64>())
+            .collect::<Result<_, _>>()?;
+        return Ok(Cfg::Custom(CustomFlow {
+            u1: v[0],
+            u2: v[1],
+            theta_mm: v[2],
+        }));
+    }
+    Ok(if FlowCondition::by_name(spec)? == FlowCondition::hs() {
+        Cfg::Hs
+    } else {
+        Cfg::Ls
+    })
+}
+
 /// `null` for non-finite numbers (JSON has no NaN).
 pub fn num(x: f64) -> serde_json::Value {
     if x.is_finite() {
