@@ -11,4 +11,5 @@ pub mod loop_cmd;
 pub mod map;
 pub mod plant_args;
 pub mod rig_sim;
+pub mod robust;
 pub mod serve;
