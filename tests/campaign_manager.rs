@@ -404,3 +404,39 @@ fn a_panicking_sink_does_not_stop_the_campaign() {
     assert!(m.wait(id, WAIT));
     assert_eq!(status(&dir.db(), id), CampaignStatus::Finished);
 }
+
+#[test]
+fn two_slots_run_two_campaigns_at_once_and_the_third_waits() {
+    let dir = TempDir::new("two");
+    let rec = Recorder::default();
+    let r = rec.clone();
+    let sink: campaign::EventSink = Arc::new(move |e: &Event| r.0.lock().unwrap().push(e.clone()));
+    let opts = ManagerOptions {
+        concurrent: 2,
+        parallelism: Some(1),
+        ..ManagerOptions::new(dir.db())
+    };
+    let m = Manager::new(opts, sink).unwrap();
+    let ids: Vec<i64> = (1..=3).map(|s| m.submit(small_gmfm(s)).unwrap()).collect();
+    assert_eq!(m.state(ids[0]), RunState::Running);
+    assert_eq!(m.state(ids[1]), RunState::Running);
+    assert_eq!(m.state(ids[2]), RunState::Queued { position: 0 });
+    for &id in &ids {
+        assert!(m.wait(id, WAIT));
+        assert_eq!(status(&dir.db(), id), CampaignStatus::Finished);
+    }
+    // The third started only once one of the first two had ended.
+    let third = rec
+        .index(ids[2], |e| matches!(e, EventKind::Started { .. }))
+        .unwrap();
+    let first_end = ids[..2]
+        .iter()
+        .map(|&id| rec.index(id, EventKind::is_last).unwrap())
+        .min()
+        .unwrap();
+    assert!(first_end < third);
+    // Deleting one while the others are idle works and leaves the rest alone.
+    m.delete(ids[1]).unwrap();
+    assert_eq!(status(&dir.db(), ids[0]), CampaignStatus::Finished);
+    assert!(m.shutdown(Duration::from_secs(5)));
+}

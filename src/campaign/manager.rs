@@ -6,7 +6,7 @@
 //! Events go to one [`EventSink`], called on the campaign's thread. It never spawns an async
 //! runtime and never waits on a client: a caller's thread only ever takes short locks here.
 
-use std::collections::{HashMap, VecDeque};
+use std::collections::{HashMap, HashSet, VecDeque};
 use std::panic::{AssertUnwindSafe, catch_unwind};
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -110,6 +110,8 @@ struct Inner {
 struct State {
     queue: VecDeque<i64>,
     running: HashMap<i64, Slot>,
+    /// Being deleted right now.
+    deleting: HashSet<i64>,
     /// Campaign threads alive (a thread leaves `running` before it delivers its last event,
     /// and is counted here until it has).
     threads: usize,
@@ -362,11 +364,16 @@ impl Manager {
     /// slot is free. `Err(Config)` names every violation; `Err(Conflict)` after a shutdown.
     pub fn submit(&self, cfg: CampaignConfig) -> Result<i64, CampaignError> {
         cfg.validate()?;
+        if lock(&self.inner.state).closed {
+            return Err(shutting_down());
+        }
+        // Stored outside the state lock (a write may wait for a campaign's commit). A shutdown
+        // in between leaves it `created`: the next start runs it.
+        let id = create(&lock(&self.inner.store), &cfg)?;
         let mut st = lock(&self.inner.state);
         if st.closed {
             return Err(shutting_down());
         }
-        let id = create(&lock(&self.inner.store), &cfg)?;
         st.queue.push_back(id);
         let failed = self.inner.pump(&mut st);
         drop(st);
@@ -442,16 +449,23 @@ impl Manager {
     /// Delete a campaign and everything stored of it. Refused (`Err(Conflict)`) while it is
     /// queued or running: stop it first.
     pub fn delete(&self, id: i64) -> Result<(), CampaignError> {
-        // Under the state lock, so nothing queues it between the check and the delete.
-        let st = lock(&self.inner.state);
-        if let Some(s) = busy(&st, id) {
-            return Err(CampaignError::Conflict(format!(
-                "campaign {id} is {s}; stop it before deleting it"
-            )));
+        {
+            let mut st = lock(&self.inner.state);
+            if let Some(s) = busy(&st, id) {
+                return Err(CampaignError::Conflict(format!(
+                    "campaign {id} is {s}; stop it before deleting it"
+                )));
+            }
+            // Marked, so nothing queues it while its rows go (outside the state lock: a large
+            // campaign takes a while to delete).
+            st.deleting.insert(id);
         }
-        lock(&self.inner.store)
+        let result = lock(&self.inner.store)
             .delete_campaign(id)
-            .map_err(store_error)
+            .map_err(store_error);
+        lock(&self.inner.state).deleting.remove(&id);
+        self.inner.ended.notify_all();
+        result
     }
 
     /// Where campaign `id` is in the manager.
@@ -588,11 +602,12 @@ fn state_of(st: &State, id: i64) -> RunState {
     }
 }
 
-/// "running" / "queued" if the campaign is either.
+/// "running" / "queued" / "being deleted" if the campaign is any of them.
 fn busy(st: &State, id: i64) -> Option<&'static str> {
     match state_of(st, id) {
         RunState::Running => Some("running"),
         RunState::Queued { .. } => Some("queued"),
+        RunState::Idle if st.deleting.contains(&id) => Some("being deleted"),
         RunState::Idle => None,
     }
 }
