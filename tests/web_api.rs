@@ -180,6 +180,66 @@ async fn read_routes_over_a_finished_campaign() {
     assert_eq!(d["goal"], "max_w");
     assert!(d["limits"]["gp.generations"]["max"].is_number());
 
+    // Figures re-simulated from the stored (law, plant, seed): the same numbers, cached.
+    let f = get(
+        r,
+        &format!("/api/v1/campaigns/{id}/evaluations/1/0/0/figures"),
+    )
+    .await;
+    assert_eq!(f.status, 200, "{}", f.text());
+    assert!(
+        f.headers["cache-control"]
+            .to_str()
+            .unwrap()
+            .contains("immutable")
+    );
+    let fv = f.json();
+    assert_eq!(
+        fv["identical"], true,
+        "re-simulation differs from the stored row"
+    );
+    assert!(fv["figures"].is_object());
+    let again = get(
+        r,
+        &format!("/api/v1/campaigns/{id}/evaluations/1/0/0/figures"),
+    )
+    .await;
+    assert_eq!(again.body, f.body);
+    let missing = get(
+        r,
+        &format!("/api/v1/campaigns/{id}/evaluations/9/0/0/figures"),
+    )
+    .await;
+    assert_eq!(missing.status, 404, "{}", missing.text());
+    let rf = get(r, &format!("/api/v1/campaigns/{id}/references/1/figures")).await;
+    assert_eq!(rf.status, 200, "{}", rf.text());
+    // One law on the campaign's plant.
+    let lr = post_json(
+        r,
+        "/api/v1/laws/run",
+        &json!({"lisp": "(* -0.5 S0)", "campaign": id, "seed": 3, "figures": true}),
+    )
+    .await;
+    assert_eq!(lr.status, 200, "{}", lr.text());
+    let lv = lr.json();
+    assert!(lv["j"].is_number() && lv["figures"].is_object());
+    let interp = post_json(
+        r,
+        "/api/v1/laws/run",
+        &json!({"lisp": "(* -0.5 S0)", "campaign": id, "seed": 3, "interpreter": true}),
+    )
+    .await
+    .json();
+    assert_eq!(interp["j"], lv["j"], "JIT and interpreter runs agree");
+    let bad = post_json(
+        r,
+        "/api/v1/laws/run",
+        &json!({"lisp": "(* S0", "campaign": id}),
+    )
+    .await;
+    assert_eq!(bad.status, 422);
+    assert_eq!(bad.error_code(), "bad_lisp");
+
     // OpenAPI lists the routes.
     let o = get(r, "/api/v1/openapi.json").await.json();
     for p in [

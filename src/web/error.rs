@@ -207,6 +207,12 @@ impl From<CampaignError> for ApiError {
             CampaignError::Config(v) => v.into(),
             CampaignError::NoCampaign(id) => ApiError::no_campaign(id),
             CampaignError::Conflict(m) => ApiError::Conflict(m),
+            CampaignError::NotFound(m) => ApiError::NotFound(m),
+            CampaignError::Parse(e) => ApiError::BadLisp {
+                message: e.to_string(),
+                column: e.column,
+            },
+            CampaignError::NotSimulated(m) => ApiError::field("plant", m),
             CampaignError::Store(s) => s.into(),
             CampaignError::NothingYet(id) => {
                 ApiError::NotFound(format!("campaign {id} has no complete generation yet"))

@@ -36,6 +36,10 @@ pub struct App {
     /// Set once on shutdown: event streams end.
     pub shutdown: tokio::sync::watch::Receiver<bool>,
     pub maps: routes::maps::MapJobs,
+    /// Re-simulated figures (they never change).
+    pub figures: routes::figures::FigureCache,
+    /// Simulations the API runs at once (figures, `laws/run`).
+    pub simulations: tokio::sync::Semaphore,
 }
 
 /// Read connections to the database, reused across requests (SQLite in WAL mode lets them read

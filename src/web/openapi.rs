@@ -5,7 +5,7 @@ use axum::Json;
 use utoipa::OpenApi;
 
 use super::error::{ErrorBody, ErrorResponse};
-use super::routes::{campaigns, dto, events, export, laws, maps, meta, read};
+use super::routes::{campaigns, dto, events, export, figures, laws, maps, meta, read};
 
 #[derive(OpenApi)]
 #[openapi(
@@ -39,6 +39,9 @@ use super::routes::{campaigns, dto, events, export, laws, maps, meta, read};
         maps::get,
         laws::parse,
         laws::evaluate,
+        figures::run,
+        figures::evaluation,
+        figures::reference,
         document,
     ),
     components(schemas(
@@ -65,6 +68,7 @@ use super::routes::{campaigns, dto, events, export, laws, maps, meta, read};
         dto::EvaluateAnswer,
         maps::MapRequest,
         maps::MapStatus,
+        figures::LawRun,
     ))
 )]
 pub struct ApiDoc;

@@ -125,6 +125,8 @@ pub fn build_app(opts: &ServeOptions) -> Result<(Arc<App>, watch::Sender<bool>),
         manager,
         shutdown: rx,
         maps: Default::default(),
+        figures: Default::default(),
+        simulations: tokio::sync::Semaphore::new(super::routes::figures::SIMULATIONS),
     });
     Ok((app, tx))
 }

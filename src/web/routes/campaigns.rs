@@ -250,6 +250,7 @@ pub async fn delete(
         require_campaign(s, id)?;
         a.manager.delete(id)?;
         a.hub.forget(id);
+        a.figures.forget(id);
         Ok(StatusCode::NO_CONTENT)
     })
     .await

@@ -7,6 +7,7 @@ pub mod campaigns;
 pub mod dto;
 pub mod events;
 pub mod export;
+pub mod figures;
 pub mod laws;
 pub mod maps;
 pub mod meta;
@@ -59,6 +60,15 @@ pub fn router(app: Arc<App>) -> Router {
         .route("/maps/{id}", get(maps::get))
         .route("/laws/parse", post(laws::parse))
         .route("/laws/evaluate", post(laws::evaluate))
+        .route("/laws/run", post(figures::run))
+        .route(
+            "/campaigns/{id}/evaluations/{g}/{slot}/{rep}/figures",
+            get(figures::evaluation),
+        )
+        .route(
+            "/campaigns/{id}/references/{g}/figures",
+            get(figures::reference),
+        )
         .route("/openapi.json", get(super::openapi::document));
     layered(api, app)
 }
