@@ -58,6 +58,8 @@ pub enum BenchMode {
     /// GP breeding time for populations 100 and 1000 (and, with --recovery, how often the paper's
     /// budget recovers a known law).
     Gp(super::bench_gp::GpBenchArgs),
+    /// A campaign alone and while 50 SSE clients follow it and 100 requests/s hit the API.
+    Serve(super::bench_serve::ServeBenchArgs),
 }
 
 /// The 1-minute load average, for the footers (figures on a busy machine say so).
@@ -256,8 +258,10 @@ fn union_layout(exprs: &[Expr]) -> InputLayout {
 }
 
 pub fn run(args: BenchArgs) -> Result<()> {
-    if let Some(BenchMode::Gp(gp)) = args.mode {
-        return super::bench_gp::run(gp);
+    match args.mode {
+        Some(BenchMode::Serve(a)) => return super::bench_serve::run(a),
+        Some(BenchMode::Gp(gp)) => return super::bench_gp::run(gp),
+        None => {}
     }
     let compiler = Compiler::with_options(CompilerOptions {
         regalloc: match args.regalloc {

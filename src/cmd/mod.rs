@@ -2,6 +2,7 @@
 
 pub mod bench;
 pub mod bench_gp;
+pub mod bench_serve;
 pub mod blob_check;
 pub mod calibrate;
 pub mod campaign;
