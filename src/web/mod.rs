@@ -38,6 +38,8 @@ pub struct App {
     pub maps: routes::maps::MapJobs,
     /// Re-simulated figures (they never change).
     pub figures: routes::figures::FigureCache,
+    /// Answers of the heavy read routes while their campaign is unchanged.
+    pub views: routes::read::ViewCache,
     /// Simulations the API runs at once (figures, `laws/run`).
     pub simulations: tokio::sync::Semaphore,
 }

@@ -126,6 +126,7 @@ pub fn build_app(opts: &ServeOptions) -> Result<(Arc<App>, watch::Sender<bool>),
         shutdown: rx,
         maps: Default::default(),
         figures: Default::default(),
+        views: Default::default(),
         simulations: tokio::sync::Semaphore::new(super::routes::figures::SIMULATIONS),
     });
     Ok((app, tx))

@@ -251,6 +251,7 @@ pub async fn delete(
         a.manager.delete(id)?;
         a.hub.forget(id);
         a.figures.forget(id);
+        a.views.clear();
         Ok(StatusCode::NO_CONTENT)
     })
     .await

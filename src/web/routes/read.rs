@@ -29,6 +29,75 @@ pub fn finite(x: f64) -> Option<f64> {
     x.is_finite().then_some(x)
 }
 
+/// Answers of the heavier read routes, kept while the campaign has not changed: evaluations
+/// are only ever appended and a generation only ever completes, so (evaluations, complete
+/// generations) identifies the content. A dashboard polling a finished campaign, or 50 of them
+/// watching a running one, then costs one cheap query per request instead of a full read.
+#[derive(Default)]
+pub struct ViewCache {
+    inner: std::sync::Mutex<HashMap<String, ((u64, usize), axum::body::Bytes)>>,
+}
+
+const VIEW_CACHE: usize = 256;
+
+impl ViewCache {
+    /// Forget everything (a deleted campaign's id may be used again).
+    pub fn clear(&self) {
+        if let Ok(mut g) = self.inner.lock() {
+            g.clear();
+        }
+    }
+    fn get(&self, key: &str, version: (u64, usize)) -> Option<axum::body::Bytes> {
+        let g = self.inner.lock().ok()?;
+        g.get(key)
+            .filter(|(v, _)| *v == version)
+            .map(|(_, b)| b.clone())
+    }
+    fn put(&self, key: String, version: (u64, usize), body: axum::body::Bytes) {
+        if let Ok(mut g) = self.inner.lock() {
+            if g.len() >= VIEW_CACHE && !g.contains_key(&key) {
+                g.clear();
+            }
+            g.insert(key, (version, body));
+        }
+    }
+}
+
+fn version(store: &Store, id: i64) -> Result<(u64, usize), ApiError> {
+    Ok((
+        store.evaluation_count(id)?,
+        store.generations(id)?.iter().filter(|g| g.complete).count(),
+    ))
+}
+
+/// Serve `key` from the cache or compute it (inside a blocking store task).
+fn cached<T: serde::Serialize>(
+    app: &App,
+    store: &Store,
+    id: i64,
+    key: String,
+    compute: impl FnOnce() -> Result<T, ApiError>,
+) -> Result<axum::response::Response, ApiError> {
+    use axum::response::IntoResponse;
+    let v = version(store, id)?;
+    let body = match app.views.get(&key, v) {
+        Some(b) => b,
+        None => {
+            let b = axum::body::Bytes::from(
+                serde_json::to_vec(&compute()?)
+                    .map_err(|e| ApiError::Internal(format!("encoding: {e}")))?,
+            );
+            app.views.put(key, v, b.clone());
+            b
+        }
+    };
+    Ok((
+        [(axum::http::header::CONTENT_TYPE, "application/json")],
+        body,
+    )
+        .into_response())
+}
+
 /// Most ancestors listed for one individual (a genealogy is a DAG that can fan out).
 const MAX_ANCESTRY: usize = 2000;
 /// Default and largest scatter size of `series`.
@@ -203,9 +272,16 @@ pub async fn series(
     State(app): State<Arc<App>>,
     ApiPath(id): ApiPath<i64>,
     ApiQuery(q): ApiQuery<SeriesQuery>,
-) -> Result<Json<Series>, ApiError> {
+) -> Result<axum::response::Response, ApiError> {
     let max = q.max_points.unwrap_or(DEFAULT_POINTS);
-    app.store(move |s| series_of(s, id, max).map(Json)).await
+    let a = app.clone();
+    app.store(move |s| {
+        require_campaign(s, id)?;
+        cached(&a, s, id, format!("{id}/series/{max}"), || {
+            series_of(s, id, max)
+        })
+    })
+    .await
 }
 
 fn infix(lisp: &str) -> String {
@@ -339,9 +415,17 @@ pub async fn individuals(
     State(app): State<Arc<App>>,
     ApiPath((id, g)): ApiPath<(i64, u32)>,
     ApiQuery(q): ApiQuery<IndividualsQuery>,
-) -> Result<Json<IndividualPage>, ApiError> {
-    app.store(move |s| individuals_of(s, id, g, &q).map(Json))
-        .await
+) -> Result<axum::response::Response, ApiError> {
+    let a = app.clone();
+    app.store(move |s| {
+        require_campaign(s, id)?;
+        let key = format!(
+            "{id}/ind/{g}/{:?}/{:?}/{:?}/{:?}",
+            q.sort, q.order, q.limit, q.offset
+        );
+        cached(&a, s, id, key, || individuals_of(s, id, g, &q))
+    })
+    .await
 }
 
 fn evaluation_dto(id: i64, e: &EvaluationRow) -> EvaluationDto {
