@@ -86,7 +86,7 @@ async fn three_hundred_bad_requests_get_4xx_with_the_error_shape() {
                 (
                     Method::POST,
                     "/api/v1/campaigns".into(),
-                    text[..cut].as_bytes().to_vec(),
+                    text.as_bytes()[..cut].to_vec(),
                     "application/json",
                 )
             }

@@ -78,10 +78,7 @@ async fn a_script_creates_follows_and_exports_a_campaign() {
         .sum();
     let store = Store::open(dir.path("mlc.db"), Durability::Normal).unwrap();
     assert_eq!(coalesced, store.evaluation_count(id).unwrap());
-    assert_eq!(
-        progress.last().unwrap()["expected"].as_u64().unwrap() > 0,
-        true
-    );
+    assert!(progress.last().unwrap()["expected"].as_u64().unwrap() > 0);
 
     // The best law, then the CSV export row by row against the store.
     let (st, best) = http(s.addr, "GET", &format!("/api/v1/campaigns/{id}/best"), None).await;

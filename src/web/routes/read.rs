@@ -35,8 +35,11 @@ pub fn finite(x: f64) -> Option<f64> {
 /// watching a running one, then costs one cheap query per request instead of a full read.
 #[derive(Default)]
 pub struct ViewCache {
-    inner: std::sync::Mutex<HashMap<String, ((u64, usize), axum::body::Bytes)>>,
+    inner: std::sync::Mutex<HashMap<String, (Version, axum::body::Bytes)>>,
 }
+
+/// (evaluations, complete generations) of a campaign.
+type Version = (u64, usize);
 
 const VIEW_CACHE: usize = 256;
 
@@ -47,13 +50,13 @@ impl ViewCache {
             g.clear();
         }
     }
-    fn get(&self, key: &str, version: (u64, usize)) -> Option<axum::body::Bytes> {
+    fn get(&self, key: &str, version: Version) -> Option<axum::body::Bytes> {
         let g = self.inner.lock().ok()?;
         g.get(key)
             .filter(|(v, _)| *v == version)
             .map(|(_, b)| b.clone())
     }
-    fn put(&self, key: String, version: (u64, usize), body: axum::body::Bytes) {
+    fn put(&self, key: String, version: Version, body: axum::body::Bytes) {
         if let Ok(mut g) = self.inner.lock() {
             if g.len() >= VIEW_CACHE && !g.contains_key(&key) {
                 g.clear();
@@ -63,7 +66,7 @@ impl ViewCache {
     }
 }
 
-fn version(store: &Store, id: i64) -> Result<(u64, usize), ApiError> {
+fn version(store: &Store, id: i64) -> Result<Version, ApiError> {
     Ok((
         store.evaluation_count(id)?,
         store.generations(id)?.iter().filter(|g| g.complete).count(),
