@@ -13,7 +13,7 @@ use crate::sim::openloop::{Forcing, open_loop_map, run_openloop};
 use crate::store::{OpenLoopPointRow, Store, TraceRole, TraceRow};
 
 use super::CampaignError;
-use super::config::{CampaignConfig, OpenLoopSource};
+use super::config::{CampaignConfig, MapGrid, OpenLoopSource};
 use super::evaluate::{Outcome, Raw, Unforced, combine};
 use super::event::EventKind;
 use super::plants;
@@ -59,49 +59,8 @@ pub fn reference_forcing(
             return Ok(None);
         }
         let t0 = std::time::Instant::now();
-        let seed = derive_seed(cfg.seed, Purpose::Evaluation, &[TAG_MAP]);
-        let freqs = grid.frequency_list();
-        let n = plants::n_conditions(cfg);
-        let mut maps = Vec::with_capacity(n);
-        for c in 0..n {
-            let ml = plants::ml_config(cfg, c)?;
-            // The sim's map runs its points with rayon: inside our pool it uses our threads.
-            let map = pool
-                .install(|| {
-                    open_loop_map(
-                        ml,
-                        MlConstants::default(),
-                        seed,
-                        &freqs,
-                        &grid.duty_cycles,
-                        spec(cfg),
-                    )
-                })
-                .map_err(sim_err)?;
-            maps.push(map);
-        }
-        let nf = n as f64;
-        points = (0..maps[0].points.len())
-            .map(|i| {
-                let avg = |f: &dyn Fn(&crate::sim::openloop::OpenLoopMap) -> f64| {
-                    maps.iter().map(f).sum::<f64>() / nf
-                };
-                let p = maps[0].points[i];
-                let j_k = avg(&|m| m.points[i].j_k);
-                let j_w = avg(&|m| m.points[i].j_w);
-                OpenLoopPointRow {
-                    f: p.f,
-                    dc: p.dc,
-                    seed,
-                    j: goal.j(j_k, j_w),
-                    j_k,
-                    j_w,
-                    k: avg(&|m| m.points[i].j_k * m.k_u),
-                    w: avg(&|m| m.points[i].j_w * m.w_u),
-                    c_mu: avg(&|m| m.points[i].c_mu),
-                }
-            })
-            .collect();
+        // The sim's map runs its points with rayon: inside our pool it uses our threads.
+        points = pool.install(|| map_points(cfg, grid, map_seed(cfg)))?;
         store.put_open_loop_map(id, &points)?;
         tracing::debug!(
             points = points.len(),
@@ -121,6 +80,67 @@ pub fn reference_forcing(
         measured,
     });
     Ok(Some((best.f, best.dc)))
+}
+
+/// The seed a campaign's own open-loop map runs with.
+pub fn map_seed(cfg: &CampaignConfig) -> u64 {
+    derive_seed(cfg.seed, Purpose::Evaluation, &[TAG_MAP])
+}
+
+/// The f x dc open-loop map of `grid` on the campaign's plant with `seed`: every point on every
+/// flow condition of the config, J_K, J_W, K, W and C_mu averaged over the conditions, J for the
+/// config's goal. The points run in parallel on the current rayon pool (call it inside
+/// `pool.install` to choose the threads). Blocking; `grid.frequency_list().len() *
+/// grid.duty_cycles.len()` points.
+pub fn map_points(
+    cfg: &CampaignConfig,
+    grid: &MapGrid,
+    seed: u64,
+) -> Result<Vec<OpenLoopPointRow>, CampaignError> {
+    let goal = cfg.goal.goal().ok_or(CampaignError::Internal(
+        "an open-loop map needs a K or W goal",
+    ))?;
+    let freqs = grid.frequency_list();
+    let n = plants::n_conditions(cfg);
+    let mut maps = Vec::with_capacity(n);
+    for c in 0..n {
+        let ml = plants::ml_config(cfg, c)?;
+        let map = open_loop_map(
+            ml,
+            MlConstants::default(),
+            seed,
+            &freqs,
+            &grid.duty_cycles,
+            spec(cfg),
+        )
+        .map_err(sim_err)?;
+        maps.push(map);
+    }
+    let Some(first) = maps.first() else {
+        return Ok(Vec::new());
+    };
+    let nf = n as f64;
+    Ok((0..first.points.len())
+        .map(|i| {
+            let avg = |f: &dyn Fn(&crate::sim::openloop::OpenLoopMap) -> f64| {
+                maps.iter().map(f).sum::<f64>() / nf
+            };
+            let p = first.points[i];
+            let j_k = avg(&|m| m.points[i].j_k);
+            let j_w = avg(&|m| m.points[i].j_w);
+            OpenLoopPointRow {
+                f: p.f,
+                dc: p.dc,
+                seed,
+                j: goal.j(j_k, j_w),
+                j_k,
+                j_w,
+                k: avg(&|m| m.points[i].j_k * m.k_u),
+                w: avg(&|m| m.points[i].j_w * m.w_u),
+                c_mu: avg(&|m| m.points[i].c_mu),
+            }
+        })
+        .collect())
 }
 
 /// The plants the open-loop reference is measured on, one per condition, built once per run:
