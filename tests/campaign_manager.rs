@@ -440,3 +440,36 @@ fn two_slots_run_two_campaigns_at_once_and_the_third_waits() {
     assert_eq!(status(&dir.db(), ids[0]), CampaignStatus::Finished);
     assert!(m.shutdown(Duration::from_secs(5)));
 }
+
+#[test]
+fn a_rig_that_does_not_answer_fails_its_campaign_with_the_reason() {
+    let dir = TempDir::new("rig");
+    // A bound UDP socket that never answers: every RESET times out.
+    let silent = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+    let addr = silent.local_addr().unwrap();
+    let mut cfg: CampaignConfig = serde_json::from_value(serde_json::json!({
+        "plant": "rig",
+        "rig": {"addr": addr.to_string(), "timeout_ms": 50, "handshake_timeout_ms": 100},
+        "goal": "max_w",
+        "t": 0.5,
+        "settle": 0.5,
+        "references": {"open_loop": "none"},
+        "parallelism": 1,
+        "trace_seconds": 0.2,
+        "seed": 5
+    }))
+    .unwrap();
+    cfg.gp.generations = 1;
+    cfg.gp.population = PopulationSizes::FirstRest(FirstRest { first: 6, rest: 4 });
+    cfg.gp.tournament_size = 3;
+    let (m, rec) = manager(&dir.db(), None);
+    let id = m.submit(cfg).unwrap();
+    assert!(m.wait(id, WAIT));
+    let ev = rec.events(id);
+    let Some(EventKind::Failed { error }) = ev.last() else {
+        panic!("no failure: {ev:?}");
+    };
+    assert!(error.contains(&addr.to_string()), "{error}");
+    assert_eq!(status(&dir.db(), id), CampaignStatus::Failed);
+    assert_eq!(ev.iter().filter(|e| e.is_last()).count(), 1, "{ev:?}");
+}

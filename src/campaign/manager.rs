@@ -327,16 +327,21 @@ impl Inner {
                 });
             }
         }
-        let failed = {
-            let mut st = lock(&self.state);
-            st.running.remove(&id);
-            self.pump(&mut st)
-        };
-        for e in last.iter().chain(&failed) {
+        lock(&self.state).running.remove(&id);
+        // Delivered before this thread starts the next queued campaign, so a client sees this
+        // one's end before the next one's start.
+        if let Some(e) = &last {
             self.deliver(e);
         }
-        lock(&self.state).threads -= 1;
+        let failed = {
+            let mut st = lock(&self.state);
+            st.threads -= 1;
+            self.pump(&mut st)
+        };
         self.ended.notify_all();
+        for e in &failed {
+            self.deliver(e);
+        }
     }
 }
 
