@@ -473,3 +473,26 @@ fn a_rig_that_does_not_answer_fails_its_campaign_with_the_reason() {
     assert_eq!(status(&dir.db(), id), CampaignStatus::Failed);
     assert_eq!(ev.iter().filter(|e| e.is_last()).count(), 1, "{ev:?}");
 }
+
+#[test]
+fn a_user_stop_under_way_at_shutdown_stays_a_stop() {
+    let dir = TempDir::new("stop-then-shutdown");
+    let (tx, rx) = mpsc::channel::<()>();
+    let tx = Mutex::new(tx);
+    let hook: Hook = Box::new(move |m, e, seen| {
+        if seen != 20 || !matches!(e.kind, EventKind::Evaluation { .. }) {
+            return;
+        }
+        assert!(m.stop(e.campaign_id).unwrap());
+        let _ = tx.lock().unwrap().send(());
+        // Keep the campaign inside its stop while the shutdown comes.
+        std::thread::sleep(Duration::from_millis(300));
+    });
+    let (m, _) = manager(&dir.db(), Some(hook));
+    let id = m.submit(small_gmfm(4)).unwrap();
+    rx.recv_timeout(Duration::from_secs(60)).unwrap();
+    assert!(m.shutdown(Duration::from_secs(30)));
+    assert_eq!(status(&dir.db(), id), CampaignStatus::Stopped);
+    let (m, _) = manager(&dir.db(), None);
+    assert!(m.resume_interrupted().unwrap().is_empty());
+}

@@ -559,16 +559,20 @@ impl Manager {
     /// Shut down: nothing more is queued or started; every running campaign stops at its next
     /// evaluation boundary, commits and keeps status `running`, and the queued ones keep theirs
     /// (`created` or `running`), so the next start's [`Manager::resume_interrupted`] takes them
-    /// all up again. Waits up to `timeout` for the campaign threads to end; returns whether they
-    /// all did.
+    /// all up again (a campaign a user already asked to stop becomes `stopped`, as asked). Waits
+    /// up to `timeout` for the campaign threads to end; returns whether they all did.
     pub fn shutdown(&self, timeout: Duration) -> bool {
         let deadline = Instant::now() + timeout;
         let mut st = lock(&self.inner.state);
         st.closed = true;
         st.queue.clear();
         for slot in st.running.values() {
-            // `interrupt` first: the run reads it once `stop` has made it stop.
-            slot.interrupt.store(true, Ordering::SeqCst);
+            // A user's stop already under way stays a stop (`stop` takes the state lock too, so
+            // it cannot slip in between). `interrupt` first: the run reads it once `stop` has
+            // made it stop.
+            if !slot.stop.load(Ordering::SeqCst) {
+                slot.interrupt.store(true, Ordering::SeqCst);
+            }
             slot.stop.store(true, Ordering::SeqCst);
         }
         while st.threads > 0 {
