@@ -435,6 +435,10 @@ fn two_slots_run_two_campaigns_at_once_and_the_third_waits() {
         .min()
         .unwrap();
     assert!(first_end < third);
+    // Running beside another changed nothing: the first gives the rows of a run alone.
+    let alone = m.submit(small_gmfm(1)).unwrap();
+    assert!(m.wait(alone, WAIT));
+    assert_eq!(hash(&dir.db(), ids[0]), hash(&dir.db(), alone));
     // Deleting one while the others are idle works and leaves the rest alone.
     m.delete(ids[1]).unwrap();
     assert_eq!(status(&dir.db(), ids[0]), CampaignStatus::Finished);

@@ -22,6 +22,9 @@ use super::config::CampaignConfig;
 use super::event::{EndReason, Event, EventKind};
 use super::run::{RunOptions, create, run};
 
+/// A sink call longer than this is logged: the campaign waited for it.
+const SLOW_SINK: Duration = Duration::from_millis(20);
+
 /// How a [`Manager`] runs its campaigns.
 #[derive(Clone, Debug)]
 pub struct ManagerOptions {
@@ -237,11 +240,22 @@ fn store_error(e: StoreError) -> CampaignError {
 
 impl Inner {
     fn deliver(&self, e: &Event) {
+        let t0 = Instant::now();
         if catch_unwind(AssertUnwindSafe(|| (self.sink)(e))).is_err() {
             tracing::error!(
                 campaign = e.campaign_id,
                 event = e.kind.name(),
                 "the event sink panicked"
+            );
+        }
+        // The campaign waited all that time: say so, a sink must return at once.
+        let took = t0.elapsed();
+        if took > SLOW_SINK {
+            tracing::warn!(
+                campaign = e.campaign_id,
+                event = e.kind.name(),
+                ms = took.as_secs_f64() * 1e3,
+                "the event sink blocked the campaign"
             );
         }
     }
