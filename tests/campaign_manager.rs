@@ -435,8 +435,68 @@ fn two_slots_run_two_campaigns_at_once_and_the_third_waits() {
         .min()
         .unwrap();
     assert!(first_end < third);
+    // Running beside another changed nothing: the first gives the rows of a run alone.
+    let alone = m.submit(small_gmfm(1)).unwrap();
+    assert!(m.wait(alone, WAIT));
+    assert_eq!(hash(&dir.db(), ids[0]), hash(&dir.db(), alone));
     // Deleting one while the others are idle works and leaves the rest alone.
     m.delete(ids[1]).unwrap();
     assert_eq!(status(&dir.db(), ids[0]), CampaignStatus::Finished);
     assert!(m.shutdown(Duration::from_secs(5)));
+}
+
+#[test]
+fn a_rig_that_does_not_answer_fails_its_campaign_with_the_reason() {
+    let dir = TempDir::new("rig");
+    // A bound UDP socket that never answers: every RESET times out.
+    let silent = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+    let addr = silent.local_addr().unwrap();
+    let mut cfg: CampaignConfig = serde_json::from_value(serde_json::json!({
+        "plant": "rig",
+        "rig": {"addr": addr.to_string(), "timeout_ms": 50, "handshake_timeout_ms": 100},
+        "goal": "max_w",
+        "t": 0.5,
+        "settle": 0.5,
+        "references": {"open_loop": "none"},
+        "parallelism": 1,
+        "trace_seconds": 0.2,
+        "seed": 5
+    }))
+    .unwrap();
+    cfg.gp.generations = 1;
+    cfg.gp.population = PopulationSizes::FirstRest(FirstRest { first: 6, rest: 4 });
+    cfg.gp.tournament_size = 3;
+    let (m, rec) = manager(&dir.db(), None);
+    let id = m.submit(cfg).unwrap();
+    assert!(m.wait(id, WAIT));
+    let ev = rec.events(id);
+    let Some(EventKind::Failed { error }) = ev.last() else {
+        panic!("no failure: {ev:?}");
+    };
+    assert!(error.contains(&addr.to_string()), "{error}");
+    assert_eq!(status(&dir.db(), id), CampaignStatus::Failed);
+    assert_eq!(ev.iter().filter(|e| e.is_last()).count(), 1, "{ev:?}");
+}
+
+#[test]
+fn a_user_stop_under_way_at_shutdown_stays_a_stop() {
+    let dir = TempDir::new("stop-then-shutdown");
+    let (tx, rx) = mpsc::channel::<()>();
+    let tx = Mutex::new(tx);
+    let hook: Hook = Box::new(move |m, e, seen| {
+        if seen != 20 || !matches!(e.kind, EventKind::Evaluation { .. }) {
+            return;
+        }
+        assert!(m.stop(e.campaign_id).unwrap());
+        let _ = tx.lock().unwrap().send(());
+        // Keep the campaign inside its stop while the shutdown comes.
+        std::thread::sleep(Duration::from_millis(300));
+    });
+    let (m, _) = manager(&dir.db(), Some(hook));
+    let id = m.submit(small_gmfm(4)).unwrap();
+    rx.recv_timeout(Duration::from_secs(60)).unwrap();
+    assert!(m.shutdown(Duration::from_secs(30)));
+    assert_eq!(status(&dir.db(), id), CampaignStatus::Stopped);
+    let (m, _) = manager(&dir.db(), None);
+    assert!(m.resume_interrupted().unwrap().is_empty());
 }

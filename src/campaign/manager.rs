@@ -22,6 +22,9 @@ use super::config::CampaignConfig;
 use super::event::{EndReason, Event, EventKind};
 use super::run::{RunOptions, create, run};
 
+/// A sink call longer than this is logged: the campaign waited for it.
+const SLOW_SINK: Duration = Duration::from_millis(20);
+
 /// How a [`Manager`] runs its campaigns.
 #[derive(Clone, Debug)]
 pub struct ManagerOptions {
@@ -237,11 +240,22 @@ fn store_error(e: StoreError) -> CampaignError {
 
 impl Inner {
     fn deliver(&self, e: &Event) {
+        let t0 = Instant::now();
         if catch_unwind(AssertUnwindSafe(|| (self.sink)(e))).is_err() {
             tracing::error!(
                 campaign = e.campaign_id,
                 event = e.kind.name(),
                 "the event sink panicked"
+            );
+        }
+        // The campaign waited all that time: say so, a sink must return at once.
+        let took = t0.elapsed();
+        if took > SLOW_SINK {
+            tracing::warn!(
+                campaign = e.campaign_id,
+                event = e.kind.name(),
+                ms = took.as_secs_f64() * 1e3,
+                "the event sink blocked the campaign"
             );
         }
     }
@@ -327,16 +341,21 @@ impl Inner {
                 });
             }
         }
-        let failed = {
-            let mut st = lock(&self.state);
-            st.running.remove(&id);
-            self.pump(&mut st)
-        };
-        for e in last.iter().chain(&failed) {
+        lock(&self.state).running.remove(&id);
+        // Delivered before this thread starts the next queued campaign, so a client sees this
+        // one's end before the next one's start.
+        if let Some(e) = &last {
             self.deliver(e);
         }
-        lock(&self.state).threads -= 1;
+        let failed = {
+            let mut st = lock(&self.state);
+            st.threads -= 1;
+            self.pump(&mut st)
+        };
         self.ended.notify_all();
+        for e in &failed {
+            self.deliver(e);
+        }
     }
 }
 
@@ -554,16 +573,20 @@ impl Manager {
     /// Shut down: nothing more is queued or started; every running campaign stops at its next
     /// evaluation boundary, commits and keeps status `running`, and the queued ones keep theirs
     /// (`created` or `running`), so the next start's [`Manager::resume_interrupted`] takes them
-    /// all up again. Waits up to `timeout` for the campaign threads to end; returns whether they
-    /// all did.
+    /// all up again (a campaign a user already asked to stop becomes `stopped`, as asked). Waits
+    /// up to `timeout` for the campaign threads to end; returns whether they all did.
     pub fn shutdown(&self, timeout: Duration) -> bool {
         let deadline = Instant::now() + timeout;
         let mut st = lock(&self.inner.state);
         st.closed = true;
         st.queue.clear();
         for slot in st.running.values() {
-            // `interrupt` first: the run reads it once `stop` has made it stop.
-            slot.interrupt.store(true, Ordering::SeqCst);
+            // A user's stop already under way stays a stop (`stop` takes the state lock too, so
+            // it cannot slip in between). `interrupt` first: the run reads it once `stop` has
+            // made it stop.
+            if !slot.stop.load(Ordering::SeqCst) {
+                slot.interrupt.store(true, Ordering::SeqCst);
+            }
             slot.stop.store(true, Ordering::SeqCst);
         }
         while st.threads > 0 {
