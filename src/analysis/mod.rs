@@ -3,11 +3,13 @@
 //! [`costs`] turns probe records into the paper's costs (u', K, W, J_K, J_W) with a streaming
 //! accumulator the control loop feeds one tick at a time; [`stats`] holds the small statistics,
 //! actuator figures (duty cycle, C_mu) and the actuation spectrum; [`figures`] assembles a run's
-//! figures (variance profile, spectrum, pseudo-visualisation, plenum trace). Nothing here may know about a
+//! figures (variance profile, spectrum, pseudo-visualisation, plenum trace) and [`plot`] writes
+//! them as CSV and PNG. Nothing here may know about a
 //! plant, a law or GP: callers pass numbers.
 
 pub mod costs;
 pub mod figures;
+pub mod plot;
 pub mod stats;
 
 pub use costs::{

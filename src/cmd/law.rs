@@ -8,6 +8,8 @@ use anyhow::{Result, anyhow};
 use clap::Args;
 use serde::Serialize;
 
+use mlc::analysis::FigureWindow;
+use mlc::analysis::plot::write_figures;
 use mlc::campaign::config::PiGain;
 use mlc::campaign::law_run::{ConditionReport, LawRunRequest, run_law};
 use mlc::campaign::{CampaignConfig, CampaignError};
@@ -39,6 +41,13 @@ pub struct LawArgs {
     /// Print JSON {"j_k","j_w","k","w","c_mu","duty_cycle",...}.
     #[arg(long)]
     pub json: bool,
+    /// Write the run's figures into DIR, each as CSV and PNG: variance profile, actuation
+    /// spectrum, pseudo-visualisation (the last --window seconds), plenum pressure.
+    #[arg(long, value_name = "DIR")]
+    pub figures: Option<std::path::PathBuf>,
+    /// Length of the pseudo-visualisation and plenum window (s), at the end of T.
+    #[arg(long, default_value_t = 1.0)]
+    pub window: f64,
 }
 
 /// What `mlc law --json` prints (non-finite numbers as null).
@@ -92,7 +101,10 @@ pub fn run(a: LawArgs) -> Result<()> {
         lisp: a.law.clone(),
         seed: a.seed,
         interpreter: a.interp,
-        figures: None,
+        figures: a.figures.as_ref().map(|_| FigureWindow {
+            seconds: a.window,
+            before_end_s: 0.0,
+        }),
     };
     let report = run_law(&req).map_err(|e| match e {
         CampaignError::Parse(p) => anyhow!("{}", describe_parse_error(&a.law, &p)),
@@ -102,6 +114,10 @@ pub fn run(a: LawArgs) -> Result<()> {
         .conditions
         .first()
         .ok_or_else(|| anyhow!("the mixing layer returned no condition"))?;
+    if let (Some(dir), Some(fig)) = (&a.figures, &report.figures) {
+        let files = write_figures(fig, dir, &a.law)?;
+        eprintln!("wrote {} files into {}", files.len(), dir.display());
+    }
     if a.json {
         let out = LawOutput {
             law: &a.law,
