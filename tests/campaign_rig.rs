@@ -120,6 +120,9 @@ fn config(addr: SocketAddr) -> CampaignConfig {
         "references": {"open_loop": {"given": {"f": 40.0, "dc": 0.5}}},
         "parallelism": 1,
         "trace_seconds": 0.2,
+        // The rig path's episode and evaluation counts below are the GP run's own; the final
+        // statistics (tests/final_statistics.rs) would add re-evaluations of the best.
+        "final_statistics": {"candidates": 0},
         "seed": 5
     }))
     .unwrap();

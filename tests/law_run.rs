@@ -204,3 +204,45 @@ fn a_law_run_reports_its_figures_and_parse_errors() {
         other => panic!("{other:?}"),
     }
 }
+
+/// `analysis::plot` writes every figure as CSV and as a PNG a person can open.
+#[test]
+fn figures_are_written_as_csv_and_png() {
+    let cfg = CampaignConfig {
+        t: Some(1.0),
+        settle: Some(2.0),
+        ..CampaignConfig::default()
+    };
+    let report = run_law(&LawRunRequest {
+        config: cfg,
+        lisp: "(- S3 0.1)".into(),
+        seed: 1,
+        interpreter: false,
+        figures: Some(FigureWindow::default()),
+    })
+    .unwrap();
+    let dir = std::env::temp_dir().join(format!("mlc-figures-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let files =
+        mlc::analysis::plot::write_figures(report.figures.as_ref().unwrap(), &dir, "test").unwrap();
+    assert_eq!(files.len(), 8, "{files:?}");
+    for f in &files {
+        let bytes = std::fs::read(f).unwrap();
+        if f.extension().is_some_and(|e| e == "png") {
+            assert_eq!(&bytes[..8], b"\x89PNG\r\n\x1a\n", "{}", f.display());
+            assert!(
+                bytes.len() > 5_000,
+                "{}: {} bytes",
+                f.display(),
+                bytes.len()
+            );
+        }
+    }
+    let pseudo = std::fs::read_to_string(dir.join("pseudo.csv")).unwrap();
+    // A header and one row per sample of the last second.
+    assert_eq!(pseudo.lines().count(), 1 + 1000);
+    assert_eq!(pseudo.lines().next().unwrap().split(',').count(), 2 + 21);
+    let profile = std::fs::read_to_string(dir.join("profile.csv")).unwrap();
+    assert_eq!(profile.lines().count(), 1 + 21);
+    std::fs::remove_dir_all(&dir).unwrap();
+}

@@ -275,6 +275,32 @@ pub struct StopRule {
     pub target_j: Option<f64>,
 }
 
+/// Most candidates and evaluations of the final statistics.
+pub const MAX_FINAL_CANDIDATES: usize = 100;
+pub const MAX_FINAL_EVALUATIONS: usize = 1000;
+
+/// The final statistics (the paper's Table 3): when the search ends, the best `candidates`
+/// individuals of the last generation are re-evaluated until each has `min_evaluations`
+/// evaluations, or as many as the open-loop reference has measurements when that is more (at
+/// least once each, so the store records the candidates), and
+/// the campaign's best law is the candidate with the best mean J over all its evaluations, not
+/// the luckiest single draw. `candidates: 0` reports the last generation's best as it is.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct FinalStatistics {
+    pub candidates: usize,
+    pub min_evaluations: usize,
+}
+
+impl Default for FinalStatistics {
+    fn default() -> Self {
+        FinalStatistics {
+            candidates: 5,
+            min_evaluations: 10,
+        }
+    }
+}
+
 /// Everything a campaign needs. `Default` is the paper's standard experiment (MaxW, LS,
 /// x = 200 mm, Table 1's GP parameters).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -307,6 +333,7 @@ pub struct CampaignConfig {
     /// Seconds of signals stored for the figures of the references (first generation) and of
     /// each generation's best: the end of the scoring window. 0 stores none.
     pub trace_seconds: f64,
+    pub final_statistics: FinalStatistics,
 }
 
 impl Default for CampaignConfig {
@@ -327,6 +354,7 @@ impl Default for CampaignConfig {
             stop: StopRule::default(),
             nonfinite_is_bad: true,
             trace_seconds: 1.0,
+            final_statistics: FinalStatistics::default(),
         }
     }
 }
@@ -639,6 +667,25 @@ impl CampaignConfig {
         let t = self.t_eval();
         if t.is_finite() && (dt..=MAX_T).contains(&t) {
             c.real("trace_seconds", self.trace_seconds, 0.0, t, false);
+        }
+        let fs = &self.final_statistics;
+        if fs.candidates > MAX_FINAL_CANDIDATES {
+            c.fail(
+                "final_statistics.candidates",
+                format!(
+                    "must be between 0 and {MAX_FINAL_CANDIDATES}, got {}",
+                    fs.candidates
+                ),
+            );
+        }
+        if !(1..=MAX_FINAL_EVALUATIONS).contains(&fs.min_evaluations) {
+            c.fail(
+                "final_statistics.min_evaluations",
+                format!(
+                    "must be between 1 and {MAX_FINAL_EVALUATIONS}, got {}",
+                    fs.min_evaluations
+                ),
+            );
         }
 
         if c.0.is_empty() {

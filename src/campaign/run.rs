@@ -40,6 +40,14 @@ use super::summary::{Summary, summary};
 /// Index tags of the seeds the campaign derives itself (the engine's evaluation seeds use
 /// `[generation, slot, repetition]`, never an index this large first).
 const TAG_REFERENCE: u64 = u64::MAX - 1;
+/// Index tag of the final statistics' seeds (with the individual's hash and its evaluation
+/// count).
+const TAG_FINAL: u64 = u64::MAX - 3;
+
+/// First slot of the final statistics' evaluations: past any population (populations are
+/// bounded far below it by validation), so their (generation, slot, repetition) never collides
+/// with the engine's.
+pub const FINAL_SLOT: u32 = 1 << 30;
 
 /// How a run is driven from outside.
 #[derive(Clone, Debug)]
@@ -88,7 +96,19 @@ pub fn expected_evaluations(cfg: &CampaignConfig) -> u64 {
             let n = gp.population_size(g);
             (n + gp.reevaluation.best.min(n) * gp.reevaluation.times) as u64
         })
-        .sum()
+        .sum::<u64>()
+        + final_evaluations_at_most(cfg)
+}
+
+/// Evaluations the final statistics add at most (each candidate from one evaluation to its
+/// target).
+fn final_evaluations_at_most(cfg: &CampaignConfig) -> u64 {
+    let fs = &cfg.final_statistics;
+    let n_ref = match cfg.references.open_loop {
+        super::config::OpenLoopSource::None => 0,
+        _ => cfg.gp.generations,
+    };
+    (fs.candidates * fs.min_evaluations.max(n_ref)) as u64
 }
 
 /// Store a new campaign (config as JSON, status `created`); returns its id.
@@ -399,18 +419,24 @@ impl<'s> Runner<'s> {
                 if let Some(reason) =
                     self.complete_generation(generation as u32, &snap, on_event)?
                 {
-                    return self.finish(reason, on_event);
+                    return self.finish(reason, &snap, &workers, on_event);
                 }
             }
         }
-        self.finish(EndReason::Finished, on_event)
+        let snap = engine.snapshot();
+        self.finish(EndReason::Finished, &snap, &workers, on_event)
     }
 
     fn finish(
         &mut self,
         reason: EndReason,
+        last: &GenerationSnapshot,
+        workers: &Workers,
         on_event: &mut dyn FnMut(EventKind),
     ) -> Result<RunEnd, CampaignError> {
+        if !self.final_statistics(last, workers, on_event)? {
+            return Ok(RunEnd::Stopped);
+        }
         let message = reason.message(&self.cfg);
         self.store
             .set_status(self.id, CampaignStatus::Finished, message.as_deref())?;
@@ -420,6 +446,85 @@ impl<'s> Runner<'s> {
             self.id,
             Duration::ZERO,
         )?)))
+    }
+
+    /// Re-evaluate the best candidates of the last generation `last` until each has its target
+    /// number of evaluations (the final statistics). Stored as generation `last + 1` with slots
+    /// from [`FINAL_SLOT`], normalised by the last generation's references; a resume evaluates
+    /// only what is missing, with the same seeds. False when a stop interrupted it.
+    fn final_statistics(
+        &mut self,
+        last: &GenerationSnapshot,
+        workers: &Workers,
+        on_event: &mut dyn FnMut(EventKind),
+    ) -> Result<bool, CampaignError> {
+        let fs = self.cfg.final_statistics.clone();
+        if fs.candidates == 0 || last.individuals.is_empty() {
+            return Ok(true);
+        }
+        let g = last.generation as u32;
+        let n_ref = self
+            .store
+            .generations(self.id)?
+            .iter()
+            .filter(|r| r.open_loop.is_some())
+            .count();
+        let target = fs.min_evaluations.max(n_ref);
+        let mut ranked: Vec<&crate::gp::population::IndividualView> = last
+            .individuals
+            .iter()
+            .filter(|v| !v.bad && v.rank.is_some())
+            .collect();
+        ranked.sort_by_key(|v| v.rank);
+        let mut seen = std::collections::HashSet::new();
+        ranked.retain(|v| seen.insert(v.id));
+        let mut requests = Vec::new();
+        for (i, v) in ranked.iter().take(fs.candidates).enumerate() {
+            let expr = Expr::parse_with_layout(&v.lisp, &self.layout)?;
+            let have = v.evaluations.len();
+            // At least one final evaluation each, so the store records who the candidates
+            // were (the summary picks the winner among them).
+            for r in 0..target.saturating_sub(have).max(1) {
+                requests.push(EvalRequest {
+                    id: RequestId {
+                        generation: g + 1,
+                        slot: FINAL_SLOT + i as u32,
+                        repetition: r as u32,
+                    },
+                    individual: v.id,
+                    expr: expr.clone(),
+                    seed: derive_seed(
+                        self.cfg.seed,
+                        Purpose::Evaluation,
+                        &[TAG_FINAL, v.id.0, (have + r) as u64],
+                    ),
+                    phase: Phase::Reevaluation,
+                });
+            }
+        }
+        let stored: std::collections::HashSet<(u32, u32)> = self
+            .store
+            .evaluations_in_generation(self.id, g + 1)?
+            .into_iter()
+            .map(|e| (e.slot, e.repetition))
+            .collect();
+        let todo: Vec<&EvalRequest> = requests
+            .iter()
+            .filter(|r| !stored.contains(&(r.id.slot, r.id.repetition)))
+            .collect();
+        if todo.is_empty() {
+            return Ok(true);
+        }
+        if self.stopping() {
+            return Ok(false);
+        }
+        self.ensure_references(g, true, on_event)?;
+        let refs = self
+            .refs
+            .clone()
+            .ok_or(CampaignError::Internal("references missing"))?;
+        let results = self.evaluate_batch(workers, &todo, &refs, on_event)?;
+        Ok(results.len() == todo.len())
     }
 
     /// Seeds of generation `g`'s reference runs (generation 1's under the `once` policy).

@@ -16,12 +16,27 @@ use super::CampaignError;
 pub struct BestSummary {
     pub lisp: String,
     pub infix: String,
-    /// The estimator's J of the last generation (cumulative mean of the costs, as GP ranked it).
+    /// The campaign's J of this law: the mean over all its evaluations when the final
+    /// statistics chose it (`chosen_by: "mean"`), else the estimator's J of the last generation
+    /// (cumulative mean of the costs, as GP ranked it).
     pub j: f64,
+    /// `"mean"` (the best mean J among the final candidates) or `"estimator"` (no final
+    /// statistics: the last generation's best as GP ranked it).
+    pub chosen_by: &'static str,
     /// Mean of J over every good evaluation of this law (all generations).
     pub j_mean: f64,
     /// Standard deviation of those J about their mean (the paper's "rms").
     pub j_rms: f64,
+    pub evaluations: usize,
+}
+
+/// One candidate of the final statistics.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct CandidateSummary {
+    pub lisp: String,
+    pub j_mean: f64,
+    pub j_rms: f64,
+    /// Good evaluations (bad values are not in the mean).
     pub evaluations: usize,
 }
 
@@ -34,6 +49,8 @@ pub struct OpenLoopSummary {
     pub j: f64,
     pub j_mean: f64,
     pub j_rms: f64,
+    /// Measurements the mean and rms run over (one per generation).
+    pub evaluations: usize,
 }
 
 /// `{"campaign_id", "best": {..}, "open_loop": {..} | null, "dominant_hz", "duty", "c_mu",
@@ -43,6 +60,8 @@ pub struct Summary {
     pub campaign_id: i64,
     pub best: BestSummary,
     pub open_loop: Option<OpenLoopSummary>,
+    /// The final statistics' candidates, best mean first (empty without final statistics).
+    pub candidates: Vec<CandidateSummary>,
     /// Dominant actuation frequency of the best law (mean over its evaluations), Hz.
     pub dominant_hz: f64,
     /// Duty cycle of the best law (mean over its evaluations).
@@ -77,7 +96,50 @@ pub fn summary(store: &Store, id: i64, wall: Duration) -> Result<Summary, Campai
         .rev()
         .find(|g| g.complete)
         .ok_or(CampaignError::NothingYet(id))?;
-    let hash = last.best.ok_or(CampaignError::NothingYet(id))?;
+    let is_max = store
+        .campaign(id)?
+        .and_then(|c| serde_json::from_str::<super::CampaignConfig>(&c.config_json).ok())
+        .is_some_and(|c| c.goal.is_max());
+    // The final statistics' candidates: the individuals re-evaluated after the last generation.
+    let mut candidates: Vec<(u64, CandidateSummary)> = Vec::new();
+    for e in store.evaluations_in_generation(id, last.generation + 1)? {
+        if e.slot < super::run::FINAL_SLOT || candidates.iter().any(|(h, _)| *h == e.individual) {
+            continue;
+        }
+        let evals = store.evaluations_of(id, e.individual)?;
+        let good: Vec<f64> = evals.iter().filter(|e| !e.bad).map(|e| e.j).collect();
+        let (j_mean, j_rms) = mean_rms(good.iter().copied());
+        let lisp = store
+            .individual(id, e.individual)?
+            .map(|i| i.lisp)
+            .unwrap_or_default();
+        candidates.push((
+            e.individual,
+            CandidateSummary {
+                lisp,
+                j_mean,
+                j_rms,
+                evaluations: good.len(),
+            },
+        ));
+    }
+    // Best mean first; a NaN mean (no good evaluation) last.
+    candidates.sort_by(|a, b| {
+        let key = |c: &CandidateSummary| {
+            if c.j_mean.is_nan() {
+                f64::INFINITY
+            } else if is_max {
+                -c.j_mean
+            } else {
+                c.j_mean
+            }
+        };
+        key(&a.1).total_cmp(&key(&b.1))
+    });
+    let (hash, chosen_by) = match candidates.first() {
+        Some((h, _)) => (*h, "mean"),
+        None => (last.best.ok_or(CampaignError::NothingYet(id))?, "estimator"),
+    };
     let ind = store
         .individual(id, hash)?
         .ok_or(CampaignError::Internal("best individual not stored"))?;
@@ -88,16 +150,18 @@ pub fn summary(store: &Store, id: i64, wall: Duration) -> Result<Summary, Campai
         .map(|e| e.to_infix())
         .unwrap_or_else(|_| ind.lisp.clone());
     let open_loop = gens.first().and_then(|g0| g0.open_loop).map(|o| {
-        let (m, r) = mean_rms(
-            gens.iter()
-                .filter_map(|g| g.open_loop.map(|o| o.measured.j)),
-        );
+        let js: Vec<f64> = gens
+            .iter()
+            .filter_map(|g| g.open_loop.map(|o| o.measured.j))
+            .collect();
+        let (m, r) = mean_rms(js.iter().copied());
         OpenLoopSummary {
             f: o.f,
             dc: o.dc,
             j: o.measured.j,
             j_mean: m,
             j_rms: r,
+            evaluations: js.len(),
         }
     });
     Ok(Summary {
@@ -105,12 +169,18 @@ pub fn summary(store: &Store, id: i64, wall: Duration) -> Result<Summary, Campai
         best: BestSummary {
             lisp: ind.lisp,
             infix,
-            j: last.best_j,
+            j: if chosen_by == "mean" {
+                j_mean
+            } else {
+                last.best_j
+            },
+            chosen_by,
             j_mean,
             j_rms,
             evaluations: evals.len(),
         },
         open_loop,
+        candidates: candidates.into_iter().map(|(_, c)| c).collect(),
         dominant_hz: mean(good.iter().map(|e| e.dominant_hz)),
         duty: mean(good.iter().map(|e| e.duty)),
         c_mu: mean(good.iter().map(|e| e.c_mu)),
