@@ -6,7 +6,7 @@
 //! Events go to one [`EventSink`], called on the campaign's thread. It never spawns an async
 //! runtime and never waits on a client: a caller's thread only ever takes short locks here.
 
-use std::collections::{HashMap, VecDeque};
+use std::collections::{HashMap, HashSet, VecDeque};
 use std::panic::{AssertUnwindSafe, catch_unwind};
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -21,6 +21,9 @@ use super::CampaignError;
 use super::config::CampaignConfig;
 use super::event::{EndReason, Event, EventKind};
 use super::run::{RunOptions, create, run};
+
+/// A sink call longer than this is logged: the campaign waited for it.
+const SLOW_SINK: Duration = Duration::from_millis(20);
 
 /// How a [`Manager`] runs its campaigns.
 #[derive(Clone, Debug)]
@@ -110,6 +113,8 @@ struct Inner {
 struct State {
     queue: VecDeque<i64>,
     running: HashMap<i64, Slot>,
+    /// Being deleted right now.
+    deleting: HashSet<i64>,
     /// Campaign threads alive (a thread leaves `running` before it delivers its last event,
     /// and is counted here until it has).
     threads: usize,
@@ -235,11 +240,22 @@ fn store_error(e: StoreError) -> CampaignError {
 
 impl Inner {
     fn deliver(&self, e: &Event) {
+        let t0 = Instant::now();
         if catch_unwind(AssertUnwindSafe(|| (self.sink)(e))).is_err() {
             tracing::error!(
                 campaign = e.campaign_id,
                 event = e.kind.name(),
                 "the event sink panicked"
+            );
+        }
+        // The campaign waited all that time: say so, a sink must return at once.
+        let took = t0.elapsed();
+        if took > SLOW_SINK {
+            tracing::warn!(
+                campaign = e.campaign_id,
+                event = e.kind.name(),
+                ms = took.as_secs_f64() * 1e3,
+                "the event sink blocked the campaign"
             );
         }
     }
@@ -325,16 +341,21 @@ impl Inner {
                 });
             }
         }
-        let failed = {
-            let mut st = lock(&self.state);
-            st.running.remove(&id);
-            self.pump(&mut st)
-        };
-        for e in last.iter().chain(&failed) {
+        lock(&self.state).running.remove(&id);
+        // Delivered before this thread starts the next queued campaign, so a client sees this
+        // one's end before the next one's start.
+        if let Some(e) = &last {
             self.deliver(e);
         }
-        lock(&self.state).threads -= 1;
+        let failed = {
+            let mut st = lock(&self.state);
+            st.threads -= 1;
+            self.pump(&mut st)
+        };
         self.ended.notify_all();
+        for e in &failed {
+            self.deliver(e);
+        }
     }
 }
 
@@ -362,11 +383,16 @@ impl Manager {
     /// slot is free. `Err(Config)` names every violation; `Err(Conflict)` after a shutdown.
     pub fn submit(&self, cfg: CampaignConfig) -> Result<i64, CampaignError> {
         cfg.validate()?;
+        if lock(&self.inner.state).closed {
+            return Err(shutting_down());
+        }
+        // Stored outside the state lock (a write may wait for a campaign's commit). A shutdown
+        // in between leaves it `created`: the next start runs it.
+        let id = create(&lock(&self.inner.store), &cfg)?;
         let mut st = lock(&self.inner.state);
         if st.closed {
             return Err(shutting_down());
         }
-        let id = create(&lock(&self.inner.store), &cfg)?;
         st.queue.push_back(id);
         let failed = self.inner.pump(&mut st);
         drop(st);
@@ -442,16 +468,23 @@ impl Manager {
     /// Delete a campaign and everything stored of it. Refused (`Err(Conflict)`) while it is
     /// queued or running: stop it first.
     pub fn delete(&self, id: i64) -> Result<(), CampaignError> {
-        // Under the state lock, so nothing queues it between the check and the delete.
-        let st = lock(&self.inner.state);
-        if let Some(s) = busy(&st, id) {
-            return Err(CampaignError::Conflict(format!(
-                "campaign {id} is {s}; stop it before deleting it"
-            )));
+        {
+            let mut st = lock(&self.inner.state);
+            if let Some(s) = busy(&st, id) {
+                return Err(CampaignError::Conflict(format!(
+                    "campaign {id} is {s}; stop it before deleting it"
+                )));
+            }
+            // Marked, so nothing queues it while its rows go (outside the state lock: a large
+            // campaign takes a while to delete).
+            st.deleting.insert(id);
         }
-        lock(&self.inner.store)
+        let result = lock(&self.inner.store)
             .delete_campaign(id)
-            .map_err(store_error)
+            .map_err(store_error);
+        lock(&self.inner.state).deleting.remove(&id);
+        self.inner.ended.notify_all();
+        result
     }
 
     /// Where campaign `id` is in the manager.
@@ -540,16 +573,20 @@ impl Manager {
     /// Shut down: nothing more is queued or started; every running campaign stops at its next
     /// evaluation boundary, commits and keeps status `running`, and the queued ones keep theirs
     /// (`created` or `running`), so the next start's [`Manager::resume_interrupted`] takes them
-    /// all up again. Waits up to `timeout` for the campaign threads to end; returns whether they
-    /// all did.
+    /// all up again (a campaign a user already asked to stop becomes `stopped`, as asked). Waits
+    /// up to `timeout` for the campaign threads to end; returns whether they all did.
     pub fn shutdown(&self, timeout: Duration) -> bool {
         let deadline = Instant::now() + timeout;
         let mut st = lock(&self.inner.state);
         st.closed = true;
         st.queue.clear();
         for slot in st.running.values() {
-            // `interrupt` first: the run reads it once `stop` has made it stop.
-            slot.interrupt.store(true, Ordering::SeqCst);
+            // A user's stop already under way stays a stop (`stop` takes the state lock too, so
+            // it cannot slip in between). `interrupt` first: the run reads it once `stop` has
+            // made it stop.
+            if !slot.stop.load(Ordering::SeqCst) {
+                slot.interrupt.store(true, Ordering::SeqCst);
+            }
             slot.stop.store(true, Ordering::SeqCst);
         }
         while st.threads > 0 {
@@ -588,11 +625,12 @@ fn state_of(st: &State, id: i64) -> RunState {
     }
 }
 
-/// "running" / "queued" if the campaign is either.
+/// "running" / "queued" / "being deleted" if the campaign is any of them.
 fn busy(st: &State, id: i64) -> Option<&'static str> {
     match state_of(st, id) {
         RunState::Running => Some("running"),
         RunState::Queued { .. } => Some("queued"),
+        RunState::Idle if st.deleting.contains(&id) => Some("being deleted"),
         RunState::Idle => None,
     }
 }

@@ -10,6 +10,7 @@ pub mod event;
 pub mod law_run;
 pub mod manager;
 pub mod openloop;
+pub mod overrides;
 mod plants;
 pub mod presets;
 pub mod robust;
@@ -25,6 +26,7 @@ pub use event::{
     JQuartiles,
 };
 pub use manager::{EventSink, Manager, ManagerOptions, Progress, RunState};
+pub use overrides::ConfigRequestError;
 pub use run::{RunEnd, RunOptions, create, expected_evaluations, find_unfinished, j_of_cost, run};
 pub use summary::{Summary, summary};
 
