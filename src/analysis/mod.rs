@@ -9,6 +9,7 @@
 pub mod costs;
 pub mod figures;
 pub mod stats;
+pub mod sysid;
 
 pub use costs::{
     BAD_COST, CostAccumulator, CostError, CostSpec, Costs, Goal, MovingMean, costs_of_record, j_k,
