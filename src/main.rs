@@ -42,6 +42,8 @@ enum Command {
     Calibrate(cmd::calibrate::CalibrateArgs),
     /// Check the mixing-layer model's scalings against a 2-D vortex-blob mixing layer.
     BlobCheck(cmd::blob_check::BlobCheckArgs),
+    /// ERA/OKID system identification of the simulated mixing layer (the paper's appendix).
+    Sysid(cmd::sysid::SysidArgs),
 }
 
 fn main() -> ExitCode {
@@ -72,5 +74,6 @@ fn dispatch(cli: Cli) -> Result<()> {
         Command::Map(a) => cmd::map::run(a),
         Command::Calibrate(a) => cmd::calibrate::run(a),
         Command::BlobCheck(a) => cmd::blob_check::run(a),
+        Command::Sysid(a) => cmd::sysid::run(a),
     }
 }

@@ -64,7 +64,7 @@ pub fn coarsen(x: &[f64], channels: usize, factor: usize) -> Result<Vec<f64>, Sy
             allowed: ">= 1",
         });
     }
-    if x.len() % channels != 0 {
+    if !x.len().is_multiple_of(channels) {
         return Err(SysidError::Shape {
             what: "record",
             expected: x.len() / channels * channels,
@@ -289,7 +289,7 @@ pub fn okid(
     let rhs = qty.rows(0, unknowns).into_owned();
     let svd = nalgebra::SVD::new(qr.r(), true, true);
     let smax = svd.singular_values.iter().cloned().fold(0.0, f64::max);
-    if !(smax > 0.0) {
+    if smax.is_nan() || smax <= 0.0 {
         return Err(SysidError::Degenerate("the regressor is zero"));
     }
     let eps = opts.rcond * smax;
@@ -417,7 +417,7 @@ impl StateSpace {
     /// Simulate from the zero state: `u` sample-major (`n x q`), returns `y` (`n x p`).
     pub fn simulate(&self, u: &[f64]) -> Result<Vec<f64>, SysidError> {
         let (q, p, r) = (self.n_inputs(), self.n_outputs(), self.order());
-        if q == 0 || u.len() % q != 0 {
+        if q == 0 || !u.len().is_multiple_of(q) {
             return Err(SysidError::Shape {
                 what: "input record (samples x q)",
                 expected: u.len() / q.max(1) * q,
@@ -548,7 +548,7 @@ pub fn era(markov: &Markov, dt: f64, opts: &EraOptions) -> Result<Era, SysidErro
             "the SVD returned no singular vectors",
         ));
     };
-    if !(sv[r - 1] > 0.0) {
+    if sv[r - 1].is_nan() || sv[r - 1] <= 0.0 {
         return Err(SysidError::Degenerate(
             "the Hankel matrix has fewer nonzero singular values than the order",
         ));
@@ -586,7 +586,7 @@ pub fn era(markov: &Markov, dt: f64, opts: &EraOptions) -> Result<Era, SysidErro
 /// sample-major record of `channels` channels (1 = no better than predicting zero; NaN for a
 /// channel that is zero throughout).
 pub fn nrmse(y: &[f64], yhat: &[f64], channels: usize) -> Result<Vec<f64>, SysidError> {
-    if channels == 0 || y.len() != yhat.len() || y.len() % channels != 0 {
+    if channels == 0 || y.len() != yhat.len() || !y.len().is_multiple_of(channels) {
         return Err(SysidError::Shape {
             what: "prediction (same shape as the record)",
             expected: y.len(),

@@ -12,6 +12,7 @@ mod plants;
 pub mod presets;
 mod run;
 pub mod summary;
+pub mod sysid;
 
 use thiserror::Error;
 

@@ -11,3 +11,4 @@ pub mod loop_cmd;
 pub mod map;
 pub mod plant_args;
 pub mod rig_sim;
+pub mod sysid;
