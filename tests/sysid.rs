@@ -206,6 +206,26 @@ fn the_mixing_layer_is_identified_and_its_prediction_reported() {
             .collect::<Vec<_>>(),
         sv[15] / sv[0]
     );
+    // The sweep's entry at the chosen order is the reported model.
+    let at15 = report
+        .order_sweep
+        .iter()
+        .find(|o| o.order == 15)
+        .expect("order 15 in the sweep");
+    assert_eq!(at15.prediction_error_total, report.prediction_error_total);
+    assert!(report.fir_prediction_error_total.is_finite());
+    eprintln!(
+        "  FIR (OKID Markov) held-out error {:.3}; sweep {:?}",
+        report.fir_prediction_error_total,
+        report
+            .order_sweep
+            .iter()
+            .map(|o| (
+                o.order,
+                (o.prediction_error_total * 1000.0).round() / 1000.0
+            ))
+            .collect::<Vec<_>>()
+    );
     // The model predicts the held-out phase average better than predicting zero.
     assert!(report.prediction_error_total < 1.0);
     // Reproducible: the same request gives the same numbers.

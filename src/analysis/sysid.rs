@@ -326,6 +326,34 @@ pub fn okid(
     })
 }
 
+/// The response of the finite impulse response `markov` (`Y_0 .. Y_{m-1}`, no state) to `u`
+/// (sample-major, `n x q`) from rest: `y(k) = sum_{j < m, j <= k} Y_j u(k - j)` (`n x p`). Used
+/// to judge OKID's Markov parameters as a model on their own, before ERA truncates them.
+pub fn fir_response(markov: &Markov, u: &[f64]) -> Result<Vec<f64>, SysidError> {
+    let (p, q) = (markov.p, markov.q);
+    if q == 0 || !u.len().is_multiple_of(q) {
+        return Err(SysidError::Shape {
+            what: "input record (samples x q)",
+            expected: u.len() / q.max(1) * q,
+            got: u.len(),
+        });
+    }
+    let n = u.len() / q;
+    let mut y = vec![0.0; n * p];
+    for (j, yj) in markov.blocks.iter().enumerate() {
+        for k in j..n {
+            let uk = &u[(k - j) * q..(k - j + 1) * q];
+            let out = &mut y[k * p..(k + 1) * p];
+            for (i, o) in out.iter_mut().enumerate() {
+                for (l, &v) in uk.iter().enumerate() {
+                    *o += yj[(i, l)] * v;
+                }
+            }
+        }
+    }
+    Ok(y)
+}
+
 /// A discrete-time state-space model with sample period `dt`.
 #[derive(Clone, Debug, PartialEq)]
 pub struct StateSpace {
@@ -778,6 +806,11 @@ mod tests {
         for (k, b) in mk.blocks.iter().enumerate() {
             assert!((b[(0, 0)] - y[k]).abs() < 1e-15);
         }
+        // 60 Markov parameters of a pole at 0.8 (0.8^60 ~ 1e-6) as an FIR filter.
+        let u: Vec<f64> = (0..40).map(|k| ((k * 7 % 5) as f64) - 2.0).collect();
+        let fir = fir_response(&m.markov(60), &u).expect("shape");
+        let sim = m.simulate(&u).expect("shape");
+        assert!(fir.iter().zip(&sim).all(|(a, b)| (a - b).abs() < 1e-12));
         // DC gain of (1-a)/(z-a) is 1; at Nyquist (z = -1) it is (1-a)/(1+a).
         let g0 = m.frequency_response(0.0).expect("regular")[(0, 0)];
         assert!((g0.re - 1.0).abs() < 1e-12 && g0.im.abs() < 1e-12);

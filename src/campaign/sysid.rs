@@ -473,6 +473,18 @@ pub struct PredictionWindow {
     pub predicted: Vec<Vec<f64>>,
 }
 
+/// One order of the ERA order sweep.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct OrderPoint {
+    pub order: usize,
+    pub prediction_error_total: f64,
+    pub fit_error_total: f64,
+    pub spectral_radius: f64,
+}
+
+/// Orders of the sweep (those the Hankel matrix allows, plus the chosen one).
+const SWEEP: [usize; 9] = [2, 5, 10, 15, 20, 30, 40, 60, 80];
+
 /// Wall time of each stage (s).
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Timing {
@@ -522,6 +534,14 @@ pub struct SysidReport {
     pub prediction_error: Vec<f64>,
     /// Held-out error over all probes together (energy-weighted).
     pub prediction_error_total: f64,
+    /// The held-out error of OKID's own Markov parameters used as an FIR filter (before the
+    /// taper and ERA): what the linear fit can do at all, whatever the order. Per probe.
+    pub fir_prediction_error: Vec<f64>,
+    pub fir_prediction_error_total: f64,
+    /// The held-out error over all probes of ERA models of other orders on the same Markov
+    /// parameters (the order chosen included): what the Hankel singular values' decay means
+    /// for prediction.
+    pub order_sweep: Vec<OrderPoint>,
     /// The error a perfect model would show on the held-out average: the rms of the noise left
     /// after phase averaging over the rms of the average, per probe.
     pub noise_floor: Vec<f64>,
@@ -643,6 +663,39 @@ pub fn run_sysid_until(
     let fit_error = id::nrmse(&id_avg.mean, &y_fit, NP)?;
     let prediction_error = id::nrmse(&ho_avg.mean, &y_ho, NP)?;
     let prediction_error_total = id::nrmse_total(&ho_avg.mean, &y_ho);
+    let fir_ho = id::fir_response(&okid.markov, &centred[1])?;
+    let fir_prediction_error = id::nrmse(&ho_avg.mean, &fir_ho[s0 * NP..], NP)?;
+    let fir_prediction_error_total = id::nrmse_total(&ho_avg.mean, &fir_ho[s0 * NP..]);
+    let max_order = (era.rows * NP).min(era.cols);
+    let mut orders: Vec<usize> = SWEEP
+        .iter()
+        .copied()
+        .chain([req.order])
+        .filter(|&o| o <= max_order)
+        .collect();
+    orders.sort_unstable();
+    orders.dedup();
+    let order_sweep = orders
+        .iter()
+        .map(|&order| {
+            let e = id::era(
+                &tapered,
+                req.dt,
+                &EraOptions {
+                    order,
+                    rows: req.era_rows,
+                    cols: req.era_cols,
+                },
+            )?;
+            let sim = |c: &[f64]| e.model.simulate(c).map(|y| y[s0 * NP..].to_vec());
+            Ok(OrderPoint {
+                order,
+                prediction_error_total: id::nrmse_total(&ho_avg.mean, &sim(&centred[1])?),
+                fit_error_total: id::nrmse_total(&id_avg.mean, &sim(&centred[0])?),
+                spectral_radius: e.model.spectral_radius(),
+            })
+        })
+        .collect::<Result<Vec<_>, NumericsError>>()?;
     let rms_of = |y: &[f64]| -> Vec<f64> {
         let mut s = [0.0; NP];
         for (k, v) in y.iter().enumerate() {
@@ -764,6 +817,9 @@ pub fn run_sysid_until(
         fit_error,
         prediction_error,
         prediction_error_total,
+        fir_prediction_error,
+        fir_prediction_error_total,
+        order_sweep,
         noise_floor,
         coherent_share,
         bode,

@@ -145,21 +145,35 @@ fn print_summary(a: &SysidArgs, r: &SysidReport) {
             .collect::<Vec<_>>()
             .join(" ")
     );
-    println!("probe | impulse err | fit err | held-out err | noise floor | coherent share");
+    println!(
+        "probe | impulse err | fit err | held-out err | FIR held-out | noise floor | coherent share"
+    );
     for i in 0..r.prediction_error.len() {
         println!(
-            "{:>5} | {:>11.3} | {:>7.3} | {:>12.3} | {:>11.3} | {:>14.3}",
+            "{:>5} | {:>11.3} | {:>7.3} | {:>12.3} | {:>12.3} | {:>11.3} | {:>14.3}",
             i,
             r.impulse_error[i],
             r.fit_error[i],
             r.prediction_error[i],
+            r.fir_prediction_error[i],
             r.noise_floor[i],
             r.coherent_share[i]
         );
     }
     println!(
-        "held-out error over all probes: {:.3} (1 = the zero model)",
-        r.prediction_error_total
+        "held-out error over all probes: {:.3} (1 = the zero model); OKID's Markov parameters as an FIR filter: {:.3}",
+        r.prediction_error_total, r.fir_prediction_error_total
+    );
+    println!(
+        "ERA order sweep (held-out / identification error over all probes): {}",
+        r.order_sweep
+            .iter()
+            .map(|o| format!(
+                "r={}: {:.3}/{:.3}",
+                o.order, o.prediction_error_total, o.fit_error_total
+            ))
+            .collect::<Vec<_>>()
+            .join(", ")
     );
     println!(
         "J_model against the simulated open-loop map (K_u = {:.4}), dc = 50 %:",
@@ -219,18 +233,28 @@ fn write_figures(dir: &Path, r: &SysidReport) -> Result<()> {
         s.push('\n');
     }
     write(dir, "impulse_response.csv", s)?;
-    let mut s =
-        String::from("probe,impulse_error,fit_error,prediction_error,noise_floor,coherent_share\n");
+    let mut s = String::from(
+        "probe,impulse_error,fit_error,prediction_error,fir_prediction_error,noise_floor,coherent_share\n",
+    );
     for i in 0..np {
         s.push_str(&format!(
-            "{i},{},{},{},{},{}\n",
+            "{i},{},{},{},{},{},{}\n",
             r.impulse_error[i],
             r.fit_error[i],
             r.prediction_error[i],
+            r.fir_prediction_error[i],
             r.noise_floor[i],
             r.coherent_share[i]
         ));
     }
+    let mut o = String::from("order,prediction_error_total,fit_error_total,spectral_radius\n");
+    for p in &r.order_sweep {
+        o.push_str(&format!(
+            "{},{},{},{}\n",
+            p.order, p.prediction_error_total, p.fit_error_total, p.spectral_radius
+        ));
+    }
+    write(dir, "order_sweep.csv", o)?;
     write(dir, "errors.csv", s)?;
     let mut s = String::from("f_hz");
     for i in 0..np {
