@@ -233,3 +233,76 @@ fn the_mixing_layer_is_identified_and_its_prediction_reported() {
     assert_eq!(again.prediction_error, report.prediction_error);
     assert_eq!(again.hankel_singular_values, report.hankel_singular_values);
 }
+
+#[test]
+fn a_set_stop_flag_ends_the_identification() {
+    let stop = std::sync::atomic::AtomicBool::new(true);
+    let err = mlc::campaign::sysid::run_sysid_until(&SysidRequest::default(), &|_, _| {}, &stop)
+        .expect_err("stopped before the first repeat");
+    assert!(matches!(err, mlc::campaign::sysid::SysidRunError::Stopped));
+}
+
+#[test]
+fn mlc_sysid_writes_json_and_figures() {
+    // A small, fast identification: 4 repeats, a short observer, no map.
+    let dir = std::env::temp_dir().join(format!("mlc-sysid-cli-{}", std::process::id()));
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_mlc"))
+        .args([
+            "sysid",
+            "--flow",
+            "ls",
+            "--x",
+            "200",
+            "--repeats",
+            "4",
+            "--order",
+            "6",
+            "--observer-order",
+            "8",
+            "--markov",
+            "40",
+            "--map-seeds",
+            "0",
+            "--json",
+            "--quiet",
+            "--figures",
+        ])
+        .arg(&dir)
+        .output()
+        .expect("runs");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("JSON");
+    assert_eq!(v["order"], 6);
+    assert_eq!(v["request"]["repeats"], 4);
+    assert_eq!(v["prediction_error"].as_array().map(Vec::len), Some(21));
+    // Without a map there is no K_u: J_model is null, not a made-up number.
+    assert!(v["k_u"].is_null() && v["j_model"][0]["j_model"].is_null());
+    for f in [
+        "hankel_singular_values.csv",
+        "impulse_response.csv",
+        "errors.csv",
+        "order_sweep.csv",
+        "bode.csv",
+        "j_model.csv",
+        "prediction.csv",
+    ] {
+        let text = std::fs::read_to_string(dir.join(f)).expect(f);
+        assert!(text.lines().count() > 2, "{f}");
+    }
+    let bode = std::fs::read_to_string(dir.join("bode.csv")).expect("bode");
+    assert_eq!(
+        bode.lines().next().map(|h| h.split(',').count()),
+        Some(1 + 2 * 21)
+    );
+    let bad = std::process::Command::new(env!("CARGO_BIN_EXE_mlc"))
+        .args(["sysid", "--repeats", "1", "--quiet"])
+        .output()
+        .expect("runs");
+    assert!(!bad.status.success());
+    assert!(String::from_utf8_lossy(&bad.stderr).contains("repeats"));
+    std::fs::remove_dir_all(&dir).ok();
+}
