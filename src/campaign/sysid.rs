@@ -155,7 +155,13 @@ impl SysidRequest {
     }
 
     /// The defaults on the (first) mixing layer of a campaign's config, with its seed.
+    /// `NotSimulated` for any other plant (a rig's runs cannot be repeated 300 times alike).
     pub fn from_campaign(cfg: &CampaignConfig) -> Result<Self, super::CampaignError> {
+        if cfg.plant != super::config::PlantKind::MixingLayer {
+            return Err(super::CampaignError::NotSimulated(
+                "system identification needs the simulated mixing layer",
+            ));
+        }
         Ok(SysidRequest {
             plant: super::plants::ml_config(cfg, 0)?,
             seed: cfg.seed,
@@ -861,6 +867,16 @@ mod tests {
             }
         }
         assert_eq!(seq, poisson_sequence(600_000, 4.0, 0.1, 7));
+    }
+
+    #[test]
+    fn a_campaign_config_gives_its_plant_and_seed() {
+        let mut cfg = crate::campaign::presets::get("maxw-ls-200").expect("preset");
+        cfg.seed = 42;
+        let req = SysidRequest::from_campaign(&cfg).expect("mixing layer");
+        assert_eq!((req.plant, req.seed), (MlConfig::ls200(), 42));
+        cfg.plant = crate::campaign::PlantKind::Gmfm;
+        assert!(SysidRequest::from_campaign(&cfg).is_err());
     }
 
     #[test]
