@@ -444,6 +444,7 @@ impl StateSpace {
 
     /// Simulate from the zero state: `u` sample-major (`n x q`), returns `y` (`n x p`).
     pub fn simulate(&self, u: &[f64]) -> Result<Vec<f64>, SysidError> {
+        self.validate()?;
         let (q, p, r) = (self.n_inputs(), self.n_outputs(), self.order());
         if q == 0 || !u.len().is_multiple_of(q) {
             return Err(SysidError::Shape {
@@ -468,8 +469,10 @@ impl StateSpace {
     }
 
     /// The transfer matrix `G(z) = C (zI - A)^-1 B + D` at `z = exp(i 2 pi f dt)` (`p x q`).
-    /// `None` when `zI - A` is singular (a pole on the unit circle at `f`).
+    /// `None` when `zI - A` is singular (a pole on the unit circle at `f`) or the model does not
+    /// pass [`Self::validate`].
     pub fn frequency_response(&self, f_hz: f64) -> Option<DMatrix<Complex<f64>>> {
+        self.validate().ok()?;
         let r = self.order();
         let z = Complex::from_polar(1.0, 2.0 * std::f64::consts::PI * f_hz * self.dt);
         let cplx = |m: &DMatrix<f64>| m.map(|v| Complex::new(v, 0.0));
@@ -557,6 +560,13 @@ pub fn era(markov: &Markov, dt: f64, opts: &EraOptions) -> Result<Era, SysidErro
         });
     }
     for b in &markov.blocks {
+        if b.shape() != (p, q) {
+            return Err(SysidError::Shape {
+                what: "a Markov parameter (p x q)",
+                expected: p * q,
+                got: b.len(),
+            });
+        }
         check_finite(b.as_slice(), "the Markov parameters")?;
     }
     let mut h0 = DMatrix::<f64>::zeros(rows * p, cols * q);
@@ -661,6 +671,7 @@ pub fn bode(model: &StateSpace, freqs: &[f64], input: usize) -> Result<Bode, Sys
             allowed: "an input of the model",
         });
     }
+    model.validate()?;
     let p = model.n_outputs();
     let mut magnitude: Vec<Vec<f64>> = vec![Vec::with_capacity(freqs.len()); p];
     let mut phase: Vec<Vec<f64>> = vec![Vec::with_capacity(freqs.len()); p];
@@ -727,6 +738,15 @@ pub fn square_wave_energy(
             field: "input",
             value: input as f64,
             allowed: "an input of the model",
+        });
+    }
+    model.validate()?;
+    // A bound on the work: the harmonics below Nyquist number nyquist / f.
+    if model.nyquist() / f > 1e6 {
+        return Err(SysidError::OutOfRange {
+            field: "f",
+            value: f,
+            allowed: "f >= 1e-6 of the Nyquist frequency (at most a million harmonics)",
         });
     }
     let pi = std::f64::consts::PI;
