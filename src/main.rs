@@ -44,6 +44,8 @@ enum Command {
     BlobCheck(cmd::blob_check::BlobCheckArgs),
     /// Robustness: a law, a forcing or a campaign's best law in a training and a test flow.
     Robust(cmd::robust::RobustArgs),
+    /// ERA/OKID system identification of the simulated mixing layer (the paper's appendix).
+    Sysid(cmd::sysid::SysidArgs),
 }
 
 fn main() -> ExitCode {
@@ -75,5 +77,6 @@ fn dispatch(cli: Cli) -> Result<()> {
         Command::Calibrate(a) => cmd::calibrate::run(a),
         Command::BlobCheck(a) => cmd::blob_check::run(a),
         Command::Robust(a) => cmd::robust::run(a),
+        Command::Sysid(a) => cmd::sysid::run(a),
     }
 }

@@ -12,3 +12,4 @@ pub mod map;
 pub mod plant_args;
 pub mod rig_sim;
 pub mod robust;
+pub mod sysid;
