@@ -287,19 +287,30 @@ fn print_summary(s: &Summary) {
     println!("best law: {}", s.best.lisp);
     println!("          b = {}", s.best.infix);
     println!(
-        "J = {:.4} (estimator); over its {} evaluations: mean {:.4}, rms {:.4}",
-        s.best.j, s.best.evaluations, s.best.j_mean, s.best.j_rms
+        "J = {:.4} (chosen by the {}); over its {} evaluations: mean {:.4}, rms {:.4}",
+        s.best.j, s.best.chosen_by, s.best.evaluations, s.best.j_mean, s.best.j_rms
     );
     match &s.open_loop {
         Some(o) => println!(
-            "open-loop reference: f = {:.2} Hz, dc = {:.0} %: J = {:.4}, mean {:.4}, rms {:.4}",
+            "open-loop reference: f = {:.2} Hz, dc = {:.0} %: J = {:.4}; over its {} \
+             measurements: mean {:.4}, rms {:.4}",
             o.f,
             o.dc * 100.0,
             o.j,
+            o.evaluations,
             o.j_mean,
             o.j_rms
         ),
         None => println!("open-loop reference: none"),
+    }
+    if s.candidates.len() > 1 {
+        println!("final statistics, every candidate (best mean first):");
+        for c in &s.candidates {
+            println!(
+                "  J = {:.4} +- {:.4} over {} evaluations  {}",
+                c.j_mean, c.j_rms, c.evaluations, c.lisp
+            );
+        }
     }
     println!(
         "best law: dominant frequency {:.2} Hz, duty cycle {:.1} %, C_mu {:.3}",
