@@ -16,6 +16,7 @@ pub mod presets;
 pub mod robust;
 mod run;
 pub mod summary;
+pub mod sysid;
 
 use thiserror::Error;
 

@@ -14,3 +14,4 @@ pub mod plant_args;
 pub mod rig_sim;
 pub mod robust;
 pub mod serve;
+pub mod sysid;
