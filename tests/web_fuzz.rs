@@ -126,7 +126,12 @@ async fn three_hundred_bad_requests_get_4xx_with_the_error_shape() {
                 ][rng.random_range(0..6)]
                 .clone();
                 let preset = ["gmfm", "maxw-ls-200", "no-such-preset"][rng.random_range(0..3)];
-                let body = json!({"preset": preset, "set": {key: val}});
+                let mut body = json!({"preset": preset, "set": {key: val}});
+                // Some overrides are valid (`"t": null` is the plant's default): keep only
+                // bad requests, or this would start a campaign.
+                if CampaignConfig::from_preset_request(&body).is_ok() {
+                    body["set"]["gp.generations"] = json!(0);
+                }
                 (
                     Method::POST,
                     "/api/v1/campaigns".into(),

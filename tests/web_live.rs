@@ -42,6 +42,9 @@ fn generations(events: &[Sse]) -> Vec<u64> {
 async fn a_script_creates_follows_and_exports_a_campaign() {
     let dir = TempDir::new("script");
     let s = serve(options(&dir)).await;
+    // The all-campaigns stream, connected before the campaign exists.
+    let mut global = SseClient::connect(s.addr, "/api/v1/events", &[]).await;
+    assert_eq!(global.status, 200);
     let id = create(s.addr, &tiny_request(3, 30, 15, 21)).await;
     // From the first event on (?last_event_id=0 replays what was published before we came).
     let mut c = SseClient::connect(
@@ -111,7 +114,22 @@ async fn a_script_creates_follows_and_exports_a_campaign() {
         assert_eq!(f[6].parse::<f64>().unwrap().to_bits(), e.j.to_bits());
         assert_eq!(f[12], if e.bad { "1" } else { "0" });
     }
+    // The global stream saw the same events, with ids "{campaign}:{seq}".
+    let mut seen = Vec::new();
+    while let Some(e) = tokio::time::timeout(T, global.next()).await.unwrap() {
+        let ended = e.event == "ended";
+        seen.push(e);
+        if ended {
+            break;
+        }
+    }
+    let ids: Vec<String> = seen.iter().filter_map(|e| e.id.clone()).collect();
+    let want: Vec<String> = s_.iter().map(|n| format!("{id}:{n}")).collect();
+    assert_eq!(ids, want);
+    // Shutdown ends every stream, the global one too.
     let _ = s.stop.send(true);
+    let rest = global.until_end(Duration::from_secs(10)).await;
+    assert!(rest.is_empty());
     tokio::time::timeout(Duration::from_secs(10), s.task)
         .await
         .unwrap()
