@@ -523,3 +523,44 @@ async fn the_dashboard_is_served_with_client_routing() {
         assert!(!x.text().contains("[package]"), "{p}");
     }
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn an_open_loop_map_runs_in_the_background() {
+    let dir = TempDir::new("maps");
+    let t = test_app(&options(&dir));
+    let r = &t.router;
+    let body = json!({
+        "config": {"preset": "maxw-ls-200", "set": {"t": 0.5, "settle": 0.5, "trace_seconds": 0.5}},
+        "seed": 4,
+        "grid": {"f_min": 20.0, "f_max": 80.0, "frequencies": 2, "duty_cycles": [0.5]}
+    });
+    let a = post_json(r, "/api/v1/maps", &body).await;
+    assert_eq!(a.status, 202, "{}", a.text());
+    let id = a.json()["id"].as_u64().unwrap();
+    assert_eq!(a.headers["location"], format!("/api/v1/maps/{id}").as_str());
+    wait_for("the map", Duration::from_secs(120), || async {
+        get(r, &format!("/api/v1/maps/{id}")).await.json()["status"] != "running"
+    })
+    .await;
+    let m = get(r, &format!("/api/v1/maps/{id}")).await.json();
+    assert_eq!(m["status"], "finished", "{m}");
+    let points = m["result"]["points"].as_array().unwrap();
+    assert_eq!(points.len(), 2);
+    assert!(
+        points
+            .iter()
+            .all(|p| p["j_w"].as_f64().is_some_and(|x| x > 0.0))
+    );
+    assert!(m["result"]["best"].is_object());
+    // A verification plant has no open-loop map; a bad grid is named.
+    let bad = post_json(r, "/api/v1/maps", &json!({"config": {"preset": "gmfm"}})).await;
+    assert_eq!(bad.status, 422);
+    let bad = post_json(
+        r,
+        "/api/v1/maps",
+        &json!({"config": {"preset": "maxw-ls-200"}, "grid": {"frequencies": 0}}),
+    )
+    .await;
+    assert_eq!(bad.status, 422);
+    assert_eq!(bad.json()["error"]["field"], "grid.frequencies");
+}

@@ -11,7 +11,7 @@ pub mod law_run;
 pub mod manager;
 pub mod openloop;
 pub mod overrides;
-pub mod plants;
+mod plants;
 pub mod presets;
 pub mod robust;
 mod run;

@@ -13,10 +13,9 @@ use serde::{Deserialize, Serialize};
 use serde_json::{Value, json};
 use utoipa::ToSchema;
 
-use crate::analysis::CostSpec;
 use crate::campaign::config::{MapGrid, OpenLoopSource, PlantKind};
-use crate::sim::mixing_layer::MlConstants;
-use crate::sim::openloop::{MapPoint, OpenLoopMap, open_loop_map};
+use crate::campaign::openloop::map_points;
+use crate::store::OpenLoopPointRow;
 
 use super::super::App;
 use super::super::error::ApiError;
@@ -55,7 +54,7 @@ pub struct MapStatus {
 struct Job {
     status: &'static str,
     expected: usize,
-    map: Option<OpenLoopMap>,
+    points: Option<Vec<OpenLoopPointRow>>,
     error: Option<String>,
     started: std::time::Instant,
     started_ms: i64,
@@ -68,21 +67,20 @@ pub struct MapJobs {
     inner: Mutex<(u64, BTreeMap<u64, Job>)>,
 }
 
-fn point(p: &MapPoint) -> Value {
-    json!({"f": p.f, "dc": p.dc, "j_k": p.j_k, "j_w": p.j_w, "c_mu": p.c_mu})
-}
-
 impl MapJobs {
     fn status(&self, id: u64) -> Option<MapStatus> {
         let g = self.inner.lock().ok()?;
         let j = g.1.get(&id)?;
-        let result = match &j.map {
-            Some(m) => json!({
-                "k_u": m.k_u, "w_u": m.w_u,
-                "points": m.points.iter().map(point).collect::<Vec<_>>(),
-                "best": j.goal.map(|goal| point(&m.best(goal))),
-                "best_k": point(&m.best_k), "best_w": point(&m.best_w), "min_k": point(&m.min_k),
-            }),
+        let result = match &j.points {
+            Some(points) => {
+                let best = j.goal.and_then(|goal| {
+                    points
+                        .iter()
+                        .filter(|p| p.j.is_finite())
+                        .min_by(|a, b| goal.cost(a.j).total_cmp(&goal.cost(b.j)))
+                });
+                json!({"points": points, "best": best})
+            }
             None => Value::Null,
         };
         Some(MapStatus {
@@ -150,16 +148,8 @@ pub async fn create(State(app): State<Arc<App>>, req: Request) -> Result<Respons
             other => other,
         }
     })?;
-    let ml = crate::campaign::plants::ml_config(&cfg, 0)?;
     let seed = r.seed.unwrap_or(cfg.seed);
-    let spec = CostSpec {
-        dt: cfg.plant.dt(),
-        tau: cfg.inputs.tau,
-        settle: cfg.settle_time(),
-        t_eval: cfg.t_eval(),
-    };
-    let freqs = grid.frequency_list();
-    let expected = freqs.len() * grid.duty_cycles.len();
+    let expected = grid.frequency_list().len() * grid.duty_cycles.len();
     let id = {
         let mut g = app
             .maps
@@ -178,7 +168,7 @@ pub async fn create(State(app): State<Arc<App>>, req: Request) -> Result<Respons
             Job {
                 status: "running",
                 expected,
-                map: None,
+                points: None,
                 error: None,
                 started: std::time::Instant::now(),
                 started_ms: now_ms(),
@@ -202,22 +192,15 @@ pub async fn create(State(app): State<Arc<App>>, req: Request) -> Result<Respons
     std::thread::Builder::new()
         .name(format!("map-{id}"))
         .spawn(move || {
-            let r = open_loop_map(
-                ml,
-                MlConstants::default(),
-                seed,
-                &freqs,
-                &grid.duty_cycles,
-                spec,
-            );
+            let r = map_points(&cfg, &grid, seed);
             if let Ok(mut g) = a.maps.inner.lock()
                 && let Some(j) = g.1.get_mut(&id)
             {
                 j.elapsed_s = Some(j.started.elapsed().as_secs_f64());
                 match r {
-                    Ok(m) => {
+                    Ok(p) => {
                         j.status = "finished";
-                        j.map = Some(m);
+                        j.points = Some(p);
                     }
                     Err(e) => {
                         j.status = "failed";
