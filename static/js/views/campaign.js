@@ -8,7 +8,7 @@
 
 import { api, apiUrl, ApiError } from '../api.js';
 import { follow } from '../events.js';
-import { navigate, setParams } from '../router.js';
+import { setParams } from '../router.js';
 import { clear, h, toast } from '../lib/dom.js';
 import { duration, goalName, int, num, OPS } from '../lib/format.js';
 import { learningChart, legendSvg } from '../lib/learning.js';
@@ -79,14 +79,14 @@ export async function mount(root, route) {
     clear(facts);
     for (const [k, v] of kv) facts.append(h('dt', {}, k), h('dd', {}, v));
     if (c.message) facts.append(h('dt', {}, 'message'), h('dd', {}, c.message));
-    clear(actions).append(
+    actions.replaceChildren(...[
       active ? h('button', { onclick: () => act('stop') }, 'Stop') : null,
       ['stopped', 'failed', 'created'].includes(c.status) && !active ? h('button', { onclick: () => act('resume') }, 'Resume') : null,
       h('a', { class: 'button', href: `/new?clone=${c.id}`, 'data-link': true }, 'Clone'),
       h('a', { class: 'button', href: `/maps/${c.id}`, 'data-link': true }, 'Open-loop map'),
       h('a', { class: 'button', href: `/compare?ids=${c.id}`, 'data-link': true }, 'Compare'),
       h('a', { class: 'button', href: apiUrl(`/campaigns/${c.id}/export?format=csv`), download: `campaign-${c.id}.csv` }, 'Export CSV'),
-      h('a', { class: 'button', href: apiUrl(`/campaigns/${c.id}/export?format=json`), download: `campaign-${c.id}.json` }, 'Export JSON'));
+      h('a', { class: 'button', href: apiUrl(`/campaigns/${c.id}/export?format=json`), download: `campaign-${c.id}.json` }, 'Export JSON')].filter(Boolean));
   };
   async function act(what) {
     try { await api(`/campaigns/${id}/${what}`, { method: 'POST' }); } catch (e) { toast(e.message); }
@@ -212,7 +212,7 @@ export async function mount(root, route) {
     sort: params.sort || 'j', order: params.order || (campaign.goal?.startsWith('max') ? 'desc' : 'asc'),
     columns: [
       { key: 'rank', title: '#', num: true, width: '60px', render: (r) => String(r._i + 1) },
-      { key: 'j', title: 'J', num: true, sort: 'j', render: (r) => num(r.j) },
+      { key: 'j', title: 'J', num: true, sort: 'j', width: '90px', render: (r) => num(r.j) },
       { key: 'evaluations', title: 'evals', num: true, width: '60px', narrow: false },
       { key: 'size', title: 'size', num: true, sort: 'size', width: '60px' },
       { key: 'operation', title: 'operation', width: '110px', narrow: false },
@@ -232,7 +232,7 @@ export async function mount(root, route) {
   panels.generations.append(
     h('div', { class: 'panel scroll-x' }, h('h2', {}, 'Generations'),
       h('table', { 'aria-label': 'generations' },
-        h('thead', {}, h('tr', {}, ['g', 'best J', 'median J', 'q1 – q3', 'bad', 'unforced J', 'open loop J (f, dc)', ''].map((t) => h('th', { scope: 'col' }, t)))),
+        h('thead', {}, h('tr', {}, ['g', 'best J', 'median J', 'q1 – q3', 'bad', 'unforced J', 'open loop J (f, dc)', ''].map((t) => h('th', { scope: 'col', class: t ? 'num' : null }, t)))),
         genBody)),
     h('div', { class: 'panel' }, h('h2', {}, 'Individuals of generation ', genSel), h('p', { class: 'muted' }, 'Sorted on the server; click a column to sort, a row to open the individual.'), table.el));
 
@@ -394,12 +394,12 @@ export async function mount(root, route) {
       const rep = await api('/laws/run', { method: 'POST', body: { lisp: p.lisp, campaign: Number(id), figures: true } });
       let bestFig = null;
       if (best) { try { const { ev } = await evalOf(best.individual); if (ev) bestFig = await api(`/campaigns/${id}/evaluations/${ev.generation}/${ev.slot}/${ev.repetition}/figures`); } catch { /* shown without */ } }
-      clear(runOut).append(
+      runOut.replaceChildren(...[
         h('table', { id: 'law-compare' }, h('thead', {}, h('tr', {}, h('th', {}, ''), h('th', { class: 'num' }, 'J'), h('th', { class: 'num' }, 'J_K'), h('th', { class: 'num' }, 'J_W'), h('th', { class: 'num' }, 'C_μ'), h('th', { class: 'num' }, 'duty'), h('th', { class: 'num' }, 'f_dom (Hz)'))),
           h('tbody', {},
             h('tr', {}, h('th', {}, 'this law'), ...[rep.j, rep.j_k, rep.j_w, rep.c_mu, rep.duty, rep.dominant_hz].map((v) => h('td', { class: 'num' }, num(v)))),
             best ? h('tr', {}, h('th', {}, 'best of the campaign'), h('td', { class: 'num' }, num(best.j)), h('td', { colspan: 5, class: 'muted' }, best.infix.slice(0, 80))) : null)),
-        rep.status ? h('p', { class: 'muted' }, `status: ${rep.status}${rep.bad ? ' (bad value)' : ''}`) : null);
+        rep.status ? h('p', { class: 'muted' }, `status: ${rep.status}${rep.bad ? ' (bad value)' : ''}`) : null].filter(Boolean));
       if (rep.figures) {
         const grid = h('div', { class: 'grid2' }, pseudoFigure(rep.figures, 'this law', figureFacts(rep.figures)), bestFig ? pseudoFigure(bestFig, 'best of the campaign', figureFacts(bestFig)) : h('div', {}));
         runOut.append(grid);

@@ -115,7 +115,7 @@ export async function mount(root, route) {
       input.checked = value;
     } else if (typeof value === 'number' || (value === null && OPTIONAL.has(path))) {
       kind = 'number';
-      input = h('input', { id, type: 'number', step: 'any', inputmode: 'decimal', min: lim.min, max: lim.max, placeholder: value === null ? 'plant default' : '' });
+      input = h('input', { id, type: 'number', step: 'any', inputmode: 'decimal', min: lim.min, max: lim.max, placeholder: value === null ? (['t', 'settle'].includes(path) ? 'plant default' : 'none') : '' });
       input.value = value === null ? '' : String(value);
     } else if (JSONISH(value) || value === null) {
       kind = 'json';
