@@ -159,6 +159,11 @@ export function learningChart(el, opts) {
       legend: { show: true, live: true },
       hooks: {
         draw: [drawPoints],
+        // Scales are committed after a batch (e.g. inside a selection); expose them for tests here.
+        setScale: [(u) => {
+          el.dataset.xmin = String(u.scales.x.min); el.dataset.xmax = String(u.scales.x.max);
+          el.dataset.ymin = String(u.scales.y.min); el.dataset.ymax = String(u.scales.y.max);
+        }],
         setSelect: [(u) => {
           const { left, top, width, height } = u.select;
           if (width < 5 && height < 5) return;
@@ -205,8 +210,6 @@ export function learningChart(el, opts) {
     u.setData(toData(), true);
     el.dataset.bestPoints = String((series?.best || []).filter(Number.isFinite).length);
     el.dataset.generations = String((series?.generation || []).length);
-    el.dataset.xmin = String(u.scales.x.min); el.dataset.xmax = String(u.scales.x.max);
-    el.dataset.ymin = String(u.scales.y.min); el.dataset.ymax = String(u.scales.y.max);
   };
 
   function setZoom(z, fromUser = false) {

@@ -71,7 +71,7 @@ export async function mount(root, route) {
       ['goal', `${goalName(c.goal)} · ${c.plant}`],
       ['generation', h('span', { id: 'gen-counter', 'data-generation': g, 'data-generations': c.generations }, `${g} / ${c.generations ?? '?'}`)],
       ['evaluations', `${int(evals)} / ${int(expected)}`],
-      ['rate', live.rate ? `${num(live.rate, 3)} evaluations/s` : '—'],
+      ['rate', (live.rate ?? c.rate) ? `${num(live.rate ?? c.rate, 3)} evaluations/s` : '—'],
       ['elapsed', duration(c.elapsed_s)],
       ['ETA', active ? duration(live.eta_s ?? c.eta_s) : '—'],
       ['best J', h('span', { id: 'best-j' }, num(c.best_j ?? live.best_j_so_far))],
@@ -341,19 +341,26 @@ export async function mount(root, route) {
   };
   const renderStats = () => {
     const rows = [...gens.values()];
+    const sm = campaign.summary && typeof campaign.summary === 'object' ? campaign.summary : null;
     const [um, ur, un] = meanRms(rows.map((r) => r.unforced?.j));
-    const [om, or, on] = meanRms(rows.map((r) => r.open_loop?.measured?.j));
+    let [om, or, on] = meanRms(rows.map((r) => r.open_loop?.measured?.j));
+    if (sm?.open_loop) { om = sm.open_loop.j_mean; or = sm.open_loop.j_rms; }
+    const ol = sm?.open_loop || rows.find((r) => r.open_loop)?.open_loop;
+    const bm = sm?.best || best;
+    const td = (v, d) => h('td', { class: 'num' }, typeof v === 'string' ? v : num(v, d));
     const tbl = h('table', { id: 'table3' },
-      h('thead', {}, h('tr', {}, h('th', {}, ''), h('th', { class: 'num' }, 'mean J'), h('th', { class: 'num' }, 'rms J'), h('th', { class: 'num' }, 'evaluations'))),
+      h('thead', {}, h('tr', {}, ['', 'mean J', 'rms J', 'measurements', 'frequency (Hz)', 'duty (%)', 'C_μ'].map((t) => h('th', { class: t ? 'num' : null, scope: 'col' }, t)))),
       h('tbody', {},
-        h('tr', {}, h('th', {}, 'unforced'), h('td', { class: 'num' }, num(um)), h('td', { class: 'num' }, num(ur)), h('td', { class: 'num' }, un)),
-        h('tr', {}, h('th', {}, 'open-loop reference'), h('td', { class: 'num' }, num(om)), h('td', { class: 'num' }, num(or)), h('td', { class: 'num' }, on)),
-        h('tr', {}, h('th', {}, 'best MLC law'), h('td', { class: 'num' }, num(best?.j_mean)), h('td', { class: 'num' }, num(best?.j_rms)), h('td', { class: 'num' }, best?.evaluations ?? '—'))));
+        h('tr', {}, h('th', { scope: 'row' }, 'unforced'), td(um), td(ur), td(String(un)), td('—'), td('—'), td('—')),
+        ol ? h('tr', {}, h('th', { scope: 'row' }, 'open-loop reference'), td(om), td(or), td(String(on)), td(ol.f, 4), td(ol.dc * 100, 3), td('—')) : null,
+        bm ? h('tr', {}, h('th', { scope: 'row' }, 'best MLC law'), td(bm.j_mean), td(bm.j_rms), td(String(bm.evaluations ?? '—')),
+          td(sm ? sm.dominant_hz : NaN, 4), td(sm ? sm.duty * 100 : NaN, 3), td(sm ? sm.c_mu : NaN, 3)) : null));
     clear(statsBox).append(h('h2', {}, 'Statistics (the paper’s Table 3)'),
-      h('p', { class: 'muted' }, 'Mean and rms of J for the references (one measurement per generation) and for the best individual (every evaluation of it).'),
-      tbl);
-    if (campaign.summary) statsBox.append(h('h3', {}, 'Summary from the server'), h('pre', { class: 'formula' }, JSON.stringify(campaign.summary, null, 2)));
-    statsBox.append(h('p', {}, 'Export: ', h('a', { href: apiUrl(`/campaigns/${id}/export?format=csv`) }, 'CSV'), ' · ', h('a', { href: apiUrl(`/campaigns/${id}/export?format=json`) }, 'JSON')));
+      h('p', { class: 'muted' }, 'Mean and rms of J: the references over their measurement in every generation, the best law over every evaluation of it (re-evaluations included). Frequency is the forcing’s for the open loop and the dominant actuation frequency for the law.'),
+      h('div', { class: 'scroll-x' }, tbl));
+    if (bm) statsBox.append(h('p', {}, 'Best law: ', h('code', {}, bm.infix)));
+    if (sm?.wall_s) statsBox.append(h('p', { class: 'muted' }, `Wall time of the last run: ${duration(sm.wall_s)}.`));
+    statsBox.append(h('p', {}, 'Export every evaluation: ', h('a', { href: apiUrl(`/campaigns/${id}/export?format=csv`) }, 'CSV'), ' · ', h('a', { href: apiUrl(`/campaigns/${id}/export?format=json`) }, 'JSON')));
   };
 
   // ---------------------------------------------------------------- evaluate tab

@@ -44,7 +44,7 @@ export async function mount(root) {
       const livecell = c.status === 'running'
         ? h('div', {}, h('div', { class: 'progress', role: 'progressbar', 'aria-valuemin': 0, 'aria-valuemax': c.expected || 0, 'aria-valuenow': evals || 0 },
           h('span', { style: { width: `${c.expected ? Math.min(100, (100 * evals) / c.expected) : 0}%` } })),
-        p.rate ? h('small', { class: 'muted' }, `${num(p.rate, 3)} eval/s`) : null)
+        (p.rate ?? c.rate) ? h('small', { class: 'muted' }, `${num(p.rate ?? c.rate, 3)} eval/s`) : null)
         : h('span', { class: 'muted' }, c.message ? c.message.slice(0, 60) : '');
       table.append(h('tr', { 'data-id': c.id },
         h('td', {}, status), h('td', {}, name), h('td', {}, goalName(c.goal)), h('td', {}, c.plant),
