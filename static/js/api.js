@@ -67,10 +67,15 @@ export async function api(path, { method = 'GET', body, signal } = {}) {
 export function showError(form, err) {
   clearErrors(form);
   const path = err?.field;
-  const box = path && form.querySelector(`[data-field="${CSS.escape(path)}"]`);
+  // The field itself, else the nearest enclosing one (a list or object edited as one value).
+  let box = null;
+  for (let p = path; p && !box; p = p.includes('.') ? p.slice(0, p.lastIndexOf('.')) : '') {
+    box = form.querySelector(`[data-field="${CSS.escape(p)}"]`);
+    if (!box && /\[\d+\]$/.test(p)) box = form.querySelector(`[data-field="${CSS.escape(p.replace(/\[\d+\]$/, ''))}"]`);
+  }
   if (box) {
     const msg = box.querySelector('.field-error');
-    msg.textContent = err.message;
+    msg.textContent = box.dataset.field === path ? err.message : `${path}: ${err.message}`;
     const input = box.querySelector('input, select, textarea');
     if (input) { input.setAttribute('aria-invalid', 'true'); input.focus(); }
     box.scrollIntoView({ block: 'center' });

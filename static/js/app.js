@@ -33,6 +33,7 @@ async function route(r) {
   if (current?.view?.unmount) current.view.unmount();
   current = null;
   clear(root);
+  delete root.dataset.firstRenderMs;
   try {
     const mod = await loaders[r.page]();
     if (my !== seq) return;

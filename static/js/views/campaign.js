@@ -323,7 +323,8 @@ export async function mount(root, route) {
           h('a', { class: 'button', href: linkTo({ tab: 'evaluate', law: ind.lisp }), 'data-link': true }, 'Evaluate it again'))),
       h('div', { class: 'grid2' },
         h('div', { class: 'panel' }, h('h3', {}, 'Tree'), h('div', { class: 'tree-box' }, ind.tree ? drawTree(ind.tree) : 'no tree')),
-        h('div', { class: 'panel' }, h('h3', {}, 'Genealogy back to generation 1'), h('p', { class: 'muted' }, 'E elitism, R replication, X crossover, M mutation, ∗ random; Enter or click opens an ancestor.'), genealogy)),
+        h('div', { class: 'panel' }, h('h3', {}, 'Genealogy back to generation 1'), h('p', { class: 'muted' }, 'E elitism, R replication, X crossover, M mutation, ∗ random; Enter or click opens an ancestor.'), genealogy,
+          ind.ancestry_truncated ? h('p', { class: 'muted' }, `Cut at ${ind.ancestry.length} ancestors (the server’s limit).`) : null)),
       h('div', { class: 'panel scroll-x' }, h('h3', {}, 'Evaluations'),
         h('table', {}, h('thead', {}, h('tr', {}, ['g', 'slot', 'rep', 'J', 'K', 'W', 'C_μ', 'duty', 'f_dom (Hz)', '', ''].map((t) => h('th', {}, t)))), evRows)));
     genealogy.append(drawGenealogy(ind.ancestry || [], { individual: ind.individual, parents: ind.parents, operation: ind.operation, first_generation: ind.first_generation, j: ind.evaluations?.[0]?.j }, (p) => setParams({ ind: p, ev: null }, { push: true, notify: true })));
