@@ -22,7 +22,9 @@ const GENERATIONS: u32 = 5;
 const PER_GENERATION: u32 = 20_000;
 
 fn e2e_dir() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests").join("e2e")
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("tests")
+        .join("e2e")
 }
 
 fn missing_prerequisites() -> Vec<String> {
@@ -57,7 +59,7 @@ fn write_fixture(db: &Path) -> i64 {
     cfg.name = "fixture: 100 000 evaluations".into();
     cfg.gp.generations = GENERATIONS as usize;
     let mut config: serde_json::Value = serde_json::to_value(&cfg).expect("config as JSON");
-    config["gp"]["population"] = serde_json::json!([PER_GENERATION; GENERATIONS as usize]);
+    config["gp"]["population"] = serde_json::json!(vec![PER_GENERATION; GENERATIONS as usize]);
     let config_json = config.to_string();
     let mut store = Store::open(db, Durability::Normal).expect("open the fixture store");
     let id = store
@@ -68,7 +70,13 @@ fn write_fixture(db: &Path) -> i64 {
             code_version: "e2e-fixture",
         })
         .expect("create the fixture campaign");
-    let ops = ["random", "elitism", "replication", "crossover", "mutation_subtree"];
+    let ops = [
+        "random",
+        "elitism",
+        "replication",
+        "crossover",
+        "mutation_subtree",
+    ];
     let mut prev: Vec<u64> = Vec::new();
     let mut best_so_far: (u64, f64) = (0, f64::NEG_INFINITY);
     for g in 1..=GENERATIONS {
@@ -104,10 +112,17 @@ fn write_fixture(db: &Path) -> i64 {
             } else {
                 ops[1 + (mix(k) % 4) as usize]
             };
-            let hash = if op == "elitism" { best_so_far.0 } else { mix(k) };
+            let hash = if op == "elitism" {
+                best_so_far.0
+            } else {
+                mix(k)
+            };
             let (a, b) = (unit(k ^ 1) * 4.0 - 2.0, unit(k ^ 2) * 60.0);
             let lisp = format!("(tanh (* {a:.4} (sin (* {b:.3} S{}))))", slot % 21);
-            let pick = |n: u64| prev.get((mix(k ^ n) % prev.len().max(1) as u64) as usize).copied();
+            let pick = |n: u64| {
+                prev.get((mix(k ^ n) % prev.len().max(1) as u64) as usize)
+                    .copied()
+            };
             let (pa, pb) = match op {
                 "random" => (None, None),
                 "crossover" => (pick(3), pick(4)),
@@ -126,7 +141,7 @@ fn write_fixture(db: &Path) -> i64 {
                 });
             }
             // J improves with the generations, with a spread and some bad values.
-            let bad = mix(k ^ 5) % 97 == 0;
+            let bad = mix(k ^ 5).is_multiple_of(97);
             let j = if bad {
                 f64::NAN
             } else {
