@@ -75,7 +75,7 @@ test('a value out of range shows the server message at that field and starts not
   await page.click('button[type=submit]');
   const msg = page.locator('[data-field="t"] .field-error');
   await until(async () => (await msg.textContent()).length > 0, { what: 'a message at the field t' });
-  const direct = await srv.api('/campaigns', { method: 'POST', body: { preset: SMALL, set: { t: 100000 } } });
+  const direct = await srv.api('/campaigns', { method: 'POST', body: await srv.presetConfig(SMALL, { t: 100000 }) });
   assert.equal(direct.status, 422);
   assert.equal(await msg.textContent(), direct.json.error.message, 'the server’s own message');
   assert.equal(await page.getAttribute('[data-path="t"]', 'aria-invalid'), 'true');
@@ -85,7 +85,7 @@ test('a value out of range shows the server message at that field and starts not
 });
 
 test('zoom is kept while generations arrive, and a reload catches up', async () => {
-  const res = await srv.api('/campaigns', { method: 'POST', body: { preset: SMALL, set: { name: 'e2e zoom', 'gp.generations': 7 } } });
+  const res = await srv.api('/campaigns', { method: 'POST', body: await srv.presetConfig(SMALL, { name: 'e2e zoom', 'gp.generations': 7 }) });
   assert.equal(res.status, 201, JSON.stringify(res.json));
   const id = res.json.id;
   await page.goto(`${srv.url}/campaigns/${id}`);

@@ -51,6 +51,20 @@ export async function startServer({ db, token, args = [] } = {}) {
       const text = await r.text();
       return { status: r.status, json: text ? JSON.parse(text) : null };
     },
+    /** A preset's config with `set` ({path: value}) applied, as the form would send it. */
+    async presetConfig(name, set = {}) {
+      const presets = (await this.api('/presets')).json;
+      const p = presets.find((x) => x.name === name);
+      if (!p) throw new Error(`no preset ${name}`);
+      const cfg = structuredClone(p.config);
+      for (const [k, v] of Object.entries(set)) {
+        const keys = k.split('.');
+        let o = cfg;
+        for (const key of keys.slice(0, -1)) o = o[key];
+        o[keys.at(-1)] = v;
+      }
+      return cfg;
+    },
     async stop() {
       if (child.exitCode === null) {
         child.kill('SIGTERM');

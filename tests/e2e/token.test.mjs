@@ -26,7 +26,7 @@ test('with --token the page asks once, keeps it for the session, and works', asy
   await page.fill('#token-input', TOKEN);
   await page.click('#token-form button[type=submit]');
   await until(async () => (await page.textContent('#view')).includes('No campaigns yet'), { what: 'the list after the token' });
-  const created = await srv.api('/campaigns', { method: 'POST', body: { preset: 'maxw-ls-200-small', set: { name: 'e2e token', 'gp.generations': 1 } } });
+  const created = await srv.api('/campaigns', { method: 'POST', body: await srv.presetConfig('maxw-ls-200-small', { name: 'e2e token', 'gp.generations': 1 }) });
   assert.equal(created.status, 201);
   await page.click('a[data-nav=new]');
   await page.waitForSelector('#preset');

@@ -439,8 +439,16 @@ export async function mount(root, route) {
     if (tab === 'evaluate' && !lawInput.value && best) { lawInput.value = best.lisp; parseLaw(); }
   };
 
+  let onStatus = () => {};
   const refreshCampaign = async () => {
-    try { campaign = await api(`/campaigns/${id}`); renderHeader(); } catch (e) { toast(e.message); }
+    try {
+      const before = campaign.status;
+      campaign = await api(`/campaigns/${id}`);
+      renderHeader();
+      onStatus();
+      // A campaign that ended between two events: take its last generations.
+      if (before !== campaign.status) { loadGenerations(); seriesSoon(); renderBest(); }
+    } catch (e) { toast(e.message); }
   };
 
   // ---------------------------------------------------------------- first render
@@ -459,18 +467,31 @@ export async function mount(root, route) {
     renderBest();
     if (!panels.generations.hidden && !params.g) { genSel.textContent = ''; setTimeout(show, 300); }
   };
-  const sub = follow(id, {
-    onEvent(kind, d) {
-      if (kind === 'progress') {
-        live = d; if (d.best_j_so_far != null && campaign.best_j == null) campaign.best_j = d.best_j_so_far;
-        renderHeader();
-      } else if (kind === 'generation') onGeneration(d);
-      else if (kind === 'references') generationsSoon();
-      else if (['started', 'ended', 'failed'].includes(kind)) { refreshCampaign(); if (kind !== 'started') { generationsSoon(); seriesSoon(); renderBest(); } }
-    },
-    onResync() { refreshCampaign(); loadGenerations(); seriesSoon(); renderBest(); },
-  });
-  const tick = setInterval(() => { if (['running', 'queued'].includes(campaign.status)) refreshCampaign(); }, 10000);
+  // Follow the stream only while the campaign can change: the server ends a finished
+  // campaign's stream, and an EventSource would reconnect to it every few seconds.
+  let sub = null;
+  const isActive = () => ['created', 'queued', 'running'].includes(campaign.status);
+  const syncFollow = () => {
+    if (isActive() && !sub) {
+      sub = follow(id, {
+        onEvent(kind, d) {
+          if (kind === 'progress') {
+            live = d; if (d.best_j_so_far != null && campaign.best_j == null) campaign.best_j = d.best_j_so_far;
+            renderHeader();
+          } else if (kind === 'generation') onGeneration(d);
+          else if (kind === 'references') generationsSoon();
+          else if (['started', 'ended', 'failed'].includes(kind)) {
+            refreshCampaign();
+            if (kind !== 'started') { generationsSoon(); seriesSoon(); renderBest(); }
+          }
+        },
+        onResync() { refreshCampaign(); loadGenerations(); seriesSoon(); renderBest(); },
+      });
+    } else if (!isActive() && sub) { sub.close(); sub = null; }
+  };
+  syncFollow();
+  onStatus = syncFollow;
+  const tick = setInterval(refreshCampaign, 10000);
 
   return {
     update(r) {
@@ -480,6 +501,6 @@ export async function mount(root, route) {
       if (JSON.stringify(z) !== JSON.stringify(cur && { x: cur.x.map((v) => Number(v.toPrecision(6))), y: cur.y ? cur.y.map((v) => Number(v.toPrecision(6))) : null })) { chart.setZoom(z); setFollow(!z); }
       show();
     },
-    unmount() { sub.close(); clearInterval(tick); clearTimeout(seriesTimer); clearTimeout(genTimer); disposers.forEach((f) => f()); },
+    unmount() { sub?.close(); clearInterval(tick); clearTimeout(seriesTimer); clearTimeout(genTimer); disposers.forEach((f) => f()); },
   };
 }

@@ -59,7 +59,7 @@ export async function mount(root, route) {
     plot = new uPlot({
       width: Math.max(280, chartEl.clientWidth || 800), height: 380,
       scales: { x: { time: false } },
-      axes: [{ label: 'generation', stroke: css('--fg'), grid: { stroke: css('--line') } }, { label: 'best J', stroke: css('--fg'), grid: { stroke: css('--line') }, size: 60 }],
+      axes: [{ label: 'generation', stroke: css('--fg'), grid: { stroke: css('--line') }, incrs: [1, 2, 5, 10, 20, 50, 100] }, { label: 'best J', stroke: css('--fg'), grid: { stroke: css('--line') }, size: 60 }],
       series: [{ label: 'generation' },
         { label: 'lowest', stroke: css('--median'), width: 0.5 }, { label: 'highest', stroke: css('--median'), width: 0.5 },
         { label: 'median across campaigns', stroke: css('--best'), width: 3 },

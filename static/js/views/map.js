@@ -35,7 +35,8 @@ export async function mount(root, route) {
 
   runBtn.addEventListener('click', async () => {
     try {
-      const r = await api('/maps', { method: 'POST', body: { preset: presetSel.value, set: {}, seed: Number(seed.value) } });
+      const cfg = presets.find((p) => p.name === presetSel.value)?.config;
+      const r = await api('/maps', { method: 'POST', body: { config: cfg, seed: Number(seed.value) } });
       runMsg.textContent = `map ${r.id} running…`;
       const poll = async () => {
         const m = await api(`/maps/${r.id}`);
@@ -77,7 +78,8 @@ export async function mount(root, route) {
     };
     const kEl = h('div', { class: 'plot', id: 'map-jk' }); const wEl = h('div', { class: 'plot', id: 'map-jw' });
     body.append(h('div', { class: 'panel' }, h('h2', {}, 'J against forcing frequency, per duty cycle'), h('div', { class: 'grid2' }, kEl, wEl),
-      h('p', { class: 'muted' }, `${fs.length} frequencies × ${dcs.length} duty cycles = ${int(points.length)} points. J = 1 is the unforced flow. Click a point for that forcing’s figures.`)));
+      h('p', { class: 'muted' }, `${fs.length} frequencies × ${dcs.length} duty cycles = ${int(points.length)} points. J = 1 is the unforced flow. Click a point for that forcing’s figures.`),
+      bestPoint ? h('p', { id: 'map-best' }, `Best forcing for the goal (the open-loop reference): f = ${num(bestPoint.f, 4)} Hz, dc = ${num(bestPoint.dc * 100, 3)} %, J = ${num(bestPoint.j)} (J_K ${num(bestPoint.j_k)}, J_W ${num(bestPoint.j_w)}, C_μ ${num(bestPoint.c_mu)})`) : null));
     line('j_k', 'J_K', kEl);
     line('j_w', 'J_W', wEl);
     // Heat map: duty cycles as rows (largest on top), frequencies as columns.
@@ -128,7 +130,7 @@ export async function mount(root, route) {
   }
 
   if (route.id) {
-    try { render(await api(`/campaigns/${encodeURIComponent(route.id)}/map`), route.id); } catch (e) { body.append(h('p', { class: 'panel form-error' }, e.message)); }
+    try { const m = await api(`/campaigns/${encodeURIComponent(route.id)}/map`); render(Array.isArray(m) ? m : m.points || [], route.id, m.best); } catch (e) { body.append(h('p', { class: 'panel form-error' }, e.message)); }
   } else body.append(h('p', { class: 'panel muted' }, 'Choose a campaign with an open-loop reference, or run a new map.'));
   return { update(r) { params = r.params; }, unmount() { plots.forEach((p) => p.destroy()); void toast; } };
 }

@@ -38,7 +38,7 @@ function leaves(obj, prefix = '', out = []) {
   for (const [k, v] of Object.entries(obj)) {
     const p = prefix ? `${prefix}.${k}` : k;
     // Externally tagged enum with data ({"map": {...}}), lists and the population shapes stay whole.
-    if (v && typeof v === 'object' && !Array.isArray(v) && !isVariant(p) && !['gp.population', 'gp.inputs'].includes(p)) leaves(v, p, out);
+    if (v && typeof v === 'object' && !Array.isArray(v) && !isVariant(p) && p !== 'gp.inputs') leaves(v, p, out);
     else out.push([p, v]);
   }
   return out;
@@ -68,7 +68,6 @@ export async function mount(root, route) {
     h('div', { class: 'row' }, submit, summary));
 
   let base = null; // the config the fields started from
-  let baseName = ''; // preset name, '' for defaults or a clone
   let cloneOf = null;
 
   const strip = (cfg) => { const c = structuredClone(cfg); delete c.limits; return c; };
@@ -177,7 +176,6 @@ export async function mount(root, route) {
   }
 
   function choosePreset(name) {
-    baseName = name;
     const p = presets.find((x) => x.name === name);
     presetDesc.textContent = p ? `${p.description} (${int(p.evaluations)} evaluations)` : 'The paper’s standard experiment: max W, low speed, x = 200 mm, Table 1’s GP parameters.';
     build(p ? p.config : defaults);
@@ -196,9 +194,10 @@ export async function mount(root, route) {
     e.preventDefault();
     clearErrors(form);
     const set = changes();
-    let body;
-    if (baseName && !cloneOf) body = { preset: baseName, set };
-    else { body = structuredClone(base); for (const [p, v] of Object.entries(set)) setPath(body, p, v); }
+    // The whole config, so the server validates exactly what the form shows (its field paths
+    // are the form's).
+    const body = structuredClone(base);
+    for (const [p, v] of Object.entries(set)) setPath(body, p, v);
     submit.disabled = true;
     try {
       const res = await api('/campaigns', { method: 'POST', body });
