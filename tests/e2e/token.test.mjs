@@ -26,13 +26,15 @@ test('with --token the page asks once, keeps it for the session, and works', asy
   await page.fill('#token-input', TOKEN);
   await page.click('#token-form button[type=submit]');
   await until(async () => (await page.textContent('#view')).includes('No campaigns yet'), { what: 'the list after the token' });
-  const created = await srv.api('/campaigns', { method: 'POST', body: await srv.presetConfig('maxw-ls-200-small', { name: 'e2e token', 'gp.generations': 1 }) });
+  // The list's event stream (all campaigns) carries the token in its query.
+  await until(async () => (await page.textContent('#conn')).includes('live'), { what: 'the event stream with the token' });
+  const created = await srv.api('/campaigns', { method: 'POST', body: await srv.presetConfig('maxw-ls-200-small', { name: 'e2e token', 'gp.generations': 3, 'gp.population': { first: 300, rest: 300 }, t: 8 }) });
   assert.equal(created.status, 201);
   await page.click('a[data-nav=new]');
   await page.waitForSelector('#preset');
   await page.goto(`${srv.url}/campaigns/${created.json.id}`);
-  await until(async () => (await page.textContent('#conn')).includes('live'), { what: 'the event stream with the token' });
-  await until(async () => (await page.textContent('#campaign-status')) === 'finished', { timeout: 240000, what: 'finished, pushed by SSE' });
+  await until(async () => (await page.textContent('#campaign-status')) === 'finished', { timeout: 240000, what: 'finished' });
+  await until(async () => (await page.getAttribute('#gen-counter', 'data-generation')) === '3', { what: 'the last generation shown' });
   assert.equal(prompts, 1, 'asked exactly once');
   assert.equal(await page.$('#token-dialog[open]'), null);
 });
