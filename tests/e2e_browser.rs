@@ -1,5 +1,5 @@
 //! The dashboard's browser tests, run as part of `cargo test --release`: this test writes a
-//! campaign of 100 000 evaluations straight through `mlc::store::Store` (the fixture the
+//! campaign of 100 000 evaluations (60 000 in its first generation) straight through `mlc::store::Store` (the fixture the
 //! scrolling test loads), then runs `node --test tests/e2e/` (node's test runner, playwright-core
 //! driving Debian's chromium) against the release binary under test.
 //!
@@ -19,7 +19,13 @@ use mlc::store::{
 
 const CHROMIUM: &str = "/usr/bin/chromium";
 const GENERATIONS: u32 = 5;
-const PER_GENERATION: u32 = 20_000;
+/// The paper's shape: a large first generation, smaller ones after (60 000 + 4 x 10 000).
+const FIRST: u32 = 60_000;
+const REST: u32 = 10_000;
+
+fn size_of(g: u32) -> u32 {
+    if g == 1 { FIRST } else { REST }
+}
 
 fn e2e_dir() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR"))
@@ -53,13 +59,13 @@ fn unit(z: u64) -> f64 {
     (mix(z) >> 11) as f64 / (1u64 << 53) as f64
 }
 
-/// Writes a finished max-W campaign of GENERATIONS x PER_GENERATION evaluations; returns its id.
+/// Writes a finished max-W campaign of FIRST + (GENERATIONS - 1) x REST evaluations; returns its id.
 fn write_fixture(db: &Path) -> i64 {
     let mut cfg = presets::get("maxw-ls-200").expect("the maxw-ls-200 preset");
     cfg.name = "fixture: 100 000 evaluations".into();
     cfg.gp.generations = GENERATIONS as usize;
     let mut config: serde_json::Value = serde_json::to_value(&cfg).expect("config as JSON");
-    config["gp"]["population"] = serde_json::json!(vec![PER_GENERATION; GENERATIONS as usize]);
+    config["gp"]["population"] = serde_json::json!({"first": FIRST, "rest": REST});
     let config_json = config.to_string();
     let mut store = Store::open(db, Durability::Normal).expect("open the fixture store");
     let id = store
@@ -99,11 +105,11 @@ fn write_fixture(db: &Path) -> i64 {
         store
             .begin_generation(id, g, &unforced, Some(&open_loop))
             .expect("begin generation");
-        let mut inds = Vec::with_capacity(PER_GENERATION as usize);
-        let mut evals = Vec::with_capacity(PER_GENERATION as usize);
-        let mut costs = Vec::with_capacity(PER_GENERATION as usize);
-        let mut this: Vec<u64> = Vec::with_capacity(PER_GENERATION as usize);
-        for slot in 0..PER_GENERATION {
+        let mut inds = Vec::with_capacity(size_of(g) as usize);
+        let mut evals = Vec::with_capacity(size_of(g) as usize);
+        let mut costs = Vec::with_capacity(size_of(g) as usize);
+        let mut this: Vec<u64> = Vec::with_capacity(size_of(g) as usize);
+        for slot in 0..size_of(g) {
             let k = (g as u64) << 32 | slot as u64;
             let op = if g == 1 {
                 "random"
@@ -173,7 +179,7 @@ fn write_fixture(db: &Path) -> i64 {
         }
         store.insert_individuals(id, &inds).expect("individuals");
         store.insert_evaluations(id, &evals).expect("evaluations");
-        let st = GenerationStats::from_costs(PER_GENERATION as usize, costs.iter().copied());
+        let st = GenerationStats::from_costs(size_of(g) as usize, costs.iter().copied());
         let j = |c: Option<f64>| c.map(|c| 1.0 / c);
         let stats = serde_json::json!({
             "cost": st,
@@ -209,7 +215,7 @@ fn dashboard_in_a_real_browser() {
     let fixture_id = write_fixture(&fixture);
     eprintln!(
         "fixture: campaign {fixture_id} with {} evaluations written in {:.1} s",
-        GENERATIONS * PER_GENERATION,
+        FIRST + (GENERATIONS - 1) * REST,
         t0.elapsed().as_secs_f64()
     );
     let out = Path::new(env!("CARGO_TARGET_TMPDIR")).join("e2e-output");

@@ -24,10 +24,12 @@ test('a 100 000-evaluation campaign loads and its table scrolls', { skip: DB ? f
   console.log(`TIME TO FIRST RENDER at ${points} evaluations: ${wall} ms from navigation (${inPage} ms in the page from module start to plot drawn)`);
   assert.ok(points >= 100000, `the series has every evaluation (${points})`);
   await screenshots(page, 'large-learning');
-  await page.click('#tab-generations');
-  await page.waitForSelector('.vt-row[data-index="0"] div.n');
+  // The first generation: 60 000 individuals in one table.
+  await page.goto(`${srv.url}/campaigns/${ID}?tab=generations&g=1`);
+  await page.waitForSelector('.vt-row[data-index="0"] div.n', { timeout: 60000 });
   const total = await page.$eval('.vt', () => Number(document.querySelector('.vt .muted').textContent.replace(/\D/g, '')));
-  assert.ok(total >= 20000, `a generation of ${total} rows`);
+  console.log(`TABLE of generation 1: ${total} rows`);
+  assert.ok(total >= 50000, `a generation of ${total} rows`);
   // Scroll to the end in 40 steps, timing each frame.
   const frames = await page.$eval('.vt-body', async (body) => {
     const times = [];
@@ -39,7 +41,9 @@ test('a 100 000-evaluation campaign loads and its table scrolls', { skip: DB ? f
     }
     return times;
   });
-  await until(async () => (await page.$(`.vt-row[data-index="${total - 1}"] div.n`)) !== null, { what: 'the last row rendered' });
+  const tEnd = Date.now();
+  await until(async () => (await page.$(`.vt-row[data-index="${total - 1}"] div.n`)) !== null, { timeout: 90000, what: 'the last row rendered' });
+  console.log(`LAST ROW of ${total} filled ${Date.now() - tEnd} ms after the scroll stopped (one page fetched from the server)`);
   frames.sort((a, c) => a - c);
   console.log(`TABLE SCROLL over ${total} rows: median frame ${frames[20].toFixed(1)} ms, worst ${frames.at(-1).toFixed(1)} ms (40 jumps)`);
   await screenshots(page, 'large-table');

@@ -24,6 +24,7 @@ export function virtualTable({ columns, fetchPage, onOpen, rowHeight = 26, heigh
   let gen = 0;
   let cursor = -1;
   let selectedKey = null;
+  let loadTimer = 0;
   const narrowCls = (c) => (c.narrow === false ? 'vt-hide-narrow' : null);
 
   const renderHead = () => {
@@ -66,7 +67,11 @@ export function virtualTable({ columns, fetchPage, onOpen, rowHeight = 26, heigh
     const top = body.scrollTop;
     const first = Math.max(0, Math.floor(top / rowHeight) - 5);
     const last = Math.min(total - 1, Math.ceil((top + body.clientHeight) / rowHeight) + 5);
-    for (let p = Math.floor(first / PAGE); p <= Math.floor(Math.max(first, last) / PAGE); p++) load(p);
+    // Fetch only where the user stops: a fast scroll over 100 000 rows must not queue a
+    // request for every page it passes.
+    clearTimeout(loadTimer);
+    const want = () => { for (let p = Math.floor(first / PAGE); p <= Math.floor(Math.max(first, last) / PAGE); p++) load(p); };
+    if (!pages.size && !pending.size) want(); else loadTimer = setTimeout(want, 120);
     const frag = document.createDocumentFragment();
     for (let i = first; i <= last; i++) {
       const r = rowAt(i);

@@ -169,7 +169,7 @@ export async function mount(root, route) {
     if (seriesBusy) { clearTimeout(seriesTimer); seriesTimer = setTimeout(loadSeries, 300); return; }
     seriesBusy = true;
     try {
-      series = await api(`/campaigns/${id}/series?max_points=200000`);
+      series = await api(`/campaigns/${id}/series?max_points=20000`);
       chart.setSeries(series);
       chartEl.dataset.totalPoints = String(series.total_points ?? '');
     } catch (e) { toast(`series: ${e.message}`); } finally { seriesBusy = false; }
