@@ -7,13 +7,16 @@
 pub mod config;
 mod evaluate;
 pub mod event;
+pub mod law_run;
 pub mod manager;
 pub mod openloop;
 pub mod overrides;
 pub mod plants;
 pub mod presets;
+pub mod robust;
 mod run;
 pub mod summary;
+pub mod sysid;
 
 use thiserror::Error;
 
@@ -80,4 +83,13 @@ pub enum CampaignError {
     Panic(String),
     #[error("internal error: {0}")]
     Internal(&'static str),
+    /// A law as typed does not parse (the error names the column).
+    #[error("law: {0}")]
+    Parse(#[from] crate::gp::ParseError),
+    /// What was asked needs a simulated plant (a rig's runs cannot be repeated).
+    #[error("{0}")]
+    NotSimulated(&'static str),
+    /// A stored row that was asked for does not exist.
+    #[error("{0}")]
+    NotFound(String),
 }

@@ -2,6 +2,7 @@
 
 pub mod bench;
 pub mod bench_gp;
+pub mod bench_serve;
 pub mod blob_check;
 pub mod calibrate;
 pub mod campaign;
@@ -11,4 +12,6 @@ pub mod loop_cmd;
 pub mod map;
 pub mod plant_args;
 pub mod rig_sim;
+pub mod robust;
 pub mod serve;
+pub mod sysid;

@@ -250,6 +250,8 @@ pub async fn delete(
         require_campaign(s, id)?;
         a.manager.delete(id)?;
         a.hub.forget(id);
+        a.figures.forget(id);
+        a.views.clear();
         Ok(StatusCode::NO_CONTENT)
     })
     .await
