@@ -61,7 +61,8 @@ export async function mount(root, route) {
     const c = campaign;
     title.textContent = c.name || `campaign ${c.id}`;
     clear(statusEl).append(h('span', { class: `status ${c.status}`, id: 'campaign-status', title: c.message || '' }, c.status));
-    const g = Math.max(live.generation ?? 0, c.generation ?? 0, gens.size ? Math.max(...gens.keys()) : 0);
+    // A progress event may already name the generation after the last one: clamp to N.
+    const g = Math.min(c.generations ?? Infinity, Math.max(live.generation ?? 0, c.generation ?? 0, gens.size ? Math.max(...gens.keys()) : 0));
     const evals = live.evaluations ?? c.evaluations;
     const expected = live.expected ?? c.expected;
     bar.firstChild.style.width = `${expected ? Math.min(100, (100 * evals) / expected) : 0}%`;
