@@ -74,6 +74,8 @@ pub struct ConditionReport {
 pub struct LawReport {
     pub lisp: String,
     pub infix: String,
+    /// 16 hex digits, as the store's seeds (JSON numbers lose bits above 2^53).
+    #[serde(with = "crate::store::hex_u64")]
     pub seed: u64,
     pub goal: Objective,
     /// The goal's figure of merit, averaged over the conditions.
@@ -298,6 +300,8 @@ pub struct ReferenceFigures {
     pub campaign_id: i64,
     pub generation: u32,
     pub which: ReferenceKind,
+    /// 16 hex digits, as the store's seeds (JSON numbers lose bits above 2^53).
+    #[serde(with = "crate::store::hex_u64")]
     pub seed: u64,
     /// The open-loop forcing (Hz, duty cycle), for the open-loop reference.
     pub forcing: Option<(f64, f64)>,

@@ -1047,7 +1047,7 @@ impl Fnv {
 }
 
 /// u64 hashes and seeds as 16 hex digits in JSON (JavaScript numbers lose bits above 2^53).
-mod hex_u64 {
+pub mod hex_u64 {
     pub fn serialize<S: serde::Serializer>(x: &u64, s: S) -> Result<S::Ok, S::Error> {
         s.serialize_str(&format!("{x:016x}"))
     }

@@ -42,6 +42,7 @@ use super::routes::{campaigns, dto, events, export, figures, laws, maps, meta, r
         figures::run,
         figures::evaluation,
         figures::reference,
+        figures::forcing,
         document,
     ),
     components(schemas(

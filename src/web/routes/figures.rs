@@ -160,6 +160,79 @@ pub async fn reference(
     Ok(json_response(body, true))
 }
 
+#[derive(Clone, Debug, Deserialize, IntoParams)]
+pub struct ForcingQuery {
+    /// Forcing frequency, Hz.
+    pub f: f64,
+    /// Duty cycle in (0, 1).
+    pub dc: f64,
+}
+
+/// The figures of one open-loop forcing on a campaign's plant, with the campaign's map seed
+/// (the point of its map a user clicked): `{"f", "dc", "seed", "k", "w", "figures"}`.
+#[derive(Clone, Debug, serde::Serialize)]
+struct ForcingFigures {
+    campaign_id: i64,
+    f: f64,
+    dc: f64,
+    #[serde(with = "crate::store::hex_u64")]
+    seed: u64,
+    k: f64,
+    w: f64,
+    figures: crate::analysis::Figures,
+}
+
+#[utoipa::path(get, path = "/api/v1/campaigns/{id}/map/figures",
+    params(("id" = i64, Path), ForcingQuery),
+    responses((status = 200, description = "one forcing of the campaign's map re-simulated: {f, dc, seed, k, w, figures}"),
+              (status = 404, body = super::super::error::ErrorResponse),
+              (status = 422, body = super::super::error::ErrorResponse)))]
+pub async fn forcing(
+    State(app): State<Arc<App>>,
+    ApiPath(id): ApiPath<i64>,
+    ApiQuery(q): ApiQuery<ForcingQuery>,
+) -> Result<Response, ApiError> {
+    if !(q.f.is_finite() && q.f > 0.0 && q.f <= crate::campaign::config::MAX_FORCING_HZ) {
+        return Err(ApiError::field(
+            "f",
+            format!(
+                "must be in (0, {}] Hz, got {}",
+                crate::campaign::config::MAX_FORCING_HZ,
+                q.f
+            ),
+        ));
+    }
+    if !(q.dc.is_finite() && q.dc > 0.0 && q.dc < 1.0) {
+        return Err(ApiError::field(
+            "dc",
+            format!("must be in (0, 1), got {}", q.dc),
+        ));
+    }
+    let key = format!("{id}/m/{}/{}", q.f.to_bits(), q.dc.to_bits());
+    if let Some(b) = app.figures.get(&key) {
+        return Ok(json_response(b, true));
+    }
+    let store = app.open_store()?;
+    let body = simulate(&app, move || {
+        let cfg = stored_config(&require_campaign(&store, id)?)?;
+        let seed = crate::campaign::openloop::map_seed(&cfg);
+        let (k, w, figures) =
+            law_run::open_loop_figures(&cfg, q.f, q.dc, seed, FigureWindow::default())?;
+        encode(&ForcingFigures {
+            campaign_id: id,
+            f: q.f,
+            dc: q.dc,
+            seed,
+            k,
+            w,
+            figures,
+        })
+    })
+    .await?;
+    app.figures.put(key, body.clone());
+    Ok(json_response(body, true))
+}
+
 /// `{"lisp", "campaign"?: id, "config"?: config or {"preset", "set"}, "seed"?: N,
 /// "figures"?: bool, "interpreter"?: bool}`: the plant of a stored campaign or of a config.
 #[derive(Clone, Debug, Deserialize, ToSchema)]

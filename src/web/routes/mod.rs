@@ -61,6 +61,7 @@ pub fn router(app: Arc<App>) -> Router {
         .route("/laws/parse", post(laws::parse))
         .route("/laws/evaluate", post(laws::evaluate))
         .route("/laws/run", post(figures::run))
+        .route("/campaigns/{id}/map/figures", get(figures::forcing))
         .route(
             "/campaigns/{id}/evaluations/{g}/{slot}/{rep}/figures",
             get(figures::evaluation),

@@ -21,6 +21,16 @@ function probeOrder(fig) {
   return idx;
 }
 
+/**
+ * The figures of a re-simulation answer: the evaluation, reference and map routes wrap them as
+ * {figures, identical, ...} (the re-run's numbers beside the stored ones); `laws/run` returns a
+ * report whose `figures` is the same object. Passes a bare figures object through.
+ */
+export function figuresOf(answer) {
+  if (!answer || answer.pseudo || !answer.figures) return answer;
+  return Object.assign(answer.figures, { identical: answer.identical });
+}
+
 /** A pseudo-visualisation figure with its scale and caption. */
 export function pseudoFigure(fig, title, caption) {
   const canvas = h('canvas', { class: 'pv', role: 'img', 'aria-label': `pseudo-visualisation: ${title}` });

@@ -12,7 +12,7 @@ import { setParams } from '../router.js';
 import { clear, h, toast } from '../lib/dom.js';
 import { duration, goalName, int, num, OPS } from '../lib/format.js';
 import { learningChart, legendSvg } from '../lib/learning.js';
-import { compareCharts, figureFacts, pseudoFigure } from '../lib/figures.js';
+import { compareCharts, figureFacts, figuresOf, pseudoFigure } from '../lib/figures.js';
 import { drawTree } from '../lib/tree.js';
 import { drawGenealogy } from '../lib/genealogy.js';
 import { virtualTable } from '../lib/vtable.js';
@@ -248,8 +248,8 @@ export async function mount(root, route) {
     return { ind, ev };
   };
   const refFigures = async (g, which) => {
-    try { return await api(`/campaigns/${id}/references/${g}/figures?which=${which}`); } catch (e) {
-      if (g !== 1) { try { return await api(`/campaigns/${id}/references/1/figures?which=${which}`); } catch { /* fall through */ } }
+    try { return figuresOf(await api(`/campaigns/${id}/references/${g}/figures?which=${which}`)); } catch (e) {
+      if (g !== 1) { try { return figuresOf(await api(`/campaigns/${id}/references/1/figures?which=${which}`)); } catch { /* fall through */ } }
       return { error: e.message };
     }
   };
@@ -267,7 +267,7 @@ export async function mount(root, route) {
         const evId = params.ev ? params.ev.split('.').map(Number) : ev ? [ev.generation, ev.slot, ev.repetition] : null;
         if (evId) {
           g = evId[0];
-          sel = await api(`/campaigns/${id}/evaluations/${evId[0]}/${evId[1]}/${evId[2]}/figures`);
+          sel = figuresOf(await api(`/campaigns/${id}/evaluations/${evId[0]}/${evId[1]}/${evId[2]}/figures`));
           selTitle = `${params.ind ? 'selected' : 'best'} law (g${evId[0]}, slot ${evId[1]}, rep ${evId[2]})`;
           sel._caption = `${ind.infix.slice(0, 120)} · ${figureFacts(sel)}`;
         }
@@ -402,7 +402,7 @@ export async function mount(root, route) {
     try {
       const rep = await api('/laws/run', { method: 'POST', body: { lisp: p.lisp, campaign: Number(id), figures: true } });
       let bestFig = null;
-      if (best) { try { const { ev } = await evalOf(best.individual); if (ev) bestFig = await api(`/campaigns/${id}/evaluations/${ev.generation}/${ev.slot}/${ev.repetition}/figures`); } catch { /* shown without */ } }
+      if (best) { try { const { ev } = await evalOf(best.individual); if (ev) bestFig = figuresOf(await api(`/campaigns/${id}/evaluations/${ev.generation}/${ev.slot}/${ev.repetition}/figures`)); } catch { /* shown without */ } }
       runOut.replaceChildren(...[
         h('table', { id: 'law-compare' }, h('thead', {}, h('tr', {}, h('th', {}, ''), h('th', { class: 'num' }, 'J'), h('th', { class: 'num' }, 'J_K'), h('th', { class: 'num' }, 'J_W'), h('th', { class: 'num' }, 'C_μ'), h('th', { class: 'num' }, 'duty'), h('th', { class: 'num' }, 'f_dom (Hz)'))),
           h('tbody', {},

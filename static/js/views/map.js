@@ -9,7 +9,7 @@ import { navigate, setParams } from '../router.js';
 import { clear, h, toast } from '../lib/dom.js';
 import { int, num } from '../lib/format.js';
 import { drawHeat, rampCss } from '../lib/pseudo.js';
-import { compareCharts, figureFacts, pseudoFigure } from '../lib/figures.js';
+import { compareCharts, figureFacts, figuresOf, pseudoFigure } from '../lib/figures.js';
 
 function css(name) { return getComputedStyle(document.documentElement).getPropertyValue(name).trim() || '#888'; }
 const DC_COLOURS = ['--op-crossover', '--op-mutation', '--openloop', '--op-replication', '--best', '--median'];
@@ -118,9 +118,9 @@ export async function mount(root, route) {
       clear(figBox).append(h('h2', {}, `Forcing f = ${num(f, 4)} Hz, dc = ${num(dc * 100, 3)} %`), h('p', { class: 'muted' }, 'Loading…'));
       if (!campaignId) { figBox.lastChild.textContent = 'Figures are available for a campaign’s stored map.'; return; }
       try {
-        const [fig, unf] = await Promise.all([
+        const [fig, unf] = (await Promise.all([
           api(`/campaigns/${campaignId}/map/figures?f=${f}&dc=${dc}`),
-          api(`/campaigns/${campaignId}/references/1/figures?which=unforced`).catch(() => null)]);
+          api(`/campaigns/${campaignId}/references/1/figures?which=unforced`).catch(() => null)])).map(figuresOf);
         clear(figBox).append(h('h2', {}, `Forcing f = ${num(f, 4)} Hz, dc = ${num(dc * 100, 3)} %`),
           h('div', { class: 'grid2' }, unf ? pseudoFigure(unf, 'unforced', figureFacts(unf)) : h('div'), pseudoFigure(fig, 'this forcing', figureFacts(fig))));
         plots.push(...compareCharts(figBox, [unf ? { label: 'unforced', fig: unf } : null, { label: 'forcing', fig }].filter(Boolean)));
