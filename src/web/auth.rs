@@ -111,6 +111,29 @@ pub fn cross_site(headers: &HeaderMap) -> bool {
     }
 }
 
+/// True when the request names this machine's loopback interface as its host (or names none,
+/// as in-process requests do). Without a token the server listens on loopback only, but a page
+/// on another site can still reach it by DNS rebinding (its own name made to resolve to
+/// 127.0.0.1): the browser then sends that site's name as `Host` and as `Origin`, which agree, so
+/// the cross-site check alone would let it through.
+pub fn loopback_host(headers: &HeaderMap) -> bool {
+    let Some(v) = headers.get(header::HOST) else {
+        return true;
+    };
+    let Ok(h) = v.to_str() else {
+        return false;
+    };
+    let name = if let Some(rest) = h.strip_prefix('[') {
+        rest.split(']').next().unwrap_or("")
+    } else {
+        h.rsplit_once(':').map_or(h, |(n, _)| n)
+    };
+    name.eq_ignore_ascii_case("localhost")
+        || name
+            .parse::<std::net::IpAddr>()
+            .is_ok_and(|ip| ip.is_loopback())
+}
+
 /// The middleware of every `/api` route.
 pub async fn guard(State(app): State<Arc<App>>, req: Request, next: Next) -> Response {
     if let Some(token) = &app.token {
@@ -119,6 +142,8 @@ pub async fn guard(State(app): State<Arc<App>>, req: Request, next: Next) -> Res
         if !ok {
             return ApiError::Unauthorized.into_response();
         }
+    } else if !loopback_host(req.headers()) {
+        return ApiError::ForbiddenOrigin.into_response();
     }
     let safe = matches!(*req.method(), Method::GET | Method::HEAD | Method::OPTIONS);
     if !safe && cross_site(req.headers()) {
@@ -164,6 +189,33 @@ mod tests {
         );
         h.insert("sec-fetch-site", HeaderValue::from_static("cross-site"));
         assert!(cross_site(&h));
+    }
+
+    #[test]
+    fn loopback_hosts() {
+        let host = |v: &'static str| {
+            let mut h = HeaderMap::new();
+            h.insert(header::HOST, HeaderValue::from_static(v));
+            loopback_host(&h)
+        };
+        assert!(loopback_host(&HeaderMap::new()));
+        for ok in [
+            "127.0.0.1:8080",
+            "localhost:8080",
+            "LOCALHOST",
+            "[::1]:8080",
+            "127.0.0.2",
+        ] {
+            assert!(host(ok), "{ok}");
+        }
+        for bad in [
+            "evil.example:8080",
+            "evil.example",
+            "10.0.0.1:8080",
+            "[::2]:80",
+        ] {
+            assert!(!host(bad), "{bad}");
+        }
     }
 
     #[test]
