@@ -51,7 +51,9 @@ function chart(el, { title, xlabel, ylabel, xlog, ylog, data, labels, marks }) {
     scales: { x: { time: false, distr: xlog ? 3 : 1 }, y: { distr: ylog ? 3 : 1 } },
     axes: [
       { label: xlabel, stroke: css('--fg'), grid: { stroke: css('--line') }, ticks: { stroke: css('--line') } },
-      { label: ylabel, stroke: css('--fg'), grid: { stroke: css('--line') }, ticks: { stroke: css('--line') }, size: 56 },
+      // A log axis spans decades: uPlot's default labels round 0.001 to "0".
+      { label: ylabel, stroke: css('--fg'), grid: { stroke: css('--line') }, ticks: { stroke: css('--line') }, size: 56,
+        ...(ylog ? { values: (u, vs) => vs.map((v) => (v == null ? '' : Number(v).toExponential(0))) } : {}) },
     ],
     series: [{ label: xlabel }, ...labels.map((l, i) => ({ label: l, stroke: css(COLOURS[i % 4]), width: 1.6, dash: DASHES[i % 4], spanGaps: true }))],
     legend: { show: true },
