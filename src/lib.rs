@@ -1,7 +1,7 @@
 //! `mlc`: machine learning control. Genetic programming evolves closed-loop control laws, each law is
 //! compiled to native code with Cranelift, and a control loop runs it against a plant.
 //!
-//! Layers, lowest first (see STYLE.md): [`law`], [`plant`] and [`analysis`] import nothing of ours;
+//! Layers, lowest first (the rule below): [`law`], [`plant`] and [`analysis`] import nothing of ours;
 //! [`gp`] knows laws only; [`jit`] compiles gp expressions; [`sim`] are plants; [`rt`] runs a law
 //! against a plant; [`store`] keeps rows; `campaign` ties them together; [`web`] serves it all over
 //! HTTP.

@@ -54,8 +54,11 @@ fn map_json_has_points_and_optima() {
         "{text}"
     );
     assert!(text.contains("one noise seed"), "{text}");
-    // At LS, 200 mm the map is also scored against PLANT.md's table, on the same points.
-    assert!(text.contains("PLANT.md's calibration table"), "{text}");
+    // At LS, 200 mm the map is also scored against the calibration table, on the same points.
+    assert!(
+        text.contains("the calibration table of docs/plant.md"),
+        "{text}"
+    );
     let table = &v["calibration_table"];
     let min_w = pts
         .iter()

@@ -1,4 +1,4 @@
-//! The paper's costs (DESIGN §6): `u'_i = u_i - <u_i>_tau` with a causal moving mean over
+//! The paper's costs: `u'_i = u_i - <u_i>_tau` with a causal moving mean over
 //! `tau` (2 s), `K = sum_i <u'_i^2>_T`, `W = 2K / max_i <u'_i^2>_T`, `J_K = K/K_u`, `J_W = W/W_u`.
 //!
 //! [`CostAccumulator`] is streaming: the control loop feeds it one tick of all cost probes and it

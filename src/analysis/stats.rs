@@ -39,7 +39,7 @@ pub fn duty_cycle(commands: &[f64]) -> f64 {
     commands.iter().filter(|&&c| c > 0.5).count() as f64 / commands.len() as f64
 }
 
-/// Momentum coefficient as PLANT.md defines it for the rig, `C_mu = <mdot> / (rho theta l_z U1)`,
+/// Momentum coefficient as docs/plant.md §1 defines it for the rig, `C_mu = <mdot> / (rho theta l_z U1)`,
 /// from a record of the jets' total mass flow (kg/s), the density (kg/m^3), the trailing-edge
 /// momentum thickness theta (m), the span l_z (m) and the high-speed velocity U1 (m/s).
 pub fn c_mu(mass_flow: &[f64], rho: f64, theta: f64, span: f64, u1: f64) -> f64 {

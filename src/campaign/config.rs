@@ -28,7 +28,7 @@ pub const MAX_HARMONICS: usize = 16;
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum PlantKind {
-    /// The simulated mixing layer (PLANT.md): goals on K and W.
+    /// The simulated mixing layer (docs/plant.md): goals on K and W.
     MixingLayer,
     /// The generalized mean-field model: its own cost.
     Gmfm,
@@ -212,7 +212,7 @@ pub struct MapGrid {
 }
 
 impl Default for MapGrid {
-    /// DESIGN §7: 60 log-spaced frequencies 1..400 Hz x duty cycles 15/30/50/70 %.
+    /// The paper's map: 60 log-spaced frequencies 1..400 Hz x duty cycles 15/30/50/70 %.
     fn default() -> Self {
         MapGrid {
             f_min: 1.0,
@@ -328,7 +328,7 @@ pub struct CampaignConfig {
     pub parallelism: usize,
     pub stop: StopRule,
     /// A law output that is not finite (the loop sends the safe command instead) makes the
-    /// evaluation a bad value (DESIGN §1).
+    /// evaluation a bad value (cost 1e36).
     pub nonfinite_is_bad: bool,
     /// Seconds of signals stored for the figures of the references (first generation) and of
     /// each generation's best: the end of the scoring window. 0 stores none.

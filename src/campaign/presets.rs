@@ -119,7 +119,7 @@ pub fn all() -> Vec<Preset> {
     let mut harmonic = gmfm_small();
     harmonic.name = "gmfm-harmonic".into();
     // The fast oscillator turns at 10 rad/s: sin(2 pi f t) with f = 10 / (2 pi) lets GP build
-    // the periodic forcing that starves the slow mode (PLANT.md: b = 0.2 cos 10t gives 0.0041).
+    // the periodic forcing that starves the slow mode (docs/plant.md §4.1: b = 0.2 cos 10t gives 0.0041).
     harmonic.inputs.harmonics_hz = vec![10.0 / (2.0 * std::f64::consts::PI)];
     v.push(Preset {
         name: "gmfm-harmonic",

@@ -1,5 +1,5 @@
 //! `mlc calibrate`: rerun the search that produced the shipped mixing-layer constants (LS,
-//! x = 200 mm) and print the report against PLANT.md's table.
+//! x = 200 mm) and print the report against the calibration table (docs/plant.md §3).
 
 use anyhow::Result;
 use clap::Args;
@@ -44,7 +44,7 @@ pub fn load_constants(path: &std::path::Path) -> Result<MlConstants> {
         .with_context(|| format!("{}: not a set of mixing-layer constants", path.display()))
 }
 
-/// Print `r` as a table against PLANT.md's targets (`mlc calibrate` and `mlc map` at LS, 200 mm).
+/// Print `r` as a table against the calibration targets (`mlc calibrate` and `mlc map` at LS, 200 mm).
 pub fn print_report(r: &CalibrationReport) {
     let ok = |b: bool| if b { "ok" } else { "MISSED" };
     println!("{:<44} {:>20}   {:<22}", "quantity", "model", "target");

@@ -1,4 +1,4 @@
-//! `mlc map`: the open-loop map of the simulated mixing layer (DESIGN §7) as a table, JSON or CSV.
+//! `mlc map`: the open-loop map of the simulated mixing layer  as a table, JSON or CSV.
 
 use anyhow::{Context, Result};
 use clap::Args;
@@ -67,7 +67,7 @@ pub fn run(a: MapArgs) -> Result<()> {
         );
     }
     let seeds: Vec<u64> = (a.seed..a.seed + a.seeds).collect();
-    // At the calibration's condition the map is scored against PLANT.md's table, as `mlc
+    // At the calibration's condition the map is scored against the calibration table, as `mlc
     // calibrate --check` scores it: the same maps, plus the unforced centre rms and the
     // trailing-edge spectrum.
     let (map, table) = if cfg == MlConfig::ls200() {
@@ -168,7 +168,7 @@ pub fn run(a: MapArgs) -> Result<()> {
     );
     if let Some(report) = &table {
         println!();
-        println!("PLANT.md's calibration table (LS, x = 200 mm) on this map:");
+        println!("the calibration table of docs/plant.md (LS, x = 200 mm) on this map:");
         super::calibrate::print_report(report);
     }
     if a.seeds == 1 && table.is_some() {

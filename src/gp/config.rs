@@ -1,4 +1,4 @@
-//! The GP configuration: every parameter of DESIGN §3 with the paper's Table 1 as `Default`
+//! The GP configuration: every parameter of the GP with the paper's Table 1 as `Default`
 //! (Parezanovic et al.), one struct for the CLI file, the browser form and REST. [`GpConfig::validate`]
 //! reports every violation at once, each with its field path (`gp.tournament_size`) and the allowed
 //! range in words, including upper bounds so a form cannot ask for a 10^9 population.

@@ -1,5 +1,5 @@
 //! The calibration harness: a seeded (1+1) evolution strategy over the mixing-layer model's
-//! constants against PLANT.md's table (LS, x = 200 mm only), scored on the paper's full
+//! constants against the calibration table of docs/plant.md §3 (LS, x = 200 mm only), scored on the paper's full
 //! open-loop map (60 frequencies x 4 duty cycles) and the trailing-edge spectrum. `mlc
 //! calibrate` runs it again and prints the report; the shipped `MlConstants::default()` came out
 //! of it. Other stations and the high-speed flow are never looked at here: they must follow from
@@ -77,15 +77,15 @@ pub struct CalibrationReport {
     pub te_contrast: f64,
 }
 
-/// Where the trailing-edge spectrum's peak must lie (Hz): PLANT.md's "~90 Hz".
+/// Where the trailing-edge spectrum's peak must lie (Hz): the table's "~90 Hz".
 pub const TE_BAND: (f64, f64) = (70.0, 110.0);
 
 /// The contrast the trailing-edge spectrum must have in [`TE_BAND`] (1 dB). The project's own
-/// criterion, not one of PLANT.md's figures (the shipped constants reach 1.29 on the
+/// criterion, not one of the table's figures (the shipped constants reach 1.29 on the
 /// calibration seeds).
 pub const TE_CONTRAST: f64 = 1.25;
 
-/// The mean map's J_W minimum the loss asks for. PLANT.md asks J_W > 1 everywhere, and the
+/// The mean map's J_W minimum the loss asks for. The table asks J_W > 1 everywhere, and the
 /// paper saw it on one measured map: a single map's points scatter by 2-4.5 % about the mean
 /// map's where J_W is lowest (docs/plant.md 3.2), so the mean map needs a margin.
 pub const JW_MIN_TARGET: f64 = 1.06;
@@ -106,7 +106,7 @@ fn outside(v: f64, lo: f64, hi: f64) -> f64 {
 impl CalibrationReport {
     /// Score the mean map of `each` (one map per seed, on one grid), the unforced centre rms
     /// (from the mean of the maps' unforced profiles, at the middle probe) and the
-    /// trailing-edge spectrum (peak and contrast) against PLANT.md's table, and read the two
+    /// trailing-edge spectrum (peak and contrast) against the calibration table of docs/plant.md §3, and read the two
     /// rows over every point on each seed's map too. Returns the report and the mean map;
     /// `None` when `each` is empty or its maps' grids differ.
     pub fn from_maps(

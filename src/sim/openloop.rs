@@ -1,4 +1,4 @@
-//! Open-loop forcing and the open-loop map (DESIGN §7): periodic on/off forcing at (f, dc) with
+//! Open-loop forcing and the open-loop map (docs/campaign.md): periodic on/off forcing at (f, dc) with
 //! the exact on-fraction in every valve sub-step, a runner that settles and accumulates the costs
 //! with [`CostAccumulator`], and the map over 60 log-spaced frequencies x duty cycles, normalised
 //! by the unforced run of the same seed and stepping mode, in parallel with rayon. Knows plants

@@ -1,4 +1,4 @@
-//! A 2-D vortex-blob mixing layer (PLANT.md's "physics check"): the free shear layer as a
+//! A 2-D vortex-blob mixing layer (the physics check of docs/plant.md §3.5): the free shear layer as a
 //! regularised vortex sheet shed at the trailing edge (Krasny 1986 kernel), spatially developing
 //! as in Inoue (1985), with the jets displacing the sheet where it leaves the plate. Roll-up,
 //! pairing, lock-in and the layer's growth emerge from Biot-Savart alone: no growth shape, no

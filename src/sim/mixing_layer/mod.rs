@@ -1,5 +1,5 @@
 //! The simulated mixing layer: a fast, seeded, physically scaled surrogate of the paper's wind
-//! tunnel (see `docs/plant.md` and `PLANT.md`). [`MixingLayer`] implements [`Plant`]: 21 rake
+//! tunnel (see `docs/plant.md`). [`MixingLayer`] implements [`Plant`]: 21 rake
 //! probes (raw streamwise velocity, 0.05 m/s resolution), every third of them as feedback
 //! sensors, one on/off actuator (all 96 jets together), aux probes for the plenum.
 //!
@@ -237,7 +237,7 @@ impl MixingLayer {
     pub fn mass_flow(&self) -> f64 {
         self.st.act.mdot
     }
-    /// `C_mu = mdot / (rho theta l_z U1)` of a mean mass flow (kg/s), as PLANT.md defines it.
+    /// `C_mu = mdot / (rho theta l_z U1)` of a mean mass flow (kg/s), as docs/plant.md §1 defines it.
     pub fn c_mu_of(&self, mdot_mean: f64) -> f64 {
         let r = self.st.act.rig();
         mdot_mean / (r.rho * self.cfg.flow.theta_bl * r.span * self.cfg.flow.u1)

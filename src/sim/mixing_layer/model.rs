@@ -138,7 +138,7 @@ pub struct MlConstants {
 
 impl MlConstants {
     /// The base momentum thickness `theta_0 + c_spread lambda x` of `flow` at `x` (m): the
-    /// natural layer's, without the forced thickening (PLANT.md's mechanism 2).
+    /// natural layer's, without the forced thickening (mechanism 2 of docs/plant.md §2).
     pub fn theta_base(&self, flow: &super::flow::FlowCondition, x: f64) -> f64 {
         flow.theta0() + self.c_spread * flow.lambda() * x
     }
