@@ -153,6 +153,7 @@ fn a_campaign_runs_on_a_rig_one_evaluation_at_a_time() {
                 generation,
                 unforced,
                 open_loop,
+                ..
             } => refs.push((*generation, *unforced, *open_loop)),
             EventKind::Evaluation { replayed, .. } => {
                 assert!(!replayed);

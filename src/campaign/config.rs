@@ -189,16 +189,37 @@ impl Objective {
     }
 }
 
-/// When the references (unforced, open-loop) are measured.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+/// How the unforced reference that normalises J is estimated. Every policy measures
+/// `references.runs` unforced runs per measurement; they differ in which runs the estimate of a
+/// generation averages.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum ReferencePolicy {
-    /// At the start of every generation (paper §3.3: the tunnel drifts).
-    #[default]
+    /// The paper's (§3.3): measured at the start of every generation and used for that
+    /// generation alone, because a wind tunnel drifts. With `runs` > 1, the mean of that
+    /// generation's runs.
     EveryGeneration,
-    /// Once, at the start of the campaign.
+    /// Measured once, at the start of the campaign.
     Once,
+    /// Measured every generation, and the estimate is the mean of every run of the campaign so
+    /// far: right for a stationary plant, where one run per generation is only noise (one 10 s
+    /// unforced run of the mixing layer scatters by about 4 % in W). The default for simulated
+    /// plants.
+    Pooled,
 }
+
+impl ReferencePolicy {
+    pub fn name(self) -> &'static str {
+        match self {
+            ReferencePolicy::EveryGeneration => "every_generation",
+            ReferencePolicy::Once => "once",
+            ReferencePolicy::Pooled => "pooled",
+        }
+    }
+}
+
+/// Most unforced runs per reference measurement.
+pub const MAX_REFERENCE_RUNS: usize = 100;
 
 /// The grid of an open-loop map: log-spaced frequencies times duty cycles.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -252,14 +273,20 @@ pub enum OpenLoopSource {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct ReferencesConfig {
-    pub policy: ReferencePolicy,
+    /// `None`: the plant's default, [`ReferencePolicy::Pooled`] for simulated plants and
+    /// [`ReferencePolicy::EveryGeneration`] for a rig (see [`CampaignConfig::reference_policy`]).
+    /// A stored campaign records the policy it runs with.
+    pub policy: Option<ReferencePolicy>,
+    /// Unforced runs per measurement (1..=[`MAX_REFERENCE_RUNS`]); the estimate averages them.
+    pub runs: usize,
     pub open_loop: OpenLoopSource,
 }
 
 impl Default for ReferencesConfig {
     fn default() -> Self {
         ReferencesConfig {
-            policy: ReferencePolicy::EveryGeneration,
+            policy: None,
+            runs: 1,
             open_loop: OpenLoopSource::Map(MapGrid::default()),
         }
     }
@@ -572,6 +599,13 @@ impl CampaignConfig {
             }
         }
 
+        let runs = self.references.runs;
+        if !(1..=MAX_REFERENCE_RUNS).contains(&runs) {
+            c.fail(
+                "references.runs",
+                format!("must be in 1..={MAX_REFERENCE_RUNS}, got {runs}"),
+            );
+        }
         match (&self.references.open_loop, ml || rig) {
             (OpenLoopSource::None, _) => {}
             (OpenLoopSource::Map(_), true) if rig => c.fail(
@@ -693,6 +727,24 @@ impl CampaignConfig {
         } else {
             Err(Violations(c.0))
         }
+    }
+
+    /// The reference policy this campaign runs with: the configured one, else the plant's
+    /// default (a rig drifts, a simulation is stationary).
+    pub fn reference_policy(&self) -> ReferencePolicy {
+        match (self.references.policy, self.plant) {
+            (Some(p), _) => p,
+            (None, PlantKind::Rig) => ReferencePolicy::EveryGeneration,
+            (None, _) => ReferencePolicy::Pooled,
+        }
+    }
+
+    /// This config with every plant default that changes results made explicit, as a campaign
+    /// stores it (so a later change of a default cannot change a stored campaign).
+    pub fn resolved(&self) -> CampaignConfig {
+        let mut c = self.clone();
+        c.references.policy = Some(self.reference_policy());
+        c
     }
 
     /// The GP config the engine runs: the user's with the campaign's seed, inputs and one

@@ -8,7 +8,7 @@
 use serde::{Deserialize, Serialize};
 
 use crate::gp::population::{BreedStats, GenerationStats};
-use crate::store::{OpenLoopRefRow, ReferenceRow};
+use crate::store::{OpenLoopRefRow, ReferenceRow, ReferenceUncertainty};
 
 use super::config::{CampaignConfig, Objective};
 
@@ -47,7 +47,9 @@ pub enum EventKind {
     /// A generation's references are measured (or re-measured on a resume).
     References {
         generation: u32,
+        /// The unforced estimate this generation's J are normalised by.
         unforced: ReferenceRow,
+        uncertainty: ReferenceUncertainty,
         open_loop: Option<OpenLoopRefRow>,
     },
     Evaluation {

@@ -227,8 +227,10 @@ fn not_found(what: String) -> CampaignError {
 }
 
 /// Re-simulate evaluation (generation, slot, repetition) of a stored campaign and make its
-/// figures (first flow condition). The unforced reference is re-measured with the
-/// generation's stored reference seed, so J is normalised exactly as it was.
+/// figures (first flow condition). J is normalised by the generation's unforced estimate as
+/// recomputed from the stored reference runs (for a campaign stored before they were kept:
+/// re-measured with the generation's reference seed), so exactly as it was. The final
+/// statistics' evaluations (after the last generation) use the last generation's.
 pub fn evaluation_figures(
     store: &Store,
     campaign: i64,
@@ -254,9 +256,14 @@ pub fn evaluation_figures(
         .ok_or(CampaignError::Internal(
             "an evaluation without its individual",
         ))?;
-    let reference = store.generation(campaign, generation)?.ok_or_else(|| {
+    let ref_generation = if slot >= super::run::FINAL_SLOT {
+        generation.saturating_sub(1)
+    } else {
+        generation
+    };
+    let reference = store.generation(campaign, ref_generation)?.ok_or_else(|| {
         not_found(format!(
-            "campaign {campaign} has no references for generation {generation}"
+            "campaign {campaign} has no references for generation {ref_generation}"
         ))
     })?;
     let layout = cfg.gp_config().inputs;
@@ -267,7 +274,11 @@ pub fn evaluation_figures(
         n_inputs: layout.len(),
         value: 0.0,
     };
-    let unforced = worker.unforced(&zero, reference.unforced.seed)?;
+    let unforced =
+        match super::run::stored_unforced_estimate(store, campaign, &cfg, ref_generation)? {
+            Some(u) => u,
+            None => worker.unforced(&zero, reference.unforced.seed)?,
+        };
     let (outcome, runs) = worker.evaluate_recorded(&law, row.seed, &unforced)?;
     let first = runs
         .first()
@@ -329,18 +340,26 @@ pub fn reference_figures(
     })?;
     match which {
         ReferenceKind::Unforced => {
+            // The generation's first unforced run (its seed is the row's): compared with that
+            // stored run, or with the row for a campaign stored before the runs were kept (the
+            // row was then that one run). Either averages over conditions: with one it is the
+            // run's own.
             let seed = row.unforced.seed;
             let (k, w, figures) = unforced_figures(&cfg, seed, window)?;
+            let runs = store.reference_runs(campaign)?;
+            let stored = runs
+                .iter()
+                .find(|r| r.seed == seed && r.condition == 0)
+                .map_or((row.unforced.k, row.unforced.w), |r| (r.k, r.w));
             Ok(ReferenceFigures {
                 campaign_id: campaign,
                 generation,
                 which,
                 seed,
                 forcing: None,
-                // The stored row averages over conditions; with one it is the run's own.
                 identical: plants::n_conditions(&cfg) == 1
-                    && same_bits(k, row.unforced.k)
-                    && same_bits(w, row.unforced.w),
+                    && same_bits(k, stored.0)
+                    && same_bits(w, stored.1),
                 k,
                 w,
                 figures,

@@ -24,11 +24,14 @@ use crate::gp::{Engine, EvalRequest, Expr, GenerationSnapshot, Phase, Progress, 
 use crate::jit::Compiler;
 use crate::law::{InputLayout, Law};
 use crate::store::{
-    CampaignStatus, EvaluationRow, IndividualRow, NewCampaign, OpenLoopRefRow, ReferenceRow, Store,
-    TraceRole, TraceRow,
+    CampaignStatus, EvaluationRow, IndividualRow, NewCampaign, OpenLoopRefRow, ReferenceRow,
+    ReferenceRunRow, ReferenceUncertainty, Store, TraceRole, TraceRow,
 };
 
+mod references;
 mod rig;
+
+use references::UnforcedRun;
 
 use super::CampaignError;
 use super::config::{CampaignConfig, Objective, PlantKind, ReferencePolicy, StopRule};
@@ -114,7 +117,7 @@ fn final_evaluations_at_most(cfg: &CampaignConfig) -> u64 {
 /// Store a new campaign (config as JSON, status `created`); returns its id.
 pub fn create(store: &Store, cfg: &CampaignConfig) -> Result<i64, CampaignError> {
     cfg.validate()?;
-    let json = serde_json::to_string(cfg).map_err(CampaignError::Json)?;
+    let json = serde_json::to_string(&cfg.resolved()).map_err(CampaignError::Json)?;
     Ok(store.create_campaign(&NewCampaign {
         name: &cfg.name,
         config_json: &json,
@@ -126,10 +129,11 @@ pub fn create(store: &Store, cfg: &CampaignConfig) -> Result<i64, CampaignError>
 /// The newest campaign with this config (up to `parallelism`, which changes no result) that has
 /// not finished, to resume it, if any.
 pub fn find_unfinished(store: &Store, cfg: &CampaignConfig) -> Result<Option<i64>, CampaignError> {
+    let cfg = cfg.resolved();
     let same = |c: &crate::store::CampaignRow| {
         serde_json::from_str::<CampaignConfig>(&c.config_json).is_ok_and(|mut stored| {
             stored.parallelism = cfg.parallelism;
-            stored == *cfg
+            stored.resolved() == cfg
         })
     };
     Ok(store
@@ -224,7 +228,11 @@ fn run_stored(
 #[derive(Clone, Debug)]
 struct GenRefs {
     generation: u32,
+    /// The estimate J is normalised by, one entry per flow condition.
     unforced: Vec<Unforced>,
+    /// The estimate as stored, and its uncertainty.
+    row: ReferenceRow,
+    uncertainty: ReferenceUncertainty,
 }
 
 /// Workers are built once per thread and lent out per rayon task.
@@ -270,6 +278,8 @@ struct Runner<'s> {
     tracer: Worker,
     /// The plants the open-loop reference is measured on (built at its first measurement).
     open_loop_plants: Option<openloop::OpenLoopPlants>,
+    /// Workers for the unforced reference runs after the first (which runs on `tracer`).
+    reference_workers: Vec<Worker>,
     refs: Option<GenRefs>,
     /// Best J per completed generation (for the convergence rule).
     history: Vec<f64>,
@@ -303,6 +313,7 @@ impl<'s> Runner<'s> {
             layout,
             tracer,
             open_loop_plants: None,
+            reference_workers: Vec::new(),
             refs: None,
             history: Vec::new(),
             open_loop: None,
@@ -529,8 +540,8 @@ impl<'s> Runner<'s> {
 
     /// Seeds of generation `g`'s reference runs (generation 1's under the `once` policy).
     fn reference_seed(&self, g: u32, which: u64) -> u64 {
-        let g = match self.cfg.references.policy {
-            ReferencePolicy::EveryGeneration => g,
+        let g = match self.cfg.reference_policy() {
+            ReferencePolicy::EveryGeneration | ReferencePolicy::Pooled => g,
             ReferencePolicy::Once => 1,
         };
         derive_seed(
@@ -559,29 +570,50 @@ impl<'s> Runner<'s> {
             n_inputs: self.layout.len(),
             value: 0.0,
         };
-        let seed_u = self.reference_seed(g, 0);
+        // Under `once`, later generations reuse generation 1's estimate.
+        let previous = match (self.cfg.reference_policy(), &self.refs) {
+            (ReferencePolicy::Once, Some(prev)) => Some(prev.clone()),
+            _ => None,
+        };
+        let seeds = match previous {
+            Some(_) => Vec::new(),
+            None => self.unforced_seeds(g),
+        };
         let seed_o = self.reference_seed(g, 1);
         if self.open_loop.is_some() && self.open_loop_plants.is_none() {
             self.open_loop_plants = Some(openloop::OpenLoopPlants::new(&self.cfg)?);
         }
-        // The unforced run and the open-loop run are independent: one on each core (the
-        // open-loop one is normalised by the unforced one afterwards).
-        let previous = match (self.cfg.references.policy, &self.refs) {
-            // Under `once`, later generations reuse generation 1's measurement.
-            (ReferencePolicy::Once, Some(prev)) => Some(prev.unforced.clone()),
-            _ => None,
-        };
-        let (tracer, plants, cfg, forcing) = (
+        while self.reference_workers.len() + 1 < seeds.len() {
+            self.reference_workers.push(Worker::new(&self.cfg, false)?);
+        }
+        // The unforced runs and the open-loop run are independent: all in parallel (the
+        // open-loop one is normalised by the unforced estimate afterwards).
+        let (tracer, extra, plants, cfg, forcing) = (
             &mut self.tracer,
+            &mut self.reference_workers,
             &mut self.open_loop_plants,
             &self.cfg,
             self.open_loop,
         );
-        let (unforced, open_loop_raw) = self.pool.install(|| {
+        let (measured, open_loop_raw) = self.pool.install(|| {
             rayon::join(
-                || match previous {
-                    Some(u) => Ok(u),
-                    None => tracer.unforced(&zero, seed_u),
+                || -> Result<Vec<UnforcedRun>, CampaignError> {
+                    let Some((&first, rest)) = seeds.split_first() else {
+                        return Ok(Vec::new());
+                    };
+                    let (first, rest) = rayon::join(
+                        || tracer.unforced(&zero, first),
+                        || {
+                            extra
+                                .par_iter_mut()
+                                .zip(rest)
+                                .map(|(w, &s)| w.unforced(&zero, s))
+                                .collect::<Result<Vec<_>, _>>()
+                        },
+                    );
+                    let mut runs = vec![first?];
+                    runs.extend(rest?);
+                    Ok(runs)
                 },
                 || match (forcing, plants.as_mut()) {
                     (Some((f, dc)), Some(p)) => {
@@ -591,10 +623,13 @@ impl<'s> Runner<'s> {
                 },
             )
         });
-        let (unforced, open_loop_raw) = (unforced?, open_loop_raw?);
-        let unforced_row = reference_row(self.cfg.goal, seed_u, &unforced);
+        let (measured, open_loop_raw) = (measured?, open_loop_raw?);
+        let (unforced, unforced_row, uncertainty, run_rows) = match previous {
+            Some(p) => (p.unforced, p.row, p.uncertainty, Vec::new()),
+            None => self.estimate(g, &seeds, measured)?,
+        };
         if keep_traces && !stored {
-            self.store_trace(1, TraceRole::Unforced, &zero, seed_u, &unforced)?;
+            self.store_trace(1, TraceRole::Unforced, &zero, seeds[0], &unforced)?;
         }
         let open_loop = match (self.open_loop, open_loop_raw) {
             (None, _) | (_, None) => None,
@@ -635,11 +670,79 @@ impl<'s> Runner<'s> {
                 });
             }
         } else {
-            self.store
-                .begin_generation(self.id, g, &unforced_row, open_loop.as_ref())?;
+            self.store.begin_generation_with_runs(
+                self.id,
+                g,
+                &unforced_row,
+                &uncertainty,
+                &run_rows,
+                open_loop.as_ref(),
+            )?;
         }
-        self.adopt_references(g, unforced_row, open_loop, unforced, on_event);
+        self.adopt_references(
+            g,
+            GenRefs {
+                generation: g,
+                unforced,
+                row: unforced_row,
+                uncertainty,
+            },
+            open_loop,
+            on_event,
+        );
         Ok(())
+    }
+
+    /// The seeds of generation `g`'s unforced runs.
+    fn unforced_seeds(&self, g: u32) -> Vec<u64> {
+        (0..self.cfg.references.runs)
+            .map(|i| self.reference_seed(g, references::unforced_seed_index(i)))
+            .collect()
+    }
+
+    /// Generation `g`'s unforced estimate from its `measured` runs (with `seeds`) under the
+    /// campaign's policy, the estimate as stored, its uncertainty, and the run rows to store.
+    fn estimate(
+        &self,
+        g: u32,
+        seeds: &[u64],
+        measured: Vec<UnforcedRun>,
+    ) -> Result<
+        (
+            Vec<Unforced>,
+            ReferenceRow,
+            ReferenceUncertainty,
+            Vec<ReferenceRunRow>,
+        ),
+        CampaignError,
+    > {
+        let policy = self.cfg.reference_policy();
+        // Under `once` a later generation re-measures generation 1's runs (after a resume):
+        // nothing new to pool or store.
+        let repeat = policy == ReferencePolicy::Once && g > 1;
+        let earlier = if repeat {
+            Vec::new()
+        } else {
+            references::runs_before(&self.store.reference_runs(self.id)?, g)
+        };
+        let mut history = earlier;
+        let from = history.len();
+        history.extend(measured);
+        let averaged = match policy {
+            ReferencePolicy::Pooled => &history[..],
+            ReferencePolicy::EveryGeneration | ReferencePolicy::Once => &history[from..],
+        };
+        let (unforced, uncertainty) = references::estimate(averaged, &history);
+        let first = *seeds
+            .first()
+            .ok_or(CampaignError::Internal("no unforced run"))?;
+        let row = reference_row(self.cfg.goal, first, &unforced);
+        let rows = if repeat {
+            Vec::new()
+        } else {
+            references::run_rows(g, seeds, &history[from..])
+        };
+        Ok((unforced, row, uncertainty, rows))
     }
 
     /// Announce generation `g`'s references and make them the ones its evaluations are
@@ -647,20 +750,17 @@ impl<'s> Runner<'s> {
     fn adopt_references(
         &mut self,
         g: u32,
-        unforced_row: ReferenceRow,
+        refs: GenRefs,
         open_loop: Option<OpenLoopRefRow>,
-        unforced: Vec<Unforced>,
         on_event: &mut dyn FnMut(EventKind),
     ) {
         on_event(EventKind::References {
             generation: g,
-            unforced: unforced_row,
+            unforced: refs.row,
+            uncertainty: refs.uncertainty,
             open_loop,
         });
-        self.refs = Some(GenRefs {
-            generation: g,
-            unforced,
-        });
+        self.refs = Some(refs);
     }
 
     fn store_trace(
@@ -921,6 +1021,23 @@ fn same_reference(a: &ReferenceRow, b: &ReferenceRow) -> bool {
         w: if r.w.is_nan() { f64::NAN } else { r.w },
     };
     bits(&canon(a)) == bits(&canon(b))
+}
+
+/// The unforced estimate (one entry per flow condition) that generation `g` of a stored
+/// campaign normalised its J by, recomputed bit for bit from the stored reference runs; `None`
+/// for a campaign stored before the runs were kept.
+pub(crate) fn stored_unforced_estimate(
+    store: &Store,
+    id: i64,
+    cfg: &CampaignConfig,
+    g: u32,
+) -> Result<Option<Vec<Unforced>>, CampaignError> {
+    let rows = store.reference_runs(id)?;
+    let runs = references::averaged_runs(&rows, cfg.reference_policy(), g);
+    if runs.is_empty() {
+        return Ok(None);
+    }
+    Ok(Some(references::estimate(&runs, &[]).0))
 }
 
 /// The figure of merit a GP cost stands for.

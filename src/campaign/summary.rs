@@ -27,6 +27,10 @@ pub struct BestSummary {
     pub j_mean: f64,
     /// Standard deviation of those J about their mean (the paper's "rms").
     pub j_rms: f64,
+    /// Standard error of `j_mean`: the evaluations' own (`j_rms / sqrt(n)`) and the unforced
+    /// reference's relative standard error, added in quadrature, so it is never smaller than
+    /// the reference's. NaN while the reference's scatter is unknown (one unforced run in all).
+    pub j_se: f64,
     pub evaluations: usize,
 }
 
@@ -49,8 +53,31 @@ pub struct OpenLoopSummary {
     pub j: f64,
     pub j_mean: f64,
     pub j_rms: f64,
+    /// Standard error of `j_mean`, the reference's included (as [`BestSummary::j_se`]).
+    pub j_se: f64,
     /// Measurements the mean and rms run over (one per generation).
     pub evaluations: usize,
+}
+
+/// The unforced reference that the final J are normalised by (the last generation's estimate).
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct ReferenceSummary {
+    /// `"every_generation"`, `"once"` or `"pooled"`.
+    pub policy: &'static str,
+    /// Unforced runs per measurement.
+    pub runs_per_measurement: usize,
+    /// Unforced runs the estimate averages.
+    pub runs: u32,
+    pub k: f64,
+    pub w: f64,
+    pub k_se: f64,
+    pub w_se: f64,
+    /// Relative standard error of the goal's reference quantity (W_u for the W goals, K_u for
+    /// the K goals; 0 for a plant's own cost, which no reference normalises).
+    pub rel_se: f64,
+    /// Relative sample standard deviation of one unforced run over every run of the campaign
+    /// (what one reference run is worth; NaN below two runs).
+    pub single_run_rel_sd: f64,
 }
 
 /// `{"campaign_id", "best": {..}, "open_loop": {..} | null, "dominant_hz", "duty", "c_mu",
@@ -60,6 +87,7 @@ pub struct Summary {
     pub campaign_id: i64,
     pub best: BestSummary,
     pub open_loop: Option<OpenLoopSummary>,
+    pub reference: ReferenceSummary,
     /// The final statistics' candidates, best mean first (empty without final statistics).
     pub candidates: Vec<CandidateSummary>,
     /// Dominant actuation frequency of the best law (mean over its evaluations), Hz.
@@ -96,10 +124,17 @@ pub fn summary(store: &Store, id: i64, wall: Duration) -> Result<Summary, Campai
         .rev()
         .find(|g| g.complete)
         .ok_or(CampaignError::NothingYet(id))?;
-    let is_max = store
+    let cfg = store
         .campaign(id)?
         .and_then(|c| serde_json::from_str::<super::CampaignConfig>(&c.config_json).ok())
-        .is_some_and(|c| c.goal.is_max());
+        .ok_or(CampaignError::Internal("campaign config unreadable"))?;
+    let is_max = cfg.goal.is_max();
+    let reference = reference_summary(store, id, &cfg, last)?;
+    let with_reference = |j_mean: f64, j_rms: f64, n: usize| {
+        let own = j_rms / (n as f64).sqrt();
+        let refs = j_mean * reference.rel_se;
+        own.hypot(refs)
+    };
     // The final statistics' candidates: the individuals re-evaluated after the last generation.
     let mut candidates: Vec<(u64, CandidateSummary)> = Vec::new();
     for e in store.evaluations_in_generation(id, last.generation + 1)? {
@@ -161,6 +196,7 @@ pub fn summary(store: &Store, id: i64, wall: Duration) -> Result<Summary, Campai
             j: o.measured.j,
             j_mean: m,
             j_rms: r,
+            j_se: with_reference(m, r, js.len()),
             evaluations: js.len(),
         }
     });
@@ -177,14 +213,65 @@ pub fn summary(store: &Store, id: i64, wall: Duration) -> Result<Summary, Campai
             chosen_by,
             j_mean,
             j_rms,
+            j_se: with_reference(j_mean, j_rms, good.len()),
             evaluations: evals.len(),
         },
         open_loop,
+        reference,
         candidates: candidates.into_iter().map(|(_, c)| c).collect(),
         dominant_hz: mean(good.iter().map(|e| e.dominant_hz)),
         duty: mean(good.iter().map(|e| e.duty)),
         c_mu: mean(good.iter().map(|e| e.c_mu)),
         wall_s: wall.as_secs_f64(),
+    })
+}
+
+/// The reference of generation `last` (the final statistics are normalised by it) and the
+/// scatter of the campaign's single unforced runs.
+fn reference_summary(
+    store: &Store,
+    id: i64,
+    cfg: &super::CampaignConfig,
+    last: &crate::store::GenerationRow,
+) -> Result<ReferenceSummary, CampaignError> {
+    let (u, unc) = (last.unforced, last.unforced_uncertainty);
+    let rel_se = match cfg.goal.goal() {
+        Some(goal) => goal.j(unc.k_se / u.k, unc.w_se / u.w),
+        None => 0.0,
+    };
+    // One value per run: its mean over the flow conditions of the goal's quantity.
+    let mut per_run: Vec<(u32, u32, f64, usize)> = Vec::new();
+    for r in store.reference_runs(id)? {
+        let x = match cfg.goal.goal() {
+            Some(goal) => goal.j(r.k, r.w),
+            None => r.own,
+        };
+        match per_run.last_mut() {
+            Some(p) if (p.0, p.1) == (r.generation, r.run) => {
+                p.2 += x;
+                p.3 += 1;
+            }
+            _ => per_run.push((r.generation, r.run, x, 1)),
+        }
+    }
+    let xs: Vec<f64> = per_run.iter().map(|p| p.2 / p.3 as f64).collect();
+    let single_run_rel_sd = if xs.len() < 2 {
+        f64::NAN
+    } else {
+        let (m, sd) = mean_rms(xs.iter().copied());
+        let n = xs.len() as f64;
+        sd * (n / (n - 1.0)).sqrt() / m
+    };
+    Ok(ReferenceSummary {
+        policy: cfg.reference_policy().name(),
+        runs_per_measurement: cfg.references.runs,
+        runs: unc.runs,
+        k: u.k,
+        w: u.w,
+        k_se: unc.k_se,
+        w_se: unc.w_se,
+        rel_se,
+        single_run_rel_sd,
     })
 }
 

@@ -287,22 +287,34 @@ fn print_summary(s: &Summary) {
     println!("best law: {}", s.best.lisp);
     println!("          b = {}", s.best.infix);
     println!(
-        "J = {:.4} (chosen by the {}); over its {} evaluations: mean {:.4}, rms {:.4}",
-        s.best.j, s.best.chosen_by, s.best.evaluations, s.best.j_mean, s.best.j_rms
+        "J = {:.4} (chosen by the {}); over its {} evaluations: mean {:.4} +- {:.4} (se), \
+         rms {:.4}",
+        s.best.j, s.best.chosen_by, s.best.evaluations, s.best.j_mean, s.best.j_se, s.best.j_rms
     );
     match &s.open_loop {
         Some(o) => println!(
             "open-loop reference: f = {:.2} Hz, dc = {:.0} %: J = {:.4}; over its {} \
-             measurements: mean {:.4}, rms {:.4}",
+             measurements: mean {:.4} +- {:.4} (se), rms {:.4}",
             o.f,
             o.dc * 100.0,
             o.j,
             o.evaluations,
             o.j_mean,
+            o.j_se,
             o.j_rms
         ),
         None => println!("open-loop reference: none"),
     }
+    let r = &s.reference;
+    println!(
+        "unforced reference ({} policy, {} run(s) per measurement): the last estimate averages \
+         {} run(s), relative standard error {:.2} % (one run scatters by {:.2} %)",
+        r.policy,
+        r.runs_per_measurement,
+        r.runs,
+        r.rel_se * 100.0,
+        r.single_run_rel_sd * 100.0
+    );
     if s.candidates.len() > 1 {
         println!("final statistics, every candidate (best mean first):");
         for c in &s.candidates {

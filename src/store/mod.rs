@@ -172,10 +172,49 @@ pub struct OpenLoopRefRow {
     pub measured: ReferenceRow,
 }
 
+/// How precise a generation's unforced reference is: the number of unforced runs its estimate
+/// averages and the standard errors of that estimate's K and W (NaN when the scatter of single
+/// runs is not known yet: one run so far).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct ReferenceUncertainty {
+    pub runs: u32,
+    pub k_se: f64,
+    pub w_se: f64,
+}
+
+impl ReferenceUncertainty {
+    /// One run whose scatter is unknown.
+    pub const SINGLE: ReferenceUncertainty = ReferenceUncertainty {
+        runs: 1,
+        k_se: f64::NAN,
+        w_se: f64::NAN,
+    };
+}
+
+/// One unforced reference run on one flow condition.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct ReferenceRunRow {
+    pub generation: u32,
+    /// Index of the run within its generation's measurement.
+    pub run: u32,
+    /// Index of the flow condition.
+    pub condition: u32,
+    #[serde(with = "hex_u64")]
+    pub seed: u64,
+    pub k: f64,
+    pub w: f64,
+    /// The plant's own cost (verification plants), NaN otherwise.
+    pub own: f64,
+}
+
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct GenerationRow {
     pub generation: u32,
+    /// The unforced reference this generation's J are normalised by (the estimate of the
+    /// campaign's reference policy: one run, the mean of this generation's runs, or of every run
+    /// so far).
     pub unforced: ReferenceRow,
+    pub unforced_uncertainty: ReferenceUncertainty,
     pub open_loop: Option<OpenLoopRefRow>,
     #[serde(with = "hex_u64_opt")]
     pub best: Option<u64>,
@@ -548,7 +587,8 @@ impl Store {
     // ---------------------------------------------------------------- generations
 
     /// Record the references measured at the start of generation `g` (committed before any of
-    /// the generation's evaluations, so a resume reuses them instead of re-measuring).
+    /// the generation's evaluations, so a resume reuses them instead of re-measuring): an
+    /// unforced reference of one run of unknown scatter.
     pub fn begin_generation(
         &self,
         campaign: i64,
@@ -556,10 +596,33 @@ impl Store {
         unforced: &ReferenceRow,
         open_loop: Option<&OpenLoopRefRow>,
     ) -> Result<()> {
-        self.conn.execute(
+        self.begin_generation_with_runs(
+            campaign,
+            g,
+            unforced,
+            &ReferenceUncertainty::SINGLE,
+            &[],
+            open_loop,
+        )
+    }
+
+    /// [`Store::begin_generation`] with the unforced estimate's uncertainty and the reference
+    /// runs measured for it, all in one transaction.
+    pub fn begin_generation_with_runs(
+        &self,
+        campaign: i64,
+        g: u32,
+        unforced: &ReferenceRow,
+        uncertainty: &ReferenceUncertainty,
+        runs: &[ReferenceRunRow],
+        open_loop: Option<&OpenLoopRefRow>,
+    ) -> Result<()> {
+        let tx = self.conn.unchecked_transaction()?;
+        tx.execute(
             "INSERT INTO generations (campaign_id, generation, unforced_seed, unforced_j, \
              unforced_k, unforced_w, open_loop_seed, open_loop_f, open_loop_dc, open_loop_j, \
-             open_loop_k, open_loop_w) VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11, ?12)",
+             open_loop_k, open_loop_w, unforced_runs, unforced_k_se, unforced_w_se) \
+             VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11, ?12, ?13, ?14, ?15)",
             params![
                 campaign,
                 g,
@@ -573,9 +636,51 @@ impl Store {
                 open_loop.map(|o| null_nan(o.measured.j)),
                 open_loop.map(|o| null_nan(o.measured.k)),
                 open_loop.map(|o| null_nan(o.measured.w)),
+                uncertainty.runs,
+                null_nan(uncertainty.k_se),
+                null_nan(uncertainty.w_se),
             ],
         )?;
+        {
+            let mut st = tx.prepare_cached(
+                "INSERT INTO reference_runs (campaign_id, generation, run, condition, seed, k, w, \
+                 own) VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8)",
+            )?;
+            for r in runs {
+                st.execute(params![
+                    campaign,
+                    r.generation,
+                    r.run,
+                    r.condition,
+                    r.seed as i64,
+                    null_nan(r.k),
+                    null_nan(r.w),
+                    null_nan(r.own),
+                ])?;
+            }
+        }
+        tx.commit()?;
         Ok(())
+    }
+
+    /// Every unforced reference run of a campaign, by generation, run and condition.
+    pub fn reference_runs(&self, campaign: i64) -> Result<Vec<ReferenceRunRow>> {
+        let mut st = self.conn.prepare_cached(
+            "SELECT generation, run, condition, seed, k, w, own FROM reference_runs \
+             WHERE campaign_id = ?1 ORDER BY generation, run, condition",
+        )?;
+        let rows = st.query_map(params![campaign], |r| {
+            Ok(ReferenceRunRow {
+                generation: r.get(0)?,
+                run: r.get(1)?,
+                condition: r.get(2)?,
+                seed: r.get::<_, i64>(3)? as u64,
+                k: nan_null(r, 4)?,
+                w: nan_null(r, 5)?,
+                own: nan_null(r, 6)?,
+            })
+        })?;
+        Ok(rows.collect::<rusqlite::Result<Vec<_>>>()?)
     }
 
     /// Mark generation `g` complete with its best individual and statistics.
@@ -618,7 +723,8 @@ impl Store {
         let sql = format!(
             "SELECT g.generation, g.unforced_seed, g.unforced_j, g.unforced_k, g.unforced_w, \
              g.open_loop_seed, g.open_loop_f, g.open_loop_dc, g.open_loop_j, g.open_loop_k, \
-             g.open_loop_w, i.hash, g.best_j, g.statistics_json, g.complete \
+             g.open_loop_w, i.hash, g.best_j, g.statistics_json, g.complete, \
+             g.unforced_runs, g.unforced_k_se, g.unforced_w_se \
              FROM generations g LEFT JOIN individuals i ON i.id = g.best_individual_id \
              WHERE g.campaign_id = ?1 {and} ORDER BY g.generation"
         );
@@ -645,6 +751,11 @@ impl Store {
                     j: nan_null(r, 2)?,
                     k: nan_null(r, 3)?,
                     w: nan_null(r, 4)?,
+                },
+                unforced_uncertainty: ReferenceUncertainty {
+                    runs: r.get(15)?,
+                    k_se: nan_null(r, 16)?,
+                    w_se: nan_null(r, 17)?,
                 },
                 open_loop,
                 best: r.get::<_, Option<i64>>(11)?.map(|h| h as u64),
@@ -812,6 +923,7 @@ impl Store {
             "individuals": self.individuals(campaign)?,
             "evaluations": self.evaluations(campaign)?,
             "generations": self.generations(campaign)?,
+            "reference_runs": self.reference_runs(campaign)?,
             "open_loop_map": self.open_loop_map(campaign)?,
         }))
     }
@@ -900,10 +1012,23 @@ impl Store {
                     h.f64(x);
                 }
             }
+            let u = g.unforced_uncertainty;
+            h.u64(u64::from(u.runs));
+            h.f64(u.k_se);
+            h.f64(u.w_se);
             h.u64(g.best.unwrap_or(0));
             h.f64(g.best_j);
             h.str(g.statistics_json.as_deref().unwrap_or(""));
             h.u64(u64::from(g.complete));
+        }
+        for r in self.reference_runs(campaign)? {
+            h.u64(u64::from(r.generation));
+            h.u64(u64::from(r.run));
+            h.u64(u64::from(r.condition));
+            h.u64(r.seed);
+            for x in [r.k, r.w, r.own] {
+                h.f64(x);
+            }
         }
         for p in self.open_loop_map(campaign)? {
             h.u64(p.seed);

@@ -102,4 +102,23 @@ CREATE TABLE traces (
     UNIQUE (campaign_id, generation, role)
 );
 "#,
+    // 2: reference policies. Each unforced reference run is kept (per flow condition), and a
+    // generation records how many runs its unforced estimate averages and their standard errors.
+    r#"
+ALTER TABLE generations ADD COLUMN unforced_runs INTEGER NOT NULL DEFAULT 1;
+ALTER TABLE generations ADD COLUMN unforced_k_se REAL;
+ALTER TABLE generations ADD COLUMN unforced_w_se REAL;
+
+CREATE TABLE reference_runs (
+    campaign_id INTEGER NOT NULL REFERENCES campaigns(id) ON DELETE CASCADE,
+    generation  INTEGER NOT NULL,
+    run         INTEGER NOT NULL,
+    condition   INTEGER NOT NULL,
+    seed        INTEGER NOT NULL,
+    k           REAL,
+    w           REAL,
+    own         REAL,
+    PRIMARY KEY (campaign_id, generation, run, condition)
+);
+"#,
 ];

@@ -334,3 +334,68 @@ fn tempdir() -> TempDir {
     std::fs::create_dir_all(&d).unwrap();
     TempDir(d)
 }
+
+#[test]
+fn a_version_1_database_migrates_and_keeps_its_generations() {
+    let dir = tempdir();
+    let path = dir.join("v1.db");
+    {
+        // A database as the first schema wrote it: one campaign, one generation.
+        let conn = rusqlite::Connection::open(&path).unwrap();
+        conn.execute_batch(MIGRATIONS[0]).unwrap();
+        conn.execute_batch(
+            "CREATE TABLE schema_version (version INTEGER NOT NULL PRIMARY KEY); \
+             INSERT INTO schema_version VALUES (1); \
+             INSERT INTO campaigns (id, name, config_json, seed, status, created_ms, updated_ms, \
+             mlc_version, code_version) VALUES (1, 'old', '{}', 3, 'stopped', 0, 0, '0', 'x'); \
+             INSERT INTO generations (campaign_id, generation, unforced_seed, unforced_j, \
+             unforced_k, unforced_w) VALUES (1, 1, 7, 1.0, 3.5, 10.0);",
+        )
+        .unwrap();
+    }
+    let s = Store::open(&path, Durability::Normal).unwrap();
+    assert_eq!(s.schema_version().unwrap(), 2);
+    let g = s.generation(1, 1).unwrap().unwrap();
+    assert_eq!((g.unforced.seed, g.unforced.w), (7, 10.0));
+    assert_eq!(g.unforced_uncertainty.runs, 1);
+    assert!(g.unforced_uncertainty.w_se.is_nan() && g.unforced_uncertainty.k_se.is_nan());
+    assert!(s.reference_runs(1).unwrap().is_empty());
+
+    // The new generation carries its runs and uncertainty, in one transaction.
+    let runs = [0, 1].map(|run| ReferenceRunRow {
+        generation: 2,
+        run,
+        condition: 0,
+        seed: 40 + u64::from(run),
+        k: 3.0 + f64::from(run),
+        w: 9.0 + f64::from(run),
+        own: f64::NAN,
+    });
+    let u = ReferenceUncertainty {
+        runs: 2,
+        k_se: 0.5,
+        w_se: 0.5,
+    };
+    let row = ReferenceRow {
+        seed: 40,
+        j: 1.0,
+        k: 3.5,
+        w: 9.5,
+    };
+    s.begin_generation_with_runs(1, 2, &row, &u, &runs, None)
+        .unwrap();
+    let g = s.generation(1, 2).unwrap().unwrap();
+    assert_eq!((g.unforced, g.unforced_uncertainty), (row, u));
+    let back = s.reference_runs(1).unwrap();
+    assert_eq!(back.len(), 2);
+    assert_eq!((back[1].seed, back[1].w, back[1].run), (41, 10.0, 1));
+    assert!(back[0].own.is_nan());
+    // All or nothing: a run that cannot be stored (the same run twice) leaves no generation.
+    let twice = [runs[0], runs[0]].map(|r| ReferenceRunRow { generation: 3, ..r });
+    assert!(
+        s.begin_generation_with_runs(1, 3, &row, &u, &twice, None)
+            .is_err()
+    );
+    assert!(s.generation(1, 3).unwrap().is_none());
+    assert_eq!(s.reference_runs(1).unwrap().len(), 2);
+}

@@ -16,7 +16,7 @@ use crate::store::{EvaluationRow, OpenLoopRefRow, ReferenceRow, TraceRole};
 use super::super::CampaignError;
 use super::super::config::{CampaignConfig, PlantKind, ReferencePolicy};
 use super::super::evaluate::{ConstantLaw, PeriodicLaw, Raw, Unforced, combine};
-use super::{EventKind, GenRefs, Runner, record, reference_row, trace_row};
+use super::{EventKind, GenRefs, Runner, record, trace_row};
 
 /// Attempts of a reference run before the campaign gives up on the rig.
 const REFERENCE_ATTEMPTS: usize = 3;
@@ -56,44 +56,69 @@ impl Runner<'_> {
         } else {
             None
         };
-        let (unforced_row, open_loop, unforced) = match row {
+        let (refs, open_loop) = match row {
             Some(r) => {
                 let u = vec![Unforced {
                     k: r.unforced.k,
                     w: r.unforced.w,
                     own: f64::NAN,
                 }];
-                (r.unforced, r.open_loop, u)
+                let refs = GenRefs {
+                    generation: g,
+                    unforced: u,
+                    row: r.unforced,
+                    uncertainty: r.unforced_uncertainty,
+                };
+                (refs, r.open_loop)
             }
             None => self.measure_rig_references(g)?,
         };
-        self.adopt_references(g, unforced_row, open_loop, unforced, on_event);
+        self.adopt_references(g, refs, open_loop, on_event);
         Ok(())
     }
 
     fn measure_rig_references(
         &mut self,
         g: u32,
-    ) -> Result<(ReferenceRow, Option<OpenLoopRefRow>, Vec<Unforced>), CampaignError> {
+    ) -> Result<(GenRefs, Option<OpenLoopRefRow>), CampaignError> {
         let keep = g == 1 && self.cfg.trace_seconds > 0.0;
         let n = self.layout.len();
-        let seed_u = self.reference_seed(g, 0);
-        let unforced = match (self.cfg.references.policy, &self.refs) {
-            (ReferencePolicy::Once, Some(prev)) => prev.unforced.clone(),
+        let refs = match (self.cfg.reference_policy(), &self.refs) {
+            (ReferencePolicy::Once, Some(prev)) => (
+                GenRefs {
+                    generation: g,
+                    ..prev.clone()
+                },
+                Vec::new(),
+            ),
             _ => {
                 let zero = ConstantLaw {
                     n_inputs: n,
                     value: 0.0,
                 };
-                let raw = self.rig_reference(g, TraceRole::Unforced, &|| zero, seed_u, keep)?;
-                vec![Unforced {
-                    k: raw.k,
-                    w: raw.w,
-                    own: f64::NAN,
-                }]
+                let seeds = self.unforced_seeds(g);
+                let mut measured = Vec::with_capacity(seeds.len());
+                for (i, &seed) in seeds.iter().enumerate() {
+                    let keep = keep && i == 0;
+                    let raw = self.rig_reference(g, TraceRole::Unforced, &|| zero, seed, keep)?;
+                    measured.push(vec![Unforced {
+                        k: raw.k,
+                        w: raw.w,
+                        own: f64::NAN,
+                    }]);
+                }
+                let (unforced, row, uncertainty, rows) = self.estimate(g, &seeds, measured)?;
+                let refs = GenRefs {
+                    generation: g,
+                    unforced,
+                    row,
+                    uncertainty,
+                };
+                (refs, rows)
             }
         };
-        let unforced_row = reference_row(self.cfg.goal, seed_u, &unforced);
+        let (refs, run_rows) = refs;
+        let unforced = &refs.unforced;
         let open_loop = match self.open_loop {
             None => None,
             Some((f, dc)) => {
@@ -101,7 +126,7 @@ impl Runner<'_> {
                 let dt = self.tracer.dt();
                 let forcing = || PeriodicLaw::new(n, f, dc, dt);
                 let raw = self.rig_reference(g, TraceRole::OpenLoop, &forcing, seed_o, keep)?;
-                let o = combine(self.cfg.goal, &[raw], &unforced);
+                let o = combine(self.cfg.goal, &[raw], unforced);
                 Some(OpenLoopRefRow {
                     f,
                     dc,
@@ -114,9 +139,15 @@ impl Runner<'_> {
                 })
             }
         };
-        self.store
-            .begin_generation(self.id, g, &unforced_row, open_loop.as_ref())?;
-        Ok((unforced_row, open_loop, unforced))
+        self.store.begin_generation_with_runs(
+            self.id,
+            g,
+            &refs.row,
+            &refs.uncertainty,
+            &run_rows,
+            open_loop.as_ref(),
+        )?;
+        Ok((refs, open_loop))
     }
 
     /// One reference run on the rig (a fresh law from `make` per attempt: the forcing's phase

@@ -215,6 +215,8 @@ pub struct Best {
     pub j: Option<f64>,
     pub j_mean: Option<f64>,
     pub j_rms: Option<f64>,
+    /// Standard error of `j_mean`, the unforced reference's included.
+    pub j_se: Option<f64>,
     pub evaluations: usize,
     pub generation: u32,
 }

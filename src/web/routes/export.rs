@@ -77,6 +77,8 @@ fn write_json(store: &Store, id: i64, out: &mut ChannelWriter) -> Result<(), Sto
     })?;
     out.write_all(b"],\"generations\":")?;
     serde_json::to_writer(&mut *out, &store.generations(id)?)?;
+    out.write_all(b",\"reference_runs\":")?;
+    serde_json::to_writer(&mut *out, &store.reference_runs(id)?)?;
     out.write_all(b",\"open_loop_map\":")?;
     serde_json::to_writer(&mut *out, &store.open_loop_map(id)?)?;
     out.write_all(b"}\n")?;

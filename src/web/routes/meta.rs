@@ -5,7 +5,7 @@ use axum::Json;
 use serde_json::{Value, json};
 
 use crate::campaign::config::{
-    MAX_FORCING_HZ, MAX_MAP_FREQUENCIES, MAX_PARALLELISM, MAX_SETTLE, MAX_T,
+    MAX_FORCING_HZ, MAX_MAP_FREQUENCIES, MAX_PARALLELISM, MAX_REFERENCE_RUNS, MAX_SETTLE, MAX_T,
 };
 use crate::campaign::{CampaignConfig, expected_evaluations, presets};
 use crate::gp::config::{MAX_DEPTH, MAX_GENERATIONS, MAX_POPULATION, MAX_REEVALUATIONS};
@@ -67,6 +67,7 @@ pub fn limits() -> Value {
         "references.open_loop.map.duty_cycles[]": l(0.0, 1.0, ""),
         "references.open_loop.given.f": l(0.0, MAX_FORCING_HZ, "Hz"),
         "references.open_loop.given.dc": l(0.0, 1.0, ""),
+        "references.runs": l(1.0, MAX_REFERENCE_RUNS as f64, "unforced runs"),
         "parallelism": l(0.0, MAX_PARALLELISM as f64, "threads"),
         "stop.patience": l(1.0, 10_000.0, "generations"),
         "stop.min_improvement": l(0.0, 1.0, ""),

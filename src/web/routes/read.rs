@@ -547,6 +547,7 @@ pub fn best_of(store: &Store, id: i64) -> Result<Best, ApiError> {
         j: finite(s.best.j),
         j_mean: finite(s.best.j_mean),
         j_rms: finite(s.best.j_rms),
+        j_se: finite(s.best.j_se),
         evaluations: s.best.evaluations,
         generation: last.generation,
     })

@@ -23,10 +23,14 @@ const ENUMS = {
   plant: ['mixing_layer', 'gmfm', 'lorenz', 'rig'],
   goal: ['max_w', 'max_k', 'min_w', 'min_k', 'plant_cost'],
   'mixing_layer.pi': ['nominal', 'high_gain'],
-  'references.policy': ['every_generation', 'once'],
+  'references.policy': ['every_generation', 'once', 'pooled'],
   'gp.estimator': ['mean', 'median', 'last', 'worst'],
   'gp.duplicates': ['first_generation', 'every_generation'],
   'gp.operators': ['paper', 'arith', 'all'],
+};
+// Enumerations that may be left to the plant: the label of that choice.
+const NULLABLE_ENUMS = {
+  'references.policy': 'plant default (pooled for a simulation, every_generation for a rig)',
 };
 // Paths the campaign sets itself (shown, not editable).
 const FIXED = new Set(['gp.seed', 'gp.outputs', 'gp.inputs']);
@@ -105,8 +109,11 @@ export async function mount(root, route) {
         input = h('textarea', { id, rows: 3, spellcheck: 'false' });
         input.value = JSON.stringify(value);
       } else {
-        input = h('select', { id }, ENUMS[path].map((o) => h('option', { value: o }, o)));
-        input.value = value;
+        // An enum that may be absent (null: the plant's default) offers that as its first choice.
+        const options = ENUMS[path].map((o) => h('option', { value: o }, o));
+        if (NULLABLE_ENUMS[path]) options.unshift(h('option', { value: '' }, NULLABLE_ENUMS[path]));
+        input = h('select', { id }, options);
+        input.value = value ?? '';
       }
     } else if (typeof value === 'boolean') {
       kind = 'bool';
@@ -148,6 +155,7 @@ export async function mount(root, route) {
   function readInput(input) {
     switch (input.dataset.kind) {
       case 'bool': return input.checked;
+      case 'enum': return input.value === '' && NULLABLE_ENUMS[input.dataset.path] ? null : input.value;
       case 'number': {
         if (input.value.trim() === '') return null;
         const n = Number(input.value);
