@@ -48,6 +48,8 @@ enum Command {
     Robust(cmd::robust::RobustArgs),
     /// ERA/OKID system identification of the simulated mixing layer (the paper's appendix).
     Sysid(cmd::sysid::SysidArgs),
+    /// Can feedback work on the simulated mixing layer? Phase coherence, relay laws, bursts.
+    FeedbackCheck(cmd::feedback_check::FeedbackCheckArgs),
 }
 
 fn main() -> ExitCode {
@@ -81,5 +83,6 @@ fn dispatch(cli: Cli) -> Result<()> {
         Command::BlobCheck(a) => cmd::blob_check::run(a),
         Command::Robust(a) => cmd::robust::run(a),
         Command::Sysid(a) => cmd::sysid::run(a),
+        Command::FeedbackCheck(a) => cmd::feedback_check::run(a),
     }
 }

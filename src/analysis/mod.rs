@@ -4,9 +4,10 @@
 //! accumulator the control loop feeds one tick at a time; [`stats`] holds the small statistics,
 //! actuator figures (duty cycle, C_mu) and the actuation spectrum; [`figures`] assembles a run's
 //! figures (variance profile, spectrum, pseudo-visualisation, plenum trace) and [`plot`] writes
-//! them as CSV and PNG. Nothing here may know about a
+//! them as CSV and PNG; [`coherence`] the coherence of two signals at one frequency. Nothing here may know about a
 //! plant, a law or GP: callers pass numbers.
 
+pub mod coherence;
 pub mod costs;
 pub mod figures;
 pub mod plot;

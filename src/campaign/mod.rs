@@ -7,6 +7,7 @@
 pub mod config;
 mod evaluate;
 pub mod event;
+pub mod feedback;
 pub mod law_run;
 pub mod manager;
 pub mod openloop;

@@ -7,6 +7,7 @@ pub mod blob_check;
 pub mod calibrate;
 pub mod campaign;
 pub mod eval;
+pub mod feedback_check;
 pub mod law;
 pub mod loop_cmd;
 pub mod map;

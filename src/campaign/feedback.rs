@@ -1,0 +1,441 @@
+//! Can feedback do on the simulated mixing layer what it does in the real one? Three diagnostics,
+//! each a number a person can read, run through the campaign's own loop (the same worker, the
+//! same 1 kHz Heaviside, the same costs as an evaluation):
+//!
+//! - **phase coherence**: periodic forcing at (f, dc); the coherence of each feedback sensor's u'
+//!   with the actuation at f, and the delay its phase implies, next to the convection time
+//!   x / U_c. A real shear layer carries the locked structures' phase downstream, so a sensor
+//!   sees them, delayed;
+//! - **the loop's natural oscillation**: the relay laws `b = H(S_k)` and `b = H(-S_k)` of each
+//!   feedback sensor: the frequency and duty cycle at which each closes on itself, its J, and the
+//!   J of periodic forcing at that frequency and duty cycle (the map's value there);
+//! - **the actuator**: bursts of the forcing switched on and off at 0.2-2 Hz against continuous
+//!   forcing at the same mean on-time (so about the same C_mu), with the nominal and the
+//!   high-gain PI plenum, and the plenum pressure at the start of the bursts and on average while
+//!   on.
+//!
+//! Nothing here writes the store.
+
+use std::sync::atomic::{AtomicU64, Ordering};
+
+use serde::Serialize;
+
+use crate::analysis::coherence::{Coherence, coherence_at};
+use crate::analysis::{j_k, j_w};
+use crate::gp::Expr;
+use crate::jit::Compiler;
+use crate::law::Law;
+
+use super::CampaignError;
+use super::config::{CampaignConfig, PiGain, PlantKind};
+use super::evaluate::{ConstantLaw, Outcome, PeriodicLaw, Unforced, Worker};
+use super::plants;
+
+/// Shortest Welch segment of the coherence estimate (s).
+const COHERENCE_SEGMENT_S: f64 = 1.0;
+/// Share of the scoring window a relay must be on (and off) to count as oscillating.
+const RELAY_MIN_DUTY: f64 = 0.02;
+/// The start of a burst over which the plenum is averaged (s).
+const BURST_START_S: f64 = 0.05;
+
+/// What to check.
+#[derive(Clone, Debug)]
+pub struct FeedbackCheckRequest {
+    /// A mixing-layer config with one flow condition (its station, PI setting, T and settle
+    /// are used; the PI setting is varied by the actuator check).
+    pub config: CampaignConfig,
+    pub seed: u64,
+    /// The periodic forcing (Hz, duty cycle): typically the open-loop optimum.
+    pub forcing: (f64, f64),
+    /// Burst (switching) frequencies of the actuator check (Hz).
+    pub burst_hz: Vec<f64>,
+}
+
+/// J and actuator figures of one run.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct RunFigures {
+    pub j_k: f64,
+    pub j_w: f64,
+    pub c_mu: f64,
+    pub duty: f64,
+    /// Dominant actuation frequency (Hz); NaN for a constant command.
+    pub dominant_hz: f64,
+}
+
+/// One feedback sensor's coherence with the periodic actuation.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct SensorCoherence {
+    /// The law input (`S0..`).
+    pub input: String,
+    /// The rake probe it is.
+    pub probe: usize,
+    pub coherence: Coherence,
+    /// The sensor's lag behind the actuation implied by the phase (s), in [0, 1/f).
+    pub phase_delay_s: f64,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct CoherenceCheck {
+    pub f: f64,
+    pub dc: f64,
+    /// x / U_c (s): when the structures the jets shed reach the rake.
+    pub convection_delay_s: f64,
+    pub forcing: RunFigures,
+    pub sensors: Vec<SensorCoherence>,
+}
+
+/// One relay law.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct RelayCheck {
+    pub lisp: String,
+    /// True when the relay switches (duty within [2 %, 98 %]) at a dominant frequency.
+    pub oscillates: bool,
+    pub closed_loop: RunFigures,
+    /// Periodic forcing at the relay's dominant frequency and duty cycle (when it oscillates).
+    pub periodic: Option<RunFigures>,
+}
+
+/// Bursts at one switching frequency.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct BurstCheck {
+    pub burst_hz: f64,
+    pub bursts: RunFigures,
+    /// Mean plenum pressure over the first 50 ms of the bursts (mbar).
+    pub plenum_burst_start_mbar: f64,
+    /// Mean plenum pressure while the bursts are on (mbar).
+    pub plenum_on_mbar: f64,
+}
+
+/// The actuator check of one PI setting.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct ActuatorCheck {
+    pub pi: PiGain,
+    /// Continuous forcing at the requested (f, dc).
+    pub full: RunFigures,
+    /// Continuous forcing at (f, dc / 2): the bursts' mean on-time.
+    pub continuous: RunFigures,
+    /// Its mean plenum pressure (mbar).
+    pub plenum_continuous_mbar: f64,
+    pub bursts: Vec<BurstCheck>,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct FeedbackCheck {
+    pub station_mm: f64,
+    pub flow: super::config::FlowCondition,
+    #[serde(with = "crate::store::hex_u64")]
+    pub seed: u64,
+    pub coherence: CoherenceCheck,
+    pub relays: Vec<RelayCheck>,
+    pub actuator: Vec<ActuatorCheck>,
+}
+
+/// On/off bursts of periodic forcing: the carrier (f, dc) is on during the first half of each
+/// burst period `1 / burst_hz`, off otherwise; the carrier's phase runs on, as a function
+/// generator's would.
+struct BurstLaw {
+    n_inputs: usize,
+    f: f64,
+    dc: f64,
+    burst_hz: f64,
+    dt: f64,
+    tick: AtomicU64,
+}
+
+impl Law for BurstLaw {
+    fn n_inputs(&self) -> usize {
+        self.n_inputs
+    }
+    fn n_outputs(&self) -> usize {
+        1
+    }
+    fn eval(&self, _inputs: &[f64], outputs: &mut [f64]) {
+        let t = self.tick.fetch_add(1, Ordering::Relaxed) as f64 * self.dt;
+        const EPS: f64 = 1e-9;
+        let carrier = self.f * t - (self.f * t + EPS).floor();
+        let burst = self.burst_hz * t - (self.burst_hz * t + EPS).floor();
+        outputs[0] = if burst < 0.5 - EPS && carrier < self.dc - EPS {
+            1.0
+        } else {
+            0.0
+        };
+    }
+}
+
+/// One law on one config with `seed`: its figures, the scoring window's commands, the feedback
+/// sensors' values over it and the plenum trace.
+struct Run {
+    figures: RunFigures,
+    commands: Vec<f64>,
+    /// Per feedback sensor, its raw values over the scoring window.
+    feedback: Vec<Vec<f64>>,
+    plenum: Vec<f64>,
+}
+
+fn run(
+    cfg: &CampaignConfig,
+    law: &dyn Law,
+    seed: u64,
+    unforced: &[Unforced],
+) -> Result<Run, CampaignError> {
+    let mut worker = Worker::new(cfg, true)?;
+    let (o, recorded) = worker.evaluate_recorded(law, seed, unforced)?;
+    let r = recorded
+        .first()
+        .ok_or(CampaignError::Internal("a worker without a plant"))?;
+    let traces = r.episode.traces.as_ref().ok_or(CampaignError::Internal(
+        "a traced worker returned no traces",
+    ))?;
+    let settle = r.episode.settle_ticks as usize;
+    let ticks = r.episode.ticks as usize;
+    let ns = traces.n_sensors;
+    let plant = plants::mixing_layer(cfg, 0)?;
+    let feedback = crate::plant::Plant::feedback_sensors(&plant)
+        .iter()
+        // sensors[k + 1] is what the plant answered to command k.
+        .map(|&p| {
+            (settle..ticks)
+                .map(|k| traces.sensors[(k + 1) * ns + p])
+                .collect()
+        })
+        .collect();
+    let n_aux = r.aux_names.len().max(1);
+    let plenum = r
+        .aux_names
+        .iter()
+        .position(|n| *n == "plenum_pressure_mbar")
+        .map(|i| {
+            r.episode
+                .aux
+                .iter()
+                .skip(i)
+                .step_by(n_aux)
+                .copied()
+                .collect()
+        })
+        .unwrap_or_default();
+    Ok(Run {
+        figures: figures_of(&o, unforced),
+        commands: r.episode.actuation.clone(),
+        feedback,
+        plenum,
+    })
+}
+
+fn figures_of(o: &Outcome, unforced: &[Unforced]) -> RunFigures {
+    let u = unforced.first().copied().unwrap_or(Unforced {
+        k: f64::NAN,
+        w: f64::NAN,
+        own: f64::NAN,
+    });
+    RunFigures {
+        j_k: j_k(o.k, u.k),
+        j_w: j_w(o.w, u.w),
+        c_mu: o.c_mu,
+        duty: o.duty,
+        dominant_hz: o.dominant_hz,
+    }
+}
+
+/// Run the three diagnostics.
+pub fn feedback_check(req: &FeedbackCheckRequest) -> Result<FeedbackCheck, CampaignError> {
+    let cfg = &req.config;
+    cfg.validate()?;
+    if cfg.plant != PlantKind::MixingLayer || cfg.mixing_layer.flow.len() != 1 {
+        return Err(CampaignError::NotSimulated(
+            "the feedback check runs on the simulated mixing layer with one flow condition",
+        ));
+    }
+    let (f, dc) = req.forcing;
+    if !(f > 0.0 && f < 0.5 / cfg.plant.dt() && dc > 0.0 && dc < 1.0) {
+        return Err(CampaignError::Plant(format!(
+            "forcing: f must be in (0, {}) Hz and dc in (0, 1), got f = {f}, dc = {dc}",
+            0.5 / cfg.plant.dt()
+        )));
+    }
+    let layout = cfg.gp_config().inputs;
+    let n = layout.len();
+    let dt = cfg.plant.dt();
+    let zero = ConstantLaw {
+        n_inputs: n,
+        value: 0.0,
+    };
+    let unforced_of = |c: &CampaignConfig| Worker::new(c, false)?.unforced(&zero, req.seed);
+    let unforced = unforced_of(cfg)?;
+
+    // Phase coherence.
+    let periodic = run(cfg, &PeriodicLaw::new(n, f, dc, dt), req.seed, &unforced)?;
+    let ml = plants::ml_config(cfg, 0)?;
+    let plant = plants::mixing_layer(cfg, 0)?;
+    let probes = crate::plant::Plant::feedback_sensors(&plant).to_vec();
+    let sensors = periodic
+        .feedback
+        .iter()
+        .zip(&probes)
+        .enumerate()
+        .filter_map(|(i, (y, &probe))| {
+            let c = coherence_at(&periodic.commands, y, dt, f, COHERENCE_SEGMENT_S)?;
+            let period = 1.0 / c.f;
+            let lag = (-c.phase / (2.0 * std::f64::consts::PI * c.f)).rem_euclid(period);
+            Some(SensorCoherence {
+                input: format!("S{i}"),
+                probe,
+                coherence: c,
+                phase_delay_s: lag,
+            })
+        })
+        .collect();
+    let coherence = CoherenceCheck {
+        f,
+        dc,
+        convection_delay_s: ml.x / ml.flow.uc(),
+        forcing: periodic.figures,
+        sensors,
+    };
+
+    // Relays.
+    let compiler = Compiler::new()?;
+    let mut relays = Vec::new();
+    for i in 0..probes.len() {
+        for lisp in [format!("S{i}"), format!("(- 0 S{i})")] {
+            let expr = Expr::parse_with_layout(&lisp, &layout)?;
+            let law = compiler.compile(&expr, &layout)?;
+            let closed = run(cfg, &law, req.seed, &unforced)?.figures;
+            let oscillates = closed.dominant_hz.is_finite()
+                && (RELAY_MIN_DUTY..=1.0 - RELAY_MIN_DUTY).contains(&closed.duty);
+            let periodic = if oscillates {
+                let law = PeriodicLaw::new(n, closed.dominant_hz, closed.duty, dt);
+                Some(run(cfg, &law, req.seed, &unforced)?.figures)
+            } else {
+                None
+            };
+            relays.push(RelayCheck {
+                lisp,
+                oscillates,
+                closed_loop: closed,
+                periodic,
+            });
+        }
+    }
+
+    // The actuator: bursts against continuous forcing, nominal and high-gain plenum.
+    let mut actuator = Vec::new();
+    for pi in [PiGain::Nominal, PiGain::HighGain] {
+        let mut c = cfg.clone();
+        c.mixing_layer.pi = pi;
+        let unforced = unforced_of(&c)?;
+        let full = run(&c, &PeriodicLaw::new(n, f, dc, dt), req.seed, &unforced)?;
+        let half = run(
+            &c,
+            &PeriodicLaw::new(n, f, dc / 2.0, dt),
+            req.seed,
+            &unforced,
+        )?;
+        let mut bursts = Vec::new();
+        for &burst_hz in &req.burst_hz {
+            let law = BurstLaw {
+                n_inputs: n,
+                f,
+                dc,
+                burst_hz,
+                dt,
+                tick: AtomicU64::new(0),
+            };
+            let r = run(&c, &law, req.seed, &unforced)?;
+            let (start, on) =
+                burst_plenum(&r.plenum, burst_hz, dt, r.commands.len(), settle_ticks(&c));
+            bursts.push(BurstCheck {
+                burst_hz,
+                bursts: r.figures,
+                plenum_burst_start_mbar: start,
+                plenum_on_mbar: on,
+            });
+        }
+        actuator.push(ActuatorCheck {
+            pi,
+            full: full.figures,
+            continuous: half.figures,
+            plenum_continuous_mbar: crate::analysis::mean(&half.plenum),
+            bursts,
+        });
+    }
+    Ok(FeedbackCheck {
+        station_mm: cfg.mixing_layer.station_mm,
+        flow: cfg.mixing_layer.flow[0],
+        seed: req.seed,
+        coherence,
+        relays,
+        actuator,
+    })
+}
+
+fn settle_ticks(cfg: &CampaignConfig) -> usize {
+    (cfg.settle_time() / cfg.plant.dt()).round() as usize
+}
+
+/// Mean plenum pressure over the first [`BURST_START_S`] of every burst and over the whole
+/// on-phases, from the scoring window's trace (which starts `settle` ticks into the run, where
+/// the burst law's clock started).
+fn burst_plenum(plenum: &[f64], burst_hz: f64, dt: f64, n: usize, settle: usize) -> (f64, f64) {
+    let (mut start, mut on) = (Vec::new(), Vec::new());
+    // The burst law's phase arithmetic, so a tick is on here when it was on there.
+    const EPS: f64 = 1e-9;
+    for (k, &p) in plenum.iter().take(n).enumerate() {
+        let x = burst_hz * (k + settle) as f64 * dt;
+        let phase = x - (x + EPS).floor();
+        if phase < 0.5 - EPS {
+            on.push(p);
+            if phase / burst_hz < BURST_START_S - EPS {
+                start.push(p);
+            }
+        }
+    }
+    (crate::analysis::mean(&start), crate::analysis::mean(&on))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn bursts_are_the_carrier_gated_by_half_of_every_burst_period() {
+        let (dt, f, dc, burst_hz) = (1e-3, 20.0, 0.5, 2.0);
+        let law = BurstLaw {
+            n_inputs: 0,
+            f,
+            dc,
+            burst_hz,
+            dt,
+            tick: AtomicU64::new(0),
+        };
+        let mut out = [0.0];
+        let b: Vec<f64> = (0..2000)
+            .map(|_| {
+                law.eval(&[], &mut out);
+                out[0]
+            })
+            .collect();
+        // Four bursts of 250 ticks, each five carrier periods of 25 ticks on, 25 off.
+        assert_eq!(b.iter().sum::<f64>(), 4.0 * 5.0 * 25.0);
+        assert!(b[..25].iter().all(|&x| x == 1.0) && b[25..50].iter().all(|&x| x == 0.0));
+        assert!(b[250..500].iter().all(|&x| x == 0.0));
+        assert_eq!(b[500], 1.0);
+    }
+
+    #[test]
+    fn the_plenum_is_read_at_the_start_of_each_burst_and_while_on() {
+        // 1 Hz bursts, 1 ms ticks, the window starting 200 ticks into the run: the pressure is
+        // 3 in the first 50 ms of a burst, 2 in the rest of the on-half, 0 when off.
+        let (dt, settle) = (1e-3, 200);
+        let p: Vec<f64> = (0..3000)
+            .map(|k| match (k + settle) % 1000 {
+                t if t < 50 => 3.0,
+                t if t < 500 => 2.0,
+                _ => 0.0,
+            })
+            .collect();
+        let (start, on) = burst_plenum(&p, 1.0, dt, p.len(), settle);
+        assert_eq!(start, 3.0);
+        assert!((on - (50.0 * 3.0 + 450.0 * 2.0) / 500.0).abs() < 1e-12);
+    }
+}
