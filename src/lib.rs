@@ -1,10 +1,11 @@
 //! `mlc`: machine learning control. Genetic programming evolves closed-loop control laws, each law is
 //! compiled to native code with Cranelift, and a control loop runs it against a plant.
 //!
-//! Layers, lowest first (the rule below): [`law`], [`plant`] and [`analysis`] import nothing of ours;
-//! [`gp`] knows laws only; [`jit`] compiles gp expressions; [`sim`] are plants; [`rt`] runs a law
-//! against a plant; [`store`] keeps rows; `campaign` ties them together; [`web`] serves it all over
-//! HTTP.
+//! Layers, lowest first (ARCHITECTURE.md, "Layers"; `tests/layering.rs` checks it): [`law`],
+//! [`plant`], [`analysis`] and [`store`] import nothing of ours; [`gp`] knows laws only; [`jit`]
+//! compiles gp expressions; [`sim`] are plants (which may compute their own costs with
+//! `analysis`); [`rt`] runs a law against a plant (with `analysis`'s streaming cost in the tick);
+//! `campaign` ties them together; [`web`] serves it all over HTTP.
 
 pub mod analysis;
 pub mod campaign;

@@ -10,7 +10,7 @@ use mlc::jit::sample::LawSampler;
 use mlc::law::Law;
 use mlc::plant::{ActuatorKind, Plant};
 use mlc::rt::test_plant::Oscillator;
-use mlc::rt::{EpisodeConfig, EpisodeRunner, InputConfig};
+use mlc::rt::{EpisodeConfig, EpisodeRunner, InputConfig, UnforcedLaw, run_episode};
 use mlc::sim::Gmfm;
 use mlc::sim::mixing_layer::{MixingLayer, MlConfig};
 use rand::{RngExt, SeedableRng};
@@ -146,4 +146,23 @@ fn jit_and_interpreter_close_the_loop_identically() {
         let expr = sampler.expr(&mut rng, size, 1);
         check(&Gmfm::new, &cfg, &expr, 1);
     }
+}
+
+/// A verification plant defines its own evaluation: the loop runs exactly the steps its cost is
+/// defined over, on raw states, without probe costs (kept here, not in `rt`'s unit tests: `rt`
+/// never imports `sim`).
+#[test]
+fn verification_plants_run_the_steps_their_cost_is_defined_over() {
+    let mut g = Gmfm::new();
+    let cfg = EpisodeConfig::for_plant(&g);
+    assert!(cfg.inputs.raw_sensors && !cfg.probe_costs);
+    let layout = cfg.inputs.layout(g.feedback_sensors().len(), 1);
+    let zero = UnforcedLaw::for_plant(&g, layout.len());
+    let ep = run_episode(&zero, &mut g, &cfg, 0).unwrap();
+    assert_eq!(Some(ep.ticks as usize), g.own_cost_steps());
+    // docs/plant.md §4.2: b = 0 gives J = 0.100
+    let j = ep.own_cost.unwrap();
+    assert!((j - 0.1).abs() < 0.005, "J = {j}");
+    let osc = Oscillator::new(ActuatorKind::OnOff);
+    assert_eq!(EpisodeConfig::for_plant(&osc), EpisodeConfig::default());
 }

@@ -16,6 +16,20 @@ use super::CampaignError;
 use super::config::{CampaignConfig, Objective, PlantKind};
 use super::plants;
 
+/// First slot of the final statistics' evaluations: past any population (populations are
+/// bounded far below it by validation), so their (generation, slot, repetition) never collides
+/// with the engine's.
+pub const FINAL_SLOT: u32 = 1 << 30;
+
+/// The figure of merit a GP cost stands for.
+pub fn j_of_cost(goal: Objective, cost: f64) -> f64 {
+    match goal.goal() {
+        Some(g) if cost < BAD_COST => g.j_of_cost(cost),
+        Some(_) => f64::NAN,
+        None => cost,
+    }
+}
+
 /// What one flow condition's unforced run measured: the normalisation of J.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Unforced {

@@ -199,7 +199,7 @@ impl GenerationStatistics {
     pub fn new(goal: Objective, st: &GenerationStats, breeding: &BreedStats) -> Self {
         // A J that is not finite (bad value) is stored as null, as the JSON would have it.
         let j = |c: Option<f64>| {
-            c.map(|c| super::run::j_of_cost(goal, c))
+            c.map(|c| super::evaluate::j_of_cost(goal, c))
                 .filter(|j| j.is_finite())
         };
         let finite = |c: Option<f64>| c.filter(|c| c.is_finite());

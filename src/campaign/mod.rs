@@ -21,14 +21,14 @@ pub mod sysid;
 use thiserror::Error;
 
 pub use config::{CampaignConfig, ConfigError, Objective, PlantKind, Violation, Violations};
-pub use evaluate::{ConstantLaw, Outcome, PeriodicLaw, Unforced, Worker};
+pub use evaluate::{ConstantLaw, Outcome, PeriodicLaw, Unforced, Worker, j_of_cost};
 pub use event::{
     BreedingStatistics, CostStatistics, EndReason, Event, EventKind, GenerationStatistics,
     JQuartiles,
 };
 pub use manager::{EventSink, Manager, ManagerOptions, Progress, RunState};
 pub use overrides::ConfigRequestError;
-pub use run::{RunEnd, RunOptions, create, expected_evaluations, find_unfinished, j_of_cost, run};
+pub use run::{RunEnd, RunOptions, create, expected_evaluations, find_unfinished, run};
 pub use summary::{Summary, summary};
 
 /// Version of the code that computes results, independent of git: a hash of the crate's sources

@@ -32,7 +32,7 @@ mod rig;
 
 use super::CampaignError;
 use super::config::{CampaignConfig, Objective, PlantKind, ReferencePolicy, StopRule};
-use super::evaluate::{ConstantLaw, Outcome, Unforced, Worker};
+use super::evaluate::{ConstantLaw, FINAL_SLOT, Outcome, Unforced, Worker, j_of_cost};
 use super::event::{EndReason, Event, EventKind, GenerationStatistics};
 use super::openloop;
 use super::summary::{Summary, summary};
@@ -43,11 +43,6 @@ const TAG_REFERENCE: u64 = u64::MAX - 1;
 /// Index tag of the final statistics' seeds (with the individual's hash and its evaluation
 /// count).
 const TAG_FINAL: u64 = u64::MAX - 3;
-
-/// First slot of the final statistics' evaluations: past any population (populations are
-/// bounded far below it by validation), so their (generation, slot, repetition) never collides
-/// with the engine's.
-pub const FINAL_SLOT: u32 = 1 << 30;
 
 /// How a run is driven from outside.
 #[derive(Clone, Debug)]
@@ -921,15 +916,6 @@ fn same_reference(a: &ReferenceRow, b: &ReferenceRow) -> bool {
         w: if r.w.is_nan() { f64::NAN } else { r.w },
     };
     bits(&canon(a)) == bits(&canon(b))
-}
-
-/// The figure of merit a GP cost stands for.
-pub fn j_of_cost(goal: Objective, cost: f64) -> f64 {
-    match goal.goal() {
-        Some(g) if cost < crate::gp::BAD_COST => g.j_of_cost(cost),
-        Some(_) => f64::NAN,
-        None => cost,
-    }
 }
 
 /// Queue one fresh evaluation for the store, hand its cost to GP and announce it: the same for

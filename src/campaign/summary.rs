@@ -103,7 +103,9 @@ pub fn summary(store: &Store, id: i64, wall: Duration) -> Result<Summary, Campai
     // The final statistics' candidates: the individuals re-evaluated after the last generation.
     let mut candidates: Vec<(u64, CandidateSummary)> = Vec::new();
     for e in store.evaluations_in_generation(id, last.generation + 1)? {
-        if e.slot < super::run::FINAL_SLOT || candidates.iter().any(|(h, _)| *h == e.individual) {
+        if e.slot < super::evaluate::FINAL_SLOT
+            || candidates.iter().any(|(h, _)| *h == e.individual)
+        {
             continue;
         }
         let evals = store.evaluations_of(id, e.individual)?;

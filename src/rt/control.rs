@@ -418,7 +418,7 @@ pub struct Episode {
 
 impl Episode {
     /// `(J_K, J_W)` of this episode against an unforced reference episode (same seed and
-    /// stepping; see [`Unforced`]); `None` without probe costs on either side.
+    /// stepping; see [`UnforcedLaw`]); `None` without probe costs on either side.
     pub fn normalised(&self, unforced: &Episode) -> Option<(f64, f64)> {
         let (c, u) = (self.costs.as_ref()?, unforced.costs.as_ref()?);
         Some((j_k(c.k, u.k), j_w(c.w, u.w)))
@@ -684,14 +684,14 @@ impl EpisodeRunner {
 /// The unforced reference: a law whose outputs map to the plant's safe command every tick (jets
 /// off, zero forcing), for normalising J by an unforced run with the same seed and stepping.
 #[derive(Clone, Debug)]
-pub struct Unforced {
+pub struct UnforcedLaw {
     n_inputs: usize,
     values: Vec<f64>,
 }
 
-impl Unforced {
+impl UnforcedLaw {
     /// For `plant`, with `n_inputs` matching the loop's layout.
-    pub fn for_plant<P: Plant + ?Sized>(plant: &P, n_inputs: usize) -> Unforced {
+    pub fn for_plant<P: Plant + ?Sized>(plant: &P, n_inputs: usize) -> UnforcedLaw {
         let mut values = vec![0.0; plant.n_actuators()];
         plant.safe_command(&mut values);
         if plant.actuator_kind() == ActuatorKind::OnOff {
@@ -700,11 +700,11 @@ impl Unforced {
                 .iter_mut()
                 .for_each(|v| *v = if *v > 0.5 { 1.0 } else { -1.0 });
         }
-        Unforced { n_inputs, values }
+        UnforcedLaw { n_inputs, values }
     }
 }
 
-impl Law for Unforced {
+impl Law for UnforcedLaw {
     fn n_inputs(&self) -> usize {
         self.n_inputs
     }
@@ -765,28 +765,11 @@ mod tests {
                 traces: true,
                 ..Default::default()
             };
-            let u = Unforced::for_plant(&plant, 3);
+            let u = UnforcedLaw::for_plant(&plant, 3);
             let ep = run_episode(&u, &mut plant, &cfg, 1).unwrap();
             assert!(ep.traces.unwrap().commands.iter().all(|&c| c == 0.0));
             assert_eq!(ep.counters.safe_ticks, 0);
         }
-    }
-
-    #[test]
-    fn verification_plants_run_the_steps_their_cost_is_defined_over() {
-        use crate::plant::Plant;
-        let mut g = crate::sim::Gmfm::new();
-        let cfg = EpisodeConfig::for_plant(&g);
-        assert!(cfg.inputs.raw_sensors && !cfg.probe_costs);
-        let layout = cfg.inputs.layout(g.feedback_sensors().len(), 1);
-        let zero = Unforced::for_plant(&g, layout.len());
-        let ep = run_episode(&zero, &mut g, &cfg, 0).unwrap();
-        assert_eq!(Some(ep.ticks as usize), g.own_cost_steps());
-        // docs/plant.md §4.2: b = 0 gives J = 0.100
-        let j = ep.own_cost.unwrap();
-        assert!((j - 0.1).abs() < 0.005, "J = {j}");
-        let osc = Oscillator::new(ActuatorKind::OnOff);
-        assert_eq!(EpisodeConfig::for_plant(&osc), EpisodeConfig::default());
     }
 
     #[test]

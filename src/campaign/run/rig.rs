@@ -8,14 +8,14 @@
 
 use std::time::Instant;
 
+use crate::campaign::CampaignError;
+use crate::campaign::config::{CampaignConfig, PlantKind, ReferencePolicy};
+use crate::campaign::evaluate::{ConstantLaw, PeriodicLaw, Raw, Unforced, combine};
 use crate::gp::{EvalRequest, Expr, RequestId};
 use crate::law::Law;
 use crate::rt::RtError;
 use crate::store::{EvaluationRow, OpenLoopRefRow, ReferenceRow, TraceRole};
 
-use super::super::CampaignError;
-use super::super::config::{CampaignConfig, PlantKind, ReferencePolicy};
-use super::super::evaluate::{ConstantLaw, PeriodicLaw, Raw, Unforced, combine};
 use super::{EventKind, GenRefs, Runner, record, reference_row, trace_row};
 
 /// Attempts of a reference run before the campaign gives up on the rig.
