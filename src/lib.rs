@@ -9,6 +9,7 @@
 
 pub mod analysis;
 pub mod campaign;
+pub mod cost;
 pub mod gp;
 pub mod jit;
 pub mod law;

@@ -4,6 +4,12 @@
 
 use thiserror::Error;
 
+/// Name of the aux signal (see [`Plant::aux_names`]) that carries the jets' mass flow in kg/s;
+/// the campaign computes `C_mu` from it.
+pub const MASS_FLOW_AUX: &str = "mass_flow_kg_s";
+/// Name of the aux signal that carries the plenum pressure in mbar (the plenum figure).
+pub const PLENUM_AUX: &str = "plenum_pressure_mbar";
+
 /// How a law's raw output is turned into an actuation command (done by the loop, not the plant).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum ActuatorKind {

@@ -2,7 +2,7 @@
 //! reported at once.
 
 use mlc::gp::config::GpConfig;
-use mlc::gp::{ConfigErrors, Engine};
+use mlc::gp::{Engine, Violations};
 use serde_json::json;
 
 fn with(patch: serde_json::Value) -> GpConfig {
@@ -13,7 +13,7 @@ fn with(patch: serde_json::Value) -> GpConfig {
     serde_json::from_value(base).unwrap()
 }
 
-fn errors(c: &GpConfig) -> ConfigErrors {
+fn errors(c: &GpConfig) -> Violations {
     c.validate().expect_err("config should be invalid")
 }
 

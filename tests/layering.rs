@@ -19,16 +19,17 @@ use std::path::Path;
 const RULE: &[(&str, &[&str])] = &[
     ("law", &[]),
     ("plant", &[]),
-    ("analysis", &[]),
+    ("cost", &[]),
     ("store", &[]),
-    ("gp", &["law"]),
+    ("analysis", &["cost"]),
+    ("gp", &["law", "cost"]),
     ("jit", &["gp", "law"]),
-    ("sim", &["plant", "analysis"]),
+    ("sim", &["plant", "analysis", "cost"]),
     ("rt", &["law", "plant", "analysis"]),
     (
         "campaign",
         &[
-            "law", "plant", "analysis", "gp", "jit", "sim", "rt", "store",
+            "law", "plant", "cost", "analysis", "gp", "jit", "sim", "rt", "store",
         ],
     ),
     (
@@ -659,7 +660,8 @@ fn the_checker_reports_a_forbidden_arrow_with_file_line_and_rule() {
     let r = check(&files);
     assert_eq!(r.violations.len(), 1, "{:?}", r.violations);
     assert!(
-        r.violations[0].starts_with("src/gp/mod.rs:3: `crate::sim::Plant`: gp may import only law"),
+        r.violations[0]
+            .starts_with("src/gp/mod.rs:3: `crate::sim::Plant`: gp may import only law, cost"),
         "{}",
         r.violations[0]
     );

@@ -10,9 +10,15 @@
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
-/// Cost of an evaluation that failed (non-finite output, rejected run): huge in the minimising
-/// sense, as in OpenMLC.
-pub const BAD_COST: f64 = 1e36;
+pub use crate::cost::BAD_COST;
+
+/// The paper's moving-mean window for u' (s).
+pub const PAPER_TAU: f64 = 2.0;
+/// The paper's settle time before a law is scored (s): one full moving-mean window, and time for
+/// the flow to forget the previous law.
+pub const PAPER_SETTLE: f64 = 2.0;
+/// The paper's scoring time T (s).
+pub const PAPER_T: f64 = 10.0;
 
 /// Invalid timing of a cost specification.
 #[derive(Clone, Debug, PartialEq, Error)]
@@ -43,9 +49,9 @@ impl Default for CostSpec {
     fn default() -> Self {
         CostSpec {
             dt: 1e-3,
-            tau: 2.0,
-            settle: 2.0,
-            t_eval: 10.0,
+            tau: PAPER_TAU,
+            settle: PAPER_SETTLE,
+            t_eval: PAPER_T,
         }
     }
 }

@@ -419,7 +419,7 @@ impl CampaignConfig {
     /// Evaluation time T actually used.
     pub fn t_eval(&self) -> f64 {
         self.t.unwrap_or(match self.plant {
-            PlantKind::MixingLayer | PlantKind::Rig => 10.0,
+            PlantKind::MixingLayer | PlantKind::Rig => crate::analysis::costs::PAPER_T,
             PlantKind::Gmfm => crate::sim::gmfm::GMFM_STEPS as f64 * crate::sim::gmfm::GMFM_DT,
             PlantKind::Lorenz => {
                 crate::sim::lorenz::LORENZ_STEPS as f64 * crate::sim::lorenz::LORENZ_DT
@@ -430,7 +430,7 @@ impl CampaignConfig {
     /// Settle time actually used.
     pub fn settle_time(&self) -> f64 {
         self.settle.unwrap_or(match self.plant {
-            PlantKind::MixingLayer | PlantKind::Rig => 2.0,
+            PlantKind::MixingLayer | PlantKind::Rig => crate::analysis::costs::PAPER_SETTLE,
             PlantKind::Gmfm | PlantKind::Lorenz => 0.0,
         })
     }

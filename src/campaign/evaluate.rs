@@ -9,7 +9,7 @@ use std::time::Instant;
 use crate::analysis::dominant_frequency;
 use crate::gp::BAD_COST;
 use crate::law::Law;
-use crate::plant::Plant;
+use crate::plant::{MASS_FLOW_AUX, Plant};
 use crate::rt::{Episode, EpisodeConfig, EpisodeRunner, Pacing, Traces};
 
 use super::CampaignError;
@@ -112,7 +112,7 @@ impl Worker {
                 plant
                     .aux_names()
                     .iter()
-                    .position(|n| *n == plants::MASS_FLOW_AUX)
+                    .position(|n| *n == MASS_FLOW_AUX)
                     .map(|i| (i, scale))
             });
             conditions.push(Condition {

@@ -15,7 +15,7 @@ use crate::analysis::{FigureWindow, Figures, RunRecord};
 use crate::gp::{Expr, Interpreter};
 use crate::jit::Compiler;
 use crate::law::Law;
-use crate::plant::Plant;
+use crate::plant::{PLENUM_AUX, Plant};
 use crate::sim::mixing_layer::{NP, SUBSTEPS};
 use crate::sim::openloop::Forcing;
 use crate::store::{EvaluationRow, Store};
@@ -24,9 +24,6 @@ use super::CampaignError;
 use super::config::{CampaignConfig, FlowCondition, Objective, PlantKind};
 use super::evaluate::{ConstantLaw, Outcome, Recorded, Unforced, Worker};
 use super::plants;
-
-/// The aux signal the plenum trace is read from.
-const PLENUM_AUX: &str = "plenum_pressure_mbar";
 
 /// One law on a campaign's plant.
 #[derive(Clone, Debug)]

@@ -47,7 +47,7 @@ pub enum CampaignError {
     #[error("store: {0}")]
     Store(#[from] crate::store::StoreError),
     #[error("GP: {0}")]
-    Gp(#[from] crate::gp::ConfigErrors),
+    Gp(#[from] crate::gp::Violations),
     #[error("GP engine: {0}")]
     Tell(#[from] crate::gp::TellError),
     #[error("JIT: {0}")]

@@ -19,9 +19,6 @@ pub struct BuiltPlant {
     pub c_mu_per_kg_s: Option<f64>,
 }
 
-/// Name of the aux signal that carries the jets' mass flow.
-pub const MASS_FLOW_AUX: &str = "mass_flow_kg_s";
-
 /// Number of flow conditions a law is scored over (1 for the verification plants).
 pub fn n_conditions(cfg: &CampaignConfig) -> usize {
     match cfg.plant {

@@ -19,6 +19,7 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
+use crate::analysis::costs::{PAPER_SETTLE, PAPER_TAU};
 use crate::analysis::sysid::{
     self as id, EraOptions, OkidOptions, SysidError as NumericsError, Taper,
 };
@@ -128,8 +129,8 @@ impl Default for SysidRequest {
             repeats: 300,
             holdout_repeats: None,
             t_run: 30.0,
-            settle: 2.0,
-            tau: 2.0,
+            settle: PAPER_SETTLE,
+            tau: PAPER_TAU,
             lambda: 4.0,
             mean_hold: 0.1,
             dt: 4e-3,

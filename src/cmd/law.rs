@@ -9,6 +9,7 @@ use clap::Args;
 use serde::Serialize;
 
 use mlc::analysis::FigureWindow;
+use mlc::analysis::costs::{PAPER_SETTLE, PAPER_T};
 use mlc::analysis::plot::write_figures;
 use mlc::campaign::config::PiGain;
 use mlc::campaign::law_run::{ConditionReport, LawRunRequest, run_law};
@@ -28,10 +29,10 @@ pub struct LawArgs {
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
     /// Settle time before scoring (s).
-    #[arg(long, default_value_t = 2.0)]
+    #[arg(long, default_value_t = PAPER_SETTLE)]
     pub settle: f64,
     /// Scoring time T (s).
-    #[arg(long, default_value_t = 10.0)]
+    #[arg(long, default_value_t = PAPER_T)]
     pub t: f64,
     /// Run the reference interpreter instead of the JIT.
     #[arg(long)]

@@ -99,7 +99,7 @@ pub struct InputArgs {
     #[arg(long)]
     pub filtered: Option<f64>,
     /// Moving-mean window for u' (s).
-    #[arg(long, default_value_t = 2.0)]
+    #[arg(long, default_value_t = mlc::analysis::costs::PAPER_TAU)]
     pub tau: f64,
     /// S = raw sensor values instead of u' (default for the verification plants).
     #[arg(long)]

@@ -131,7 +131,7 @@ impl Regression {
 
     /// Run a whole campaign with `config` (which must have 3 sensors and one output); the best
     /// cost after each generation and the best law's LISP at the end.
-    pub fn run(&self, config: GpConfig) -> Result<(Vec<f64>, String), crate::gp::ConfigErrors> {
+    pub fn run(&self, config: GpConfig) -> Result<(Vec<f64>, String), crate::gp::Violations> {
         let mut engine = Engine::new(config)?;
         let mut best = Vec::new();
         loop {

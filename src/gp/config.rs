@@ -11,6 +11,7 @@ use std::fmt;
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
+use crate::cost::BAD_COST;
 use crate::gp::ops::{Op, op_set};
 use crate::law::InputLayout;
 
@@ -310,7 +311,7 @@ pub struct GpConfig {
     /// random inputs), as xMLC does.
     pub behavioural_duplicates: bool,
     /// An evaluation whose cost is non-finite or above this is a bad value (ranked last, reported
-    /// as [`crate::gp::population::BAD_COST`]).
+    /// as [`BAD_COST`]).
     pub bad_value_threshold: f64,
     pub seed: u64,
     /// Number of outputs `m` (one tree each; several print as `(root ...)`).
@@ -344,7 +345,7 @@ impl Default for GpConfig {
             estimator: Estimator::Mean,
             duplicates: DuplicatePolicy::EveryGeneration,
             behavioural_duplicates: false,
-            bad_value_threshold: 1e36,
+            bad_value_threshold: BAD_COST,
             seed: 0,
             outputs: 1,
             inputs: InputLayout::sensors(1),
@@ -354,12 +355,12 @@ impl Default for GpConfig {
 
 /// One violation: the field path and what is allowed.
 #[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
-pub struct ConfigError {
+pub struct Violation {
     pub field: String,
     pub message: String,
 }
 
-impl fmt::Display for ConfigError {
+impl fmt::Display for Violation {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         write!(f, "{}: {}", self.field, self.message)
     }
@@ -367,9 +368,9 @@ impl fmt::Display for ConfigError {
 
 /// Every violation of a config (never empty when returned as an error).
 #[derive(Clone, Debug, PartialEq, Eq, Error, Serialize, Deserialize)]
-pub struct ConfigErrors(pub Vec<ConfigError>);
+pub struct Violations(pub Vec<Violation>);
 
-impl fmt::Display for ConfigErrors {
+impl fmt::Display for Violations {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         write!(f, "invalid GP configuration: ")?;
         for (i, e) in self.0.iter().enumerate() {
@@ -382,18 +383,18 @@ impl fmt::Display for ConfigErrors {
     }
 }
 
-impl ConfigErrors {
+impl Violations {
     /// The field paths, in order (handy for forms and tests).
     pub fn fields(&self) -> Vec<&str> {
         self.0.iter().map(|e| e.field.as_str()).collect()
     }
 }
 
-struct Check(Vec<ConfigError>);
+struct Check(Vec<Violation>);
 
 impl Check {
     fn fail(&mut self, field: impl Into<String>, message: impl Into<String>) {
-        self.0.push(ConfigError {
+        self.0.push(Violation {
             field: field.into(),
             message: message.into(),
         });
@@ -442,7 +443,7 @@ impl GpConfig {
     }
 
     /// Every violation, each with its field path and the allowed range.
-    pub fn validate(&self) -> Result<(), ConfigErrors> {
+    pub fn validate(&self) -> Result<(), Violations> {
         let mut c = Check(Vec::new());
         c.range_usize("gp.generations", self.generations, 1, MAX_GENERATIONS);
 
@@ -659,7 +660,7 @@ impl GpConfig {
         if c.0.is_empty() {
             Ok(())
         } else {
-            Err(ConfigErrors(c.0))
+            Err(Violations(c.0))
         }
     }
 }

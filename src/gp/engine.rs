@@ -20,7 +20,7 @@ use rand::RngExt;
 use rand_chacha::ChaCha8Rng;
 use thiserror::Error;
 
-use crate::gp::config::{ConfigErrors, DuplicatePolicy, GpConfig};
+use crate::gp::config::{DuplicatePolicy, GpConfig, Violations};
 use crate::gp::expr::Expr;
 use crate::gp::population::{
     BreedStats, GenerationSnapshot, GenerationStats, IndividualId, IndividualView, Operation,
@@ -102,7 +102,7 @@ pub struct Engine {
 }
 
 impl Engine {
-    pub fn new(config: GpConfig) -> Result<Engine, ConfigErrors> {
+    pub fn new(config: GpConfig) -> Result<Engine, Violations> {
         config.validate()?;
         let fingerprinter = config
             .behavioural_duplicates

@@ -14,7 +14,7 @@ pub mod random;
 pub mod select;
 pub mod variation;
 
-pub use config::{ConfigError, ConfigErrors, GpConfig};
+pub use config::{GpConfig, Violation, Violations};
 pub use engine::{Engine, EvalRequest, Progress, TellError};
 pub use expr::{Expr, Node, NodeKind, ParseError, ParseErrorKind, Tree};
 pub use interp::Interpreter;

@@ -228,20 +228,20 @@ impl Op {
     }
 
     /// A one-line statement of the protected meaning, for documentation and the API.
-    pub fn meaning(self) -> &'static str {
+    pub fn meaning(self) -> String {
         match self {
-            Op::Add => "a + b",
-            Op::Sub => "a - b",
-            Op::Mul => "a * b",
-            Op::Div => "a / (|b| < 1e-3 ? copysign(1e-3, b) : b)",
-            Op::Sin => "sin(x)",
-            Op::Cos => "cos(x)",
-            Op::Exp => "exp(x > 700 ? 700 : x)",
-            Op::Tanh => "tanh(x)",
-            Op::Log => "ln(|x| < 1e-3 ? 1e-3 : |x|)",
-            Op::Abs => "|x|",
-            Op::Sqrt => "sqrt(|x|)",
-            Op::Heaviside => "x > 0 ? 1 : 0 (NaN -> 0)",
+            Op::Add => "a + b".into(),
+            Op::Sub => "a - b".into(),
+            Op::Mul => "a * b".into(),
+            Op::Div => format!("a / (|b| < {DIV_EPS:e} ? copysign({DIV_EPS:e}, b) : b)"),
+            Op::Sin => "sin(x)".into(),
+            Op::Cos => "cos(x)".into(),
+            Op::Exp => format!("exp(x > {EXP_MAX} ? {EXP_MAX} : x)"),
+            Op::Tanh => "tanh(x)".into(),
+            Op::Log => format!("ln(|x| < {LOG_EPS:e} ? {LOG_EPS:e} : |x|)"),
+            Op::Abs => "|x|".into(),
+            Op::Sqrt => "sqrt(|x|)".into(),
+            Op::Heaviside => "x > 0 ? 1 : 0 (NaN -> 0)".into(),
         }
     }
 

@@ -12,8 +12,7 @@ use crate::gp::config::Estimator;
 use crate::gp::expr::Expr;
 use crate::gp::variation::MutationKind;
 
-/// The cost reported for a bad individual (OpenMLC's `badvalue`).
-pub const BAD_COST: f64 = 1e36;
+pub use crate::cost::BAD_COST;
 
 /// An individual's identity: the hash of its canonical form (constants rounded to the campaign's
 /// precision, commutative operands ordered). Serialised as 16 hex digits, because JSON numbers

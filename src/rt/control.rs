@@ -7,6 +7,7 @@
 
 use serde::Serialize;
 
+use crate::analysis::costs::{PAPER_SETTLE, PAPER_T};
 use crate::analysis::{CostAccumulator, CostSpec, Costs, duty_cycle, j_k, j_w};
 use crate::law::Law;
 use crate::plant::{ActuatorKind, Plant, PlantFault};
@@ -315,8 +316,8 @@ impl Default for EpisodeConfig {
     /// The paper's evaluation: 2 s settle (one moving-mean window), T = 10 s, as fast as possible.
     fn default() -> Self {
         EpisodeConfig {
-            settle: 2.0,
-            duration: 10.0,
+            settle: PAPER_SETTLE,
+            duration: PAPER_T,
             inputs: InputConfig::default(),
             pacing: Pacing::AsFastAsPossible,
             probe_costs: true,

@@ -8,6 +8,7 @@
 use serde::{Deserialize, Serialize};
 
 use crate::analysis::MovingMean;
+use crate::analysis::costs::PAPER_TAU;
 use crate::law::InputLayout;
 
 use super::RtError;
@@ -34,7 +35,7 @@ pub struct InputConfig {
 }
 
 fn default_tau() -> f64 {
-    2.0
+    PAPER_TAU
 }
 
 impl Default for InputConfig {

@@ -16,6 +16,7 @@ use std::time::Duration;
 use serde::Serialize;
 use thiserror::Error;
 
+use crate::analysis::costs::{PAPER_SETTLE, PAPER_T};
 use crate::analysis::{CostAccumulator, CostSpec};
 use crate::law::Law;
 use crate::plant::Plant;
@@ -50,8 +51,8 @@ impl Default for LiveConfig {
             inputs: InputConfig::default(),
             pacing: Pacing::AsFastAsPossible,
             seed: 0,
-            settle: 2.0,
-            duration: 10.0,
+            settle: PAPER_SETTLE,
+            duration: PAPER_T,
             realtime: None,
             return_capacity: 4,
         }

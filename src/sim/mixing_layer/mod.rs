@@ -16,7 +16,7 @@ pub use actuator::{RigConstants, SUBSTEPS};
 pub use flow::{FlowCondition, FlowError, MlConfig, PiSetting, X200, X500};
 pub use model::{ConstantsError, MlConstants, NB, NP};
 
-use crate::plant::{ActuatorKind, Plant, PlantFault};
+use crate::plant::{ActuatorKind, MASS_FLOW_AUX, PLENUM_AUX, Plant, PlantFault};
 use actuator::Actuator;
 use model::{Geometry, MARCH_EVERY, NTOP, RESOLUTION, TOP_SUB, fast_tanh};
 use rand::{Rng, SeedableRng};
@@ -28,12 +28,7 @@ const COST: [usize; NP] = [
     0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16, 17, 18, 19, 20,
 ];
 /// Aux signals, in `read_aux` order.
-pub const AUX_NAMES: [&str; 4] = [
-    "plenum_pressure_mbar",
-    "jet_state",
-    "mass_flow_kg_s",
-    "jet_velocity_m_s",
-];
+pub const AUX_NAMES: [&str; 4] = [PLENUM_AUX, "jet_state", MASS_FLOW_AUX, "jet_velocity_m_s"];
 /// Plant time run at construction to reach the warm unforced state (s).
 pub const WARM_UP: f64 = 4.0;
 /// ChaCha stream of the hot wires' calibration drift (the flow's noise uses stream 0).
