@@ -225,7 +225,7 @@ fn mean_field_campaign_beats_the_unforced_flow_by_far() {
     let (id, _, s) = run_fresh(&dir.path("g.db"), &cfg);
     let store = Store::open(dir.path("g.db"), Durability::Normal).unwrap();
     let g1 = store.generation(id, 1).unwrap().unwrap();
-    // b = 0 is the unforced reference: J = 0.100 (PLANT.md).
+    // b = 0 is the unforced reference: J = 0.100 (docs/plant.md, section 4.1).
     assert!(
         (g1.unforced.j - 0.100).abs() < 0.002,
         "unforced J {}",

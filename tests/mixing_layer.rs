@@ -120,7 +120,8 @@ fn bad_input_is_rejected_or_safe() {
     );
 }
 
-/// PLANT.md: "different seeds give a spread of J of a few per cent (3-10 % in the paper)".
+/// docs/plant.md, section 2.6: different seeds spread J by a few per cent (the paper reports a J
+/// rms of 3-10 % of the mean).
 /// Within one generation J = K / K_u with K_u fixed, so the spread of J over seeds is that of K
 /// (and of W), measured here at the two optima of the map.
 #[test]
@@ -205,7 +206,7 @@ fn optimum_frequency_scales_with_theta_and_speed() {
     );
 }
 
-/// PLANT.md's table at LS x = 200 mm on the paper's full map (60 frequencies x 4 duty cycles,
+/// The calibration table of docs/plant.md, section 3.3 (LS, x = 200 mm), on the paper's full map (60 frequencies x 4 duty cycles,
 /// T = 10 s), averaged over the calibration's noise seeds, with the shipped constants: every row
 /// at its target as the calibration's loss reads it (docs/plant.md, section 3.1), and the two
 /// rows over every point on each seed's own map as far as they hold there (section 3.3).

@@ -160,7 +160,7 @@ fn verification_plants_run_the_steps_their_cost_is_defined_over() {
     let zero = UnforcedLaw::for_plant(&g, layout.len());
     let ep = run_episode(&zero, &mut g, &cfg, 0).unwrap();
     assert_eq!(Some(ep.ticks as usize), g.own_cost_steps());
-    // docs/plant.md §4.2: b = 0 gives J = 0.100
+    // docs/plant.md §4.1: b = 0 gives J = 0.100
     let j = ep.own_cost.unwrap();
     assert!((j - 0.1).abs() < 0.005, "J = {j}");
     let osc = Oscillator::new(ActuatorKind::OnOff);

@@ -1,4 +1,4 @@
-//! The 2-D vortex-blob mixing layer (PLANT.md's physics check, docs/plant.md section 3.5): its
+//! The 2-D vortex-blob mixing layer (the physics check of docs/plant.md, section 3.5): its
 //! Biot-Savart closure gives the free streams, it is deterministic per seed, and the fast
 //! model's optimum frequency moves with the station and the speed as the blob layer's does.
 
@@ -78,10 +78,11 @@ fn same_seed_same_result_other_seed_differs() {
     assert!(VortexBlobLayer::new(FlowCondition::ls(), f64::NAN).is_err());
 }
 
-/// PLANT.md: "moving the station downstream moves the map's optimum frequencies down roughly
-/// in proportion to 1/theta(x); raising the speed moves them up with Uc/theta". The blob layer
-/// has no growth law, saturation or calibrated constant: the optimum of each model must move in
-/// the right direction by roughly the theta scaling, and the two models must roughly agree.
+/// docs/plant.md, section 2.7: moving the station downstream moves the map's optimum frequencies
+/// down roughly in proportion to 1/theta(x); raising the speed moves them up with Uc/theta. The
+/// blob layer has no growth law, saturation or calibrated constant: the optimum of each model
+/// must move in the right direction by roughly the theta scaling, and the two models must
+/// roughly agree.
 #[test]
 fn the_fast_model_scales_like_the_blob_layer() {
     let rows = scaling_check(1).unwrap();
