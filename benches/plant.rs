@@ -21,7 +21,7 @@ fn bench_plants(c: &mut Criterion) {
             black_box(s[10])
         })
     });
-    let mut ml5 = MixingLayer::new(MlConfig::new(mlc::sim::FlowCondition::hs(), 0.5)).unwrap();
+    let mut ml5 = MixingLayer::new(MlConfig::new(mlc::sim::Flow::hs(), 0.5)).unwrap();
     ml5.reset(1, &mut s).unwrap();
     g.bench_function("mixing_layer_hs500", |b| {
         b.iter(|| {

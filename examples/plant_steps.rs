@@ -5,7 +5,7 @@
 //! construction warms up 4000 steps). Prints the loop's CPU time per step to stderr.
 
 use mlc::plant::Plant;
-use mlc::sim::FlowCondition;
+use mlc::sim::Flow;
 use mlc::sim::mixing_layer::{MixingLayer, MlConfig};
 use std::hint::black_box;
 
@@ -24,7 +24,7 @@ fn cpu_time() -> f64 {
 fn main() {
     let args: Vec<String> = std::env::args().collect();
     let (cfg, half) = match args.get(1).map(String::as_str) {
-        Some("hs500") => (MlConfig::new(FlowCondition::hs(), 0.5), 11),
+        Some("hs500") => (MlConfig::new(Flow::hs(), 0.5), 11),
         _ => (MlConfig::ls200(), 23),
     };
     let n: usize = args.get(2).and_then(|s| s.parse().ok()).unwrap_or(200_000);

@@ -14,7 +14,7 @@ use mlc::campaign::{self, CampaignConfig, CampaignError, EventKind, RunEnd, RunO
 use mlc::gp::config::{FirstRest, PopulationSizes};
 use mlc::plant::{ActuatorKind, Plant, PlantFault};
 use mlc::rt::{RigServer, RigServerConfig, RigServerStats};
-use mlc::sim::mixing_layer::{FlowCondition, MixingLayer, MlConfig, X200};
+use mlc::sim::mixing_layer::{Flow, MixingLayer, MlConfig, X200};
 use mlc::store::{CampaignStatus, Store};
 
 /// The simulated mixing layer; on the episode started by reset number `stall_reset` (1-based)
@@ -75,7 +75,7 @@ impl Rig {
 
     fn start_at(listen: SocketAddr, stall_reset: Option<u64>) -> Rig {
         let plant = Stalling {
-            inner: MixingLayer::new(MlConfig::new(FlowCondition::ls(), X200)).unwrap(),
+            inner: MixingLayer::new(MlConfig::new(Flow::ls(), X200)).unwrap(),
             stall_reset,
             resets: 0,
             steps: 0,

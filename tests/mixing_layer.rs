@@ -5,7 +5,7 @@
 use mlc::analysis::CostSpec;
 use mlc::plant::Plant;
 use mlc::sim::calibrate::{CALIBRATION_SEEDS, JW_MIN_TARGET, evaluate, near_band};
-use mlc::sim::mixing_layer::{FlowCondition, FlowError, MixingLayer, MlConfig, MlConstants};
+use mlc::sim::mixing_layer::{Flow, FlowError, MixingLayer, MlConfig, MlConstants};
 use mlc::sim::openloop::{Forcing, OpenLoopMap, map_frequencies, open_loop_map, run_openloop};
 
 fn trace(seed: u64, n: usize) -> Vec<f64> {
@@ -88,11 +88,11 @@ fn sensors_are_quantised_and_plausible() {
 #[test]
 fn bad_input_is_rejected_or_safe() {
     assert!(matches!(
-        FlowCondition::by_name("supersonic"),
+        Flow::by_name("supersonic"),
         Err(FlowError::UnknownFlow(_))
     ));
     for x in [0.0, -0.2, f64::NAN, f64::INFINITY] {
-        let e = MixingLayer::new(MlConfig::new(FlowCondition::ls(), x)).unwrap_err();
+        let e = MixingLayer::new(MlConfig::new(Flow::ls(), x)).unwrap_err();
         assert!(e.to_string().contains("x ="), "{e}");
     }
     // NaN actuation = jets off, bit for bit.
@@ -162,7 +162,7 @@ fn optimum_frequency(map: &OpenLoopMap) -> f64 {
     mlc::sim::openloop::jw_weighted_optimum(map.points.iter().map(|p| (p.f, p.j_w)))
 }
 
-fn map_at(flow: FlowCondition, x: f64) -> OpenLoopMap {
+fn map_at(flow: Flow, x: f64) -> OpenLoopMap {
     let all = map_frequencies();
     let freqs: Vec<f64> = all.iter().step_by(2).copied().collect();
     let spec = CostSpec {
@@ -182,19 +182,19 @@ fn map_at(flow: FlowCondition, x: f64) -> OpenLoopMap {
 
 #[test]
 fn optimum_frequency_scales_with_theta_and_speed() {
-    let ls200 = optimum_frequency(&map_at(FlowCondition::ls(), 0.2));
-    let ls500 = optimum_frequency(&map_at(FlowCondition::ls(), 0.5));
-    let hs200 = optimum_frequency(&map_at(FlowCondition::hs(), 0.2));
-    let theta = |f: FlowCondition, x: f64| MlConstants::default().theta_base(&f, x);
+    let ls200 = optimum_frequency(&map_at(Flow::ls(), 0.2));
+    let ls500 = optimum_frequency(&map_at(Flow::ls(), 0.5));
+    let hs200 = optimum_frequency(&map_at(Flow::hs(), 0.2));
+    let theta = |f: Flow, x: f64| MlConstants::default().theta_base(&f, x);
     // Downstream: down roughly like 1/theta(x).
-    let expect_x = theta(FlowCondition::ls(), 0.2) / theta(FlowCondition::ls(), 0.5);
+    let expect_x = theta(Flow::ls(), 0.2) / theta(Flow::ls(), 0.5);
     let r_x = ls500 / ls200;
     assert!(
         r_x < 1.0 && r_x > 0.5 * expect_x && r_x < 1.6 * expect_x,
         "x: {ls200} -> {ls500} Hz, ratio {r_x} vs {expect_x}"
     );
     // Faster: up roughly like Uc/theta.
-    let (ls, hs) = (FlowCondition::ls(), FlowCondition::hs());
+    let (ls, hs) = (Flow::ls(), Flow::hs());
     let expect_u = (hs.uc() / theta(hs, 0.2)) / (ls.uc() / theta(ls, 0.2));
     let r_u = hs200 / ls200;
     eprintln!(

@@ -9,7 +9,7 @@
 
 use mlc::plant::Plant;
 use mlc::sim::mixing_layer::{
-    FlowCondition, MixingLayer, MlConfig, MlConstants, PiSetting, RigConstants, SUBSTEPS,
+    Flow, MixingLayer, MlConfig, MlConstants, PiSetting, RigConstants, SUBSTEPS,
 };
 use mlc::sim::openloop::Forcing;
 
@@ -68,8 +68,8 @@ fn rig() -> RigConstants {
     }
 }
 
-fn ls() -> FlowCondition {
-    FlowCondition {
+fn ls() -> Flow {
+    Flow {
         u1: 4.7,
         u2: 1.3,
         theta_bl: 0.73e-3,
@@ -78,8 +78,8 @@ fn ls() -> FlowCondition {
     }
 }
 
-fn hs() -> FlowCondition {
-    FlowCondition {
+fn hs() -> Flow {
+    Flow {
         u1: 9.0,
         u2: 1.7,
         theta_bl: 0.81e-3,

@@ -2,7 +2,7 @@
 //! Biot-Savart closure gives the free streams, it is deterministic per seed, and the fast
 //! model's optimum frequency moves with the station and the speed as the blob layer's does.
 
-use mlc::sim::FlowCondition;
+use mlc::sim::Flow;
 use mlc::sim::openloop::Forcing;
 use mlc::sim::vortex_blob::{ScalingRatios, VortexBlobLayer, blob_run, blob_spec, scaling_check};
 
@@ -10,7 +10,7 @@ use mlc::sim::vortex_blob::{ScalingRatios, VortexBlobLayer, blob_run, blob_spec,
 /// the free streams once the domain has filled, the inner ones a layer that has rolled up.
 #[test]
 fn the_outer_probes_read_the_free_streams() {
-    for (flow, x) in [(FlowCondition::ls(), 0.2), (FlowCondition::hs(), 0.5)] {
+    for (flow, x) in [(Flow::ls(), 0.2), (Flow::hs(), 0.5)] {
         let mut layer = VortexBlobLayer::new(flow, x).unwrap();
         layer.reset(1);
         let mut s = [0.0; 21];
@@ -55,7 +55,7 @@ fn the_outer_probes_read_the_free_streams() {
 fn same_seed_same_result_other_seed_differs() {
     let run = |seed| {
         blob_run(
-            FlowCondition::ls(),
+            Flow::ls(),
             0.2,
             Forcing::Periodic { f: 20.0, dc: 0.5 },
             seed,
@@ -66,16 +66,16 @@ fn same_seed_same_result_other_seed_differs() {
     let (a, b, c) = (run(4), run(4), run(5));
     assert_eq!(a, b);
     assert_ne!(a.k, c.k);
-    let steady = blob_run(FlowCondition::ls(), 0.2, Forcing::Steady, 1, blob_spec());
+    let steady = blob_run(Flow::ls(), 0.2, Forcing::Steady, 1, blob_spec());
     assert!(steady.unwrap_err().to_string().contains("steady"));
     let coarse = mlc::analysis::CostSpec {
         dt: 2e-3,
         ..blob_spec()
     };
-    let unforced = blob_run(FlowCondition::ls(), 0.2, Forcing::Unforced, 1, coarse);
+    let unforced = blob_run(Flow::ls(), 0.2, Forcing::Unforced, 1, coarse);
     assert!(unforced.unwrap_err().to_string().contains("dt"));
-    assert!(VortexBlobLayer::new(FlowCondition::ls(), 0.0).is_err());
-    assert!(VortexBlobLayer::new(FlowCondition::ls(), f64::NAN).is_err());
+    assert!(VortexBlobLayer::new(Flow::ls(), 0.0).is_err());
+    assert!(VortexBlobLayer::new(Flow::ls(), f64::NAN).is_err());
 }
 
 /// docs/plant.md, section 2.7: moving the station downstream moves the map's optimum frequencies

@@ -31,9 +31,9 @@ pub fn n_conditions(cfg: &CampaignConfig) -> usize {
 pub fn ml_config(cfg: &CampaignConfig, condition: usize) -> Result<MlConfig, CampaignError> {
     let m = &cfg.mixing_layer;
     let flow = match m.flow.get(condition) {
-        Some(FlowCondition::Ls) => ml::FlowCondition::ls(),
-        Some(FlowCondition::Hs) => ml::FlowCondition::hs(),
-        Some(FlowCondition::Custom(c)) => ml::FlowCondition::custom(c.u1, c.u2, c.theta_mm * 1e-3)
+        Some(FlowCondition::Ls) => ml::Flow::ls(),
+        Some(FlowCondition::Hs) => ml::Flow::hs(),
+        Some(FlowCondition::Custom(c)) => ml::Flow::custom(c.u1, c.u2, c.theta_mm * 1e-3)
             .map_err(|e| CampaignError::Plant(e.to_string()))?,
         None => return Err(CampaignError::Internal("flow condition index out of range")),
     };

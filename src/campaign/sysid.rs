@@ -26,7 +26,7 @@ use crate::analysis::sysid::{
 use crate::analysis::{CostSpec, MovingMean};
 use crate::gp::random::{Purpose, derive_seed};
 use crate::plant::Plant;
-use crate::sim::mixing_layer::{FlowCondition, MixingLayer, MlConfig, MlConstants, NP, SUBSTEPS};
+use crate::sim::mixing_layer::{Flow, MixingLayer, MlConfig, MlConstants, NP, SUBSTEPS};
 use crate::sim::openloop::{MAP_DUTY, OpenLoopMap, map_frequencies, open_loop_map};
 
 use super::config::CampaignConfig;
@@ -505,7 +505,7 @@ pub struct Timing {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct SysidReport {
     pub request: SysidRequest,
-    pub flow_condition: FlowCondition,
+    pub flow_condition: Flow,
     pub x_mm: f64,
     pub holdout_repeats: usize,
     /// Identification samples per run (after the settle).

@@ -57,7 +57,7 @@ struct LawOutput<'a> {
     law: &'a str,
     flow: String,
     /// The condition the flow text resolved to (a custom one's boundary-layer class included).
-    flow_condition: ml::FlowCondition,
+    flow_condition: ml::Flow,
     x_mm: f64,
     seed: u64,
     j_k: f64,

@@ -4,7 +4,7 @@ use anyhow::{Context, Result};
 use clap::Args;
 use mlc::analysis::CostSpec;
 use mlc::sim::calibrate::evaluate;
-use mlc::sim::mixing_layer::{FlowCondition, MlConfig, MlConstants};
+use mlc::sim::mixing_layer::{Flow, MlConfig, MlConstants};
 use mlc::sim::openloop::{MAP_DUTY, MapPoint, map_frequencies, mean_open_loop_map};
 use serde_json::json;
 
@@ -44,7 +44,7 @@ fn point_json(p: &MapPoint) -> serde_json::Value {
 }
 
 pub fn run(a: MapArgs) -> Result<()> {
-    let flow = FlowCondition::from_spec(&a.flow)?;
+    let flow = Flow::from_spec(&a.flow)?;
     if !(a.x.is_finite() && a.x > 0.0) {
         anyhow::bail!(
             "--x = {} mm is out of range: the station must be > 0 mm downstream",

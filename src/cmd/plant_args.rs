@@ -11,7 +11,7 @@ use mlc::law::{InputLayout, Law};
 use mlc::plant::{ActuatorKind, Plant};
 use mlc::rt::InputConfig;
 use mlc::rt::test_plant::Oscillator;
-use mlc::sim::mixing_layer::{FlowCondition, MixingLayer, MlConfig};
+use mlc::sim::mixing_layer::{Flow, MixingLayer, MlConfig};
 use mlc::sim::{Gmfm, Lorenz};
 
 use super::eval::describe_parse_error;
@@ -55,7 +55,7 @@ pub struct FlowArgs {
 
 impl FlowArgs {
     pub fn mixing_layer(&self) -> Result<MixingLayer> {
-        let flow = FlowCondition::from_spec(&self.flow)?;
+        let flow = Flow::from_spec(&self.flow)?;
         if !(self.x.is_finite() && self.x > 0.0) {
             bail!(
                 "--x = {} mm is out of range: the station must be > 0 mm downstream",
@@ -133,7 +133,7 @@ pub fn build_law(text: &str, layout: &InputLayout, interp: bool) -> Result<Box<d
 /// checked by the plant's own parser first for its messages (field by position, unit).
 pub fn campaign_flow(spec: &str) -> Result<mlc::campaign::config::FlowCondition> {
     use mlc::campaign::config::{CustomFlow, FlowCondition as Cfg};
-    FlowCondition::from_spec(spec)?;
+    Flow::from_spec(spec)?;
     if spec.contains(',') {
         let v: Vec<f64> = spec
             .split(',')
@@ -145,7 +145,7 @@ pub fn campaign_flow(spec: &str) -> Result<mlc::campaign::config::FlowCondition>
             theta_mm: v[2],
         }));
     }
-    Ok(if FlowCondition::by_name(spec)? == FlowCondition::hs() {
+    Ok(if Flow::by_name(spec)? == Flow::hs() {
         Cfg::Hs
     } else {
         Cfg::Ls

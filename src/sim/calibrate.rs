@@ -257,7 +257,7 @@ pub fn trailing_edge_spectrum(
 ) -> Result<TrailingEdgeSpectrum, OpenLoopError> {
     use crate::plant::Plant;
     let mut p = MixingLayer::with_constants(
-        MlConfig::new(super::mixing_layer::FlowCondition::ls(), TE_STATION),
+        MlConfig::new(super::mixing_layer::Flow::ls(), TE_STATION),
         c,
         RigConstants::default(),
     )?;

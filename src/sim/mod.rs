@@ -13,5 +13,5 @@ pub mod vortex_blob;
 
 pub use gmfm::Gmfm;
 pub use lorenz::Lorenz;
-pub use mixing_layer::{FlowCondition, MixingLayer, MlConfig};
+pub use mixing_layer::{Flow, MixingLayer, MlConfig};
 pub use openloop::{Forcing, OpenLoopMap, open_loop_map, run_openloop};

@@ -7,7 +7,7 @@
 //! checks how the fast model's optimum frequency moves with the station and the speed
 //! (`mlc blob-check`).
 
-use super::mixing_layer::{FlowCondition, NP, SUBSTEPS};
+use super::mixing_layer::{Flow, NP, SUBSTEPS};
 use super::openloop::{Forcing, OpenLoopError, jw_weighted_optimum};
 use crate::analysis::{CostAccumulator, CostSpec};
 use rand::{RngExt, SeedableRng};
@@ -44,7 +44,7 @@ struct Heun {
 /// One layer at one station.
 #[derive(Clone, Debug)]
 pub struct VortexBlobLayer {
-    flow: FlowCondition,
+    flow: Flow,
     x: f64,
     /// Krasny's regularisation radius (m), chosen so that the sheet's linearly most amplified
     /// frequency is the fast model's f_te: linearised, the regularised sheet grows at
@@ -62,7 +62,7 @@ pub struct VortexBlobLayer {
 
 impl VortexBlobLayer {
     /// A layer for `flow` with its rake at `x` (m), empty until `reset`.
-    pub fn new(flow: FlowCondition, x: f64) -> Result<Self, OpenLoopError> {
+    pub fn new(flow: Flow, x: f64) -> Result<Self, OpenLoopError> {
         flow.validate()?;
         if !(x.is_finite() && x > 0.0 && x <= 2.0) {
             return Err(OpenLoopError::OutOfRange {
@@ -208,7 +208,7 @@ pub struct BlobRun {
 
 /// One open-loop run (`spec` timing; the domain fills during the settle time).
 pub fn blob_run(
-    flow: FlowCondition,
+    flow: Flow,
     x: f64,
     forcing: Forcing,
     seed: u64,
@@ -283,7 +283,7 @@ pub struct BlobOptimum {
 }
 
 pub fn blob_optimum(
-    flow: FlowCondition,
+    flow: Flow,
     x: f64,
     freqs: &[f64],
     seed: u64,
@@ -352,9 +352,9 @@ pub fn scaling_check(seed: u64) -> Result<Vec<ScalingRow>, OpenLoopError> {
         ..CostSpec::default()
     };
     [
-        ("ls", FlowCondition::ls(), 0.2),
-        ("ls", FlowCondition::ls(), 0.5),
-        ("hs", FlowCondition::hs(), 0.2),
+        ("ls", Flow::ls(), 0.2),
+        ("ls", Flow::ls(), 0.5),
+        ("hs", Flow::hs(), 0.2),
     ]
     .into_iter()
     .map(|(name, flow, x)| {

@@ -68,7 +68,7 @@ fn check(
 
 /// The two streams and the boundary layer at the trailing edge.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
-pub struct FlowCondition {
+pub struct Flow {
     /// High-speed stream (m/s).
     pub u1: f64,
     /// Low-speed stream (m/s).
@@ -83,10 +83,10 @@ pub struct FlowCondition {
     pub f_kh: Option<f64>,
 }
 
-impl FlowCondition {
+impl Flow {
     /// Low speed: U1 = 4.7, U2 = 1.3 m/s, laminar BL theta = 0.73 mm, f_KH = 90 Hz.
     pub fn ls() -> Self {
-        FlowCondition {
+        Flow {
             u1: 4.7,
             u2: 1.3,
             theta_bl: 0.73e-3,
@@ -96,7 +96,7 @@ impl FlowCondition {
     }
     /// High speed: U1 = 9, U2 = 1.7 m/s, turbulent BL theta = 0.81 mm (f_KH derived).
     pub fn hs() -> Self {
-        FlowCondition {
+        Flow {
             u1: 9.0,
             u2: 1.7,
             theta_bl: 0.81e-3,
@@ -107,7 +107,7 @@ impl FlowCondition {
     /// Any two streams `u1 > u2 >= 0` and a boundary-layer thickness, laminar below
     /// [`RE_THETA_TRANSITION`].
     pub fn custom(u1: f64, u2: f64, theta_bl: f64) -> Result<Self, FlowError> {
-        let f = FlowCondition {
+        let f = Flow {
             u1,
             u2,
             theta_bl,
@@ -226,7 +226,7 @@ pub enum PiSetting {
 /// Everything that fixes a mixing-layer plant except its model constants and noise seed.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct MlConfig {
-    pub flow: FlowCondition,
+    pub flow: Flow,
     /// Rake station downstream of the trailing edge (m); 0.2 and 0.5 in the paper.
     pub x: f64,
     pub pi: PiSetting,
@@ -236,7 +236,7 @@ pub struct MlConfig {
 
 impl MlConfig {
     /// The paper's nominal setting: PI well damped, 15 mbar.
-    pub fn new(flow: FlowCondition, x: f64) -> Self {
+    pub fn new(flow: Flow, x: f64) -> Self {
         MlConfig {
             flow,
             x,
@@ -246,7 +246,7 @@ impl MlConfig {
     }
     /// LS at x = 200 mm, nominal actuation (the calibration condition).
     pub fn ls200() -> Self {
-        Self::new(FlowCondition::ls(), X200)
+        Self::new(Flow::ls(), X200)
     }
     /// The high-gain experiment: PI ten times more sensitive, 25 mbar.
     pub fn high_gain(mut self) -> Self {
@@ -278,11 +278,11 @@ mod tests {
 
     #[test]
     fn paper_conditions() {
-        let ls = FlowCondition::ls();
+        let ls = Flow::ls();
         assert!((ls.uc() - 3.0).abs() < 1e-12);
         assert!((ls.lambda() - 3.4 / 6.0).abs() < 1e-12);
         assert!((ls.f_te() - 90.0).abs() < 1e-9);
-        let hs = FlowCondition::hs();
+        let hs = Flow::hs();
         assert!((hs.uc() - 5.35).abs() < 1e-12);
         // HS: thicker BL but faster flow: higher trailing-edge frequency.
         assert!(hs.f_te() > 120.0 && hs.f_te() < 170.0, "{}", hs.f_te());
@@ -291,40 +291,36 @@ mod tests {
     #[test]
     fn bad_input() {
         assert_eq!(
-            FlowCondition::by_name("medium"),
+            Flow::by_name("medium"),
             Err(FlowError::UnknownFlow("medium".into()))
         );
-        assert!(FlowCondition::by_name("LS").is_ok());
+        assert!(Flow::by_name("LS").is_ok());
         assert!(matches!(
-            MlConfig::new(FlowCondition::ls(), 0.0).validate(),
+            MlConfig::new(Flow::ls(), 0.0).validate(),
             Err(FlowError::OutOfRange { field: "x", .. })
         ));
-        assert!(
-            MlConfig::new(FlowCondition::ls(), f64::NAN)
-                .validate()
-                .is_err()
-        );
-        assert!(FlowCondition::custom(1.0, 2.0, 1e-3).is_err());
+        assert!(MlConfig::new(Flow::ls(), f64::NAN).validate().is_err());
+        assert!(Flow::custom(1.0, 2.0, 1e-3).is_err());
         // The command line's custom form, in the config's units (theta in mm).
-        let f = FlowCondition::from_spec(" 6, 1.5 ,0.8").unwrap();
-        assert_eq!(f, FlowCondition::custom(6.0, 1.5, 0.8e-3).unwrap());
+        let f = Flow::from_spec(" 6, 1.5 ,0.8").unwrap();
+        assert_eq!(f, Flow::custom(6.0, 1.5, 0.8e-3).unwrap());
         assert!(!f.turbulent_bl, "Re_theta = 320 is laminar");
-        assert!(FlowCondition::from_spec("9,1.7,2").unwrap().turbulent_bl);
+        assert!(Flow::from_spec("9,1.7,2").unwrap().turbulent_bl);
         // A custom flow with a paper condition's numbers is that condition.
-        let hs = FlowCondition::hs();
-        let like_hs = FlowCondition::custom(hs.u1, hs.u2, hs.theta_bl).unwrap();
+        let hs = Flow::hs();
+        let like_hs = Flow::custom(hs.u1, hs.u2, hs.theta_bl).unwrap();
         assert_eq!(like_hs, hs);
-        let ls = FlowCondition::ls();
-        let like_ls = FlowCondition::custom(ls.u1, ls.u2, ls.theta_bl).unwrap();
+        let ls = Flow::ls();
+        let like_ls = Flow::custom(ls.u1, ls.u2, ls.theta_bl).unwrap();
         assert!(!like_ls.turbulent_bl);
         assert!(
             (like_ls.f_te() - ls.f_te()).abs() < 1e-9,
             "{}",
             like_ls.f_te()
         );
-        assert_eq!(FlowCondition::from_spec("HS"), Ok(FlowCondition::hs()));
+        assert_eq!(Flow::from_spec("HS"), Ok(Flow::hs()));
         assert_eq!(
-            FlowCondition::from_spec("6,fast,0.8"),
+            Flow::from_spec("6,fast,0.8"),
             Err(FlowError::BadCustomField {
                 spec: "6,fast,0.8".into(),
                 position: 2,
@@ -333,30 +329,30 @@ mod tests {
             })
         );
         assert_eq!(
-            FlowCondition::from_spec("6,1.5,0.8,1"),
+            Flow::from_spec("6,1.5,0.8,1"),
             Err(FlowError::CustomFieldCount {
                 spec: "6,1.5,0.8,1".into(),
                 got: 4
             })
         );
         assert!(matches!(
-            FlowCondition::from_spec("6,1.5,60"),
+            Flow::from_spec("6,1.5,60"),
             Err(FlowError::OutOfRange {
                 field: "theta (field 3, mm)",
                 ..
             })
         ));
         assert!(matches!(
-            FlowCondition::from_spec("1.5,6,0.8"),
+            Flow::from_spec("1.5,6,0.8"),
             Err(FlowError::OutOfRange { field: "u2", .. })
         ));
         assert!(matches!(
-            FlowCondition::from_spec("6,1.5,NaN"),
+            Flow::from_spec("6,1.5,NaN"),
             Err(FlowError::OutOfRange {
                 field: "theta (field 3, mm)",
                 ..
             })
         ));
-        assert!(FlowCondition::custom(6.0, 2.0, 1e-3).is_ok());
+        assert!(Flow::custom(6.0, 2.0, 1e-3).is_ok());
     }
 }

@@ -13,7 +13,7 @@ pub mod flow;
 pub mod model;
 
 pub use actuator::{RigConstants, SUBSTEPS};
-pub use flow::{FlowCondition, FlowError, MlConfig, PiSetting, X200, X500};
+pub use flow::{Flow, FlowError, MlConfig, PiSetting, X200, X500};
 pub use model::{ConstantsError, MlConstants, NB, NP};
 
 use crate::plant::{ActuatorKind, MASS_FLOW_AUX, PLENUM_AUX, Plant, PlantFault};
@@ -693,7 +693,7 @@ mod tests {
     /// without AVX2 both plants run the baseline).
     #[test]
     fn wide_and_baseline_paths_are_bit_identical() {
-        let cfgs = [MlConfig::ls200(), MlConfig::new(FlowCondition::hs(), X500)];
+        let cfgs = [MlConfig::ls200(), MlConfig::new(Flow::hs(), X500)];
         for cfg in cfgs {
             let mut a = MixingLayer::new(cfg).expect("valid config");
             let mut b = a.clone();

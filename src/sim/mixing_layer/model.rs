@@ -139,7 +139,7 @@ pub struct MlConstants {
 impl MlConstants {
     /// The base momentum thickness `theta_0 + c_spread lambda x` of `flow` at `x` (m): the
     /// natural layer's, without the forced thickening (mechanism 2 of docs/plant.md §2).
-    pub fn theta_base(&self, flow: &super::flow::FlowCondition, x: f64) -> f64 {
+    pub fn theta_base(&self, flow: &super::flow::Flow, x: f64) -> f64 {
         flow.theta0() + self.c_spread * flow.lambda() * x
     }
 
@@ -377,7 +377,7 @@ pub struct Geometry {
 }
 
 impl Geometry {
-    pub fn new(c: MlConstants, flow: &super::flow::FlowCondition, x: f64, dt: f64) -> Self {
+    pub fn new(c: MlConstants, flow: &super::flow::Flow, x: f64, dt: f64) -> Self {
         let uc = flow.uc();
         let lambda = flow.lambda();
         let theta0 = flow.theta0();
@@ -621,7 +621,7 @@ mod tests {
     fn march_is_bounded_for_any_input() {
         use rand::{RngExt, SeedableRng};
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(9);
-        let flow = crate::sim::mixing_layer::FlowCondition::ls();
+        let flow = crate::sim::mixing_layer::Flow::ls();
         for trial in 0..400 {
             // Fields are initialised in source order: the same draws as field by field.
             let c = MlConstants {
