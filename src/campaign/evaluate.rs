@@ -9,12 +9,26 @@ use std::time::Instant;
 use crate::analysis::dominant_frequency;
 use crate::gp::BAD_COST;
 use crate::law::Law;
-use crate::plant::Plant;
+use crate::plant::{MASS_FLOW_AUX, Plant};
 use crate::rt::{Episode, EpisodeConfig, EpisodeRunner, Pacing, Traces};
 
 use super::CampaignError;
 use super::config::{CampaignConfig, Objective, PlantKind};
 use super::plants;
+
+/// First slot of the final statistics' evaluations: past any population (populations are
+/// bounded far below it by validation), so their (generation, slot, repetition) never collides
+/// with the engine's.
+pub const FINAL_SLOT: u32 = 1 << 30;
+
+/// The figure of merit a GP cost stands for.
+pub fn j_of_cost(goal: Objective, cost: f64) -> f64 {
+    match goal.goal() {
+        Some(g) if cost < BAD_COST => g.j_of_cost(cost),
+        Some(_) => f64::NAN,
+        None => cost,
+    }
+}
 
 /// What one flow condition's unforced run measured: the normalisation of J.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -98,7 +112,7 @@ impl Worker {
                 plant
                     .aux_names()
                     .iter()
-                    .position(|n| *n == plants::MASS_FLOW_AUX)
+                    .position(|n| *n == MASS_FLOW_AUX)
                     .map(|i| (i, scale))
             });
             conditions.push(Condition {

@@ -203,7 +203,7 @@ fn run(
     let plenum = r
         .aux_names
         .iter()
-        .position(|n| *n == "plenum_pressure_mbar")
+        .position(|n| *n == crate::plant::PLENUM_AUX)
         .map(|i| {
             r.episode
                 .aux

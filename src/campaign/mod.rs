@@ -22,14 +22,14 @@ pub mod sysid;
 use thiserror::Error;
 
 pub use config::{CampaignConfig, ConfigError, Objective, PlantKind, Violation, Violations};
-pub use evaluate::{ConstantLaw, Outcome, PeriodicLaw, Unforced, Worker};
+pub use evaluate::{ConstantLaw, Outcome, PeriodicLaw, Unforced, Worker, j_of_cost};
 pub use event::{
     BreedingStatistics, CostStatistics, EndReason, Event, EventKind, GenerationStatistics,
     JQuartiles,
 };
 pub use manager::{EventSink, Manager, ManagerOptions, Progress, RunState};
 pub use overrides::ConfigRequestError;
-pub use run::{RunEnd, RunOptions, create, expected_evaluations, find_unfinished, j_of_cost, run};
+pub use run::{RunEnd, RunOptions, create, expected_evaluations, find_unfinished, run};
 pub use summary::{Summary, summary};
 
 /// Version of the code that computes results, independent of git: a hash of the crate's sources
@@ -48,7 +48,7 @@ pub enum CampaignError {
     #[error("store: {0}")]
     Store(#[from] crate::store::StoreError),
     #[error("GP: {0}")]
-    Gp(#[from] crate::gp::ConfigErrors),
+    Gp(#[from] crate::gp::Violations),
     #[error("GP engine: {0}")]
     Tell(#[from] crate::gp::TellError),
     #[error("JIT: {0}")]

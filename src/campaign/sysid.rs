@@ -19,13 +19,14 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
+use crate::analysis::costs::{PAPER_SETTLE, PAPER_TAU};
 use crate::analysis::sysid::{
     self as id, EraOptions, OkidOptions, SysidError as NumericsError, Taper,
 };
 use crate::analysis::{CostSpec, MovingMean};
 use crate::gp::random::{Purpose, derive_seed};
 use crate::plant::Plant;
-use crate::sim::mixing_layer::{FlowCondition, MixingLayer, MlConfig, MlConstants, NP, SUBSTEPS};
+use crate::sim::mixing_layer::{Flow, MixingLayer, MlConfig, MlConstants, NP, SUBSTEPS};
 use crate::sim::openloop::{MAP_DUTY, OpenLoopMap, map_frequencies, open_loop_map};
 
 use super::config::CampaignConfig;
@@ -128,8 +129,8 @@ impl Default for SysidRequest {
             repeats: 300,
             holdout_repeats: None,
             t_run: 30.0,
-            settle: 2.0,
-            tau: 2.0,
+            settle: PAPER_SETTLE,
+            tau: PAPER_TAU,
             lambda: 4.0,
             mean_hold: 0.1,
             dt: 4e-3,
@@ -504,7 +505,7 @@ pub struct Timing {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct SysidReport {
     pub request: SysidRequest,
-    pub flow_condition: FlowCondition,
+    pub flow_condition: Flow,
     pub x_mm: f64,
     pub holdout_repeats: usize,
     /// Identification samples per run (after the settle).

@@ -6,8 +6,8 @@ use std::ops::RangeBounds;
 
 use crate::store::{ReferenceRunRow, ReferenceUncertainty};
 
-use super::super::config::ReferencePolicy;
-use super::super::evaluate::Unforced;
+use crate::campaign::config::ReferencePolicy;
+use crate::campaign::evaluate::Unforced;
 
 /// One unforced run: one entry per flow condition.
 pub(super) type UnforcedRun = Vec<Unforced>;
