@@ -51,6 +51,16 @@ pub struct BenchArgs {
     /// Register allocator of the JIT.
     #[arg(long, value_enum, default_value_t = RegAllocArg::SinglePass)]
     pub regalloc: RegAllocArg,
+    /// How the JIT emits sin, cos, exp, log and tanh: inline IR (the default) or calls to the
+    /// same `libm` crate functions (same bits; shows what inlining buys).
+    #[arg(long, value_enum, default_value_t = KernelsArg::Inline)]
+    pub kernels: KernelsArg,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum KernelsArg {
+    Inline,
+    Call,
 }
 
 #[derive(Subcommand, Debug)]
@@ -268,6 +278,7 @@ pub fn run(args: BenchArgs) -> Result<()> {
             RegAllocArg::SinglePass => RegAlloc::SinglePass,
             RegAllocArg::Backtracking => RegAlloc::Backtracking,
         },
+        inline_kernels: args.kernels == KernelsArg::Inline,
         ..CompilerOptions::default()
     })?;
     let mut rows = Vec::new();
@@ -332,10 +343,11 @@ pub fn run(args: BenchArgs) -> Result<()> {
             );
         }
         println!(
-            "({} laws per row, {} calls per side: per law the best of {PASSES} interleaved windows, regalloc {:?}, inputs uniform in [-1, 1]; load average {})",
+            "({} laws per row, {} calls per side: per law the best of {PASSES} interleaved windows, regalloc {:?}, kernels {:?}, inputs uniform in [-1, 1]; load average {})",
             rows.first().map_or(0, |r| r.laws),
             args.calls,
             args.regalloc,
+            args.kernels,
             load_average()
         );
     }

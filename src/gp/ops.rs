@@ -1,8 +1,10 @@
 //! THE operator table: arity, LISP name, infix form and protected semantics of every operator,
 //! written once. The interpreter calls [`Op::apply1`]/[`Op::apply2`]; the JIT emits the same float
-//! operations in the same order from [`Op::lowering`] and calls the very same libm symbols
-//! ([`LIBM`]), which is what makes JIT and interpreter agree bit for bit. Printers and the
-//! simplifier read names and algebraic properties from here. Nothing here may allocate.
+//! operations in the same order from [`Op::lowering`]. The transcendental kernels are the pure-Rust
+//! `libm` crate's ([`LibmFn`]), never the platform's C library, so results are the same on every
+//! machine; the JIT inlines an operation-for-operation translation of those very functions.
+//! Printers and the simplifier read names and algebraic properties from here. Nothing here may
+//! allocate.
 
 use std::fmt;
 
@@ -13,19 +15,25 @@ pub const LOG_EPS: f64 = 1e-3;
 /// `exp(x) = exp(min(x, EXP_MAX))`, written as compare+select so NaN stays NaN.
 pub const EXP_MAX: f64 = 700.0;
 
-// The transcendentals come from the C library, never from a Rust reimplementation: the JIT calls
-// these same symbols, and glibc's results are what both sides must reproduce.
-mod c {
-    unsafe extern "C" {
-        pub safe fn sin(x: f64) -> f64;
-        pub safe fn cos(x: f64) -> f64;
-        pub safe fn exp(x: f64) -> f64;
-        pub safe fn log(x: f64) -> f64;
-        pub safe fn tanh(x: f64) -> f64;
-    }
+// The out-of-line entry points the JIT may call (sin/cos huge-argument reduction): the crate's
+// functions behind the C calling convention.
+extern "C" fn libm_sin(x: f64) -> f64 {
+    libm::sin(x)
+}
+extern "C" fn libm_cos(x: f64) -> f64 {
+    libm::cos(x)
+}
+extern "C" fn libm_exp(x: f64) -> f64 {
+    libm::exp(x)
+}
+extern "C" fn libm_log(x: f64) -> f64 {
+    libm::log(x)
+}
+extern "C" fn libm_tanh(x: f64) -> f64 {
+    libm::tanh(x)
 }
 
-/// A libm function both the interpreter and the JIT call.
+/// A kernel of the `libm` crate: the interpreter calls it, the JIT inlines its translation.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub enum LibmFn {
     Sin,
@@ -35,7 +43,7 @@ pub enum LibmFn {
     Tanh,
 }
 
-/// Every libm function, for registering the symbols with the JIT.
+/// Every kernel.
 pub const LIBM: [LibmFn; 5] = [
     LibmFn::Sin,
     LibmFn::Cos,
@@ -45,36 +53,44 @@ pub const LIBM: [LibmFn; 5] = [
 ];
 
 impl LibmFn {
-    /// The name the JIT imports and registers the symbol under.
+    /// The name the JIT registers the crate function's C entry point under.
     pub fn symbol(self) -> &'static str {
         match self {
-            LibmFn::Sin => "sin",
-            LibmFn::Cos => "cos",
-            LibmFn::Exp => "exp",
-            LibmFn::Log => "log",
-            LibmFn::Tanh => "tanh",
+            LibmFn::Sin => "mlc_libm_sin",
+            LibmFn::Cos => "mlc_libm_cos",
+            LibmFn::Exp => "mlc_libm_exp",
+            LibmFn::Log => "mlc_libm_log",
+            LibmFn::Tanh => "mlc_libm_tanh",
         }
     }
 
-    /// The function itself (the address the JIT links against).
+    /// The crate function behind the C calling convention (what the JIT links against when it
+    /// calls out of line: the huge-argument path of sin/cos, or every call when told not to
+    /// inline, for comparison).
     pub fn function(self) -> extern "C" fn(f64) -> f64 {
         match self {
-            LibmFn::Sin => c::sin,
-            LibmFn::Cos => c::cos,
-            LibmFn::Exp => c::exp,
-            LibmFn::Log => c::log,
-            LibmFn::Tanh => c::tanh,
+            LibmFn::Sin => libm_sin,
+            LibmFn::Cos => libm_cos,
+            LibmFn::Exp => libm_exp,
+            LibmFn::Log => libm_log,
+            LibmFn::Tanh => libm_tanh,
         }
+    }
+
+    /// Whether the JIT's inline translation keeps an out-of-line call for some inputs: sin and
+    /// cos call the crate for `|x| >= 2^20 * pi/2`, infinities and NaN (its `rem_pio2_large`).
+    pub fn has_out_of_line_path(self) -> bool {
+        matches!(self, LibmFn::Sin | LibmFn::Cos)
     }
 
     #[inline(always)]
     pub fn call(self, x: f64) -> f64 {
         match self {
-            LibmFn::Sin => c::sin(x),
-            LibmFn::Cos => c::cos(x),
-            LibmFn::Exp => c::exp(x),
-            LibmFn::Log => c::log(x),
-            LibmFn::Tanh => c::tanh(x),
+            LibmFn::Sin => libm::sin(x),
+            LibmFn::Cos => libm::cos(x),
+            LibmFn::Exp => libm::exp(x),
+            LibmFn::Log => libm::log(x),
+            LibmFn::Tanh => libm::tanh(x),
         }
     }
 }
@@ -90,7 +106,7 @@ pub enum Lowering {
     ProtectedDiv {
         eps: f64,
     },
-    /// `f(x)` with a libm function.
+    /// `f(x)` with a kernel of the `libm` crate.
     Call(LibmFn),
     /// `exp(x > max ? max : x)`.
     ClampedExp {
@@ -262,7 +278,7 @@ impl Op {
         }
     }
 
-    /// The libm function this operator calls, if any.
+    /// The `libm` kernel this operator uses, if any.
     pub fn libm(self) -> Option<LibmFn> {
         match self.lowering() {
             Lowering::Call(f) => Some(f),
@@ -373,13 +389,16 @@ mod tests {
     }
 
     #[test]
-    fn libm_matches_std() {
-        // std's sin etc. also lower to the C library on Linux; a mismatch here would mean the
-        // interpreter and the JIT are not calling what we think.
-        for x in [0.1, -2.5, 13.0, 700.0] {
-            assert_eq!(LibmFn::Sin.call(x).to_bits(), x.sin().to_bits());
-            assert_eq!(LibmFn::Exp.call(x).to_bits(), x.exp().to_bits());
+    fn kernels_are_the_libm_crate() {
+        // The C entry points the JIT links against are the same functions the interpreter calls.
+        for f in LIBM {
+            for x in [0.1, -2.5, 13.0, 700.0, 1e7, f64::NAN] {
+                let (a, b) = (f.call(x), f.function()(x));
+                assert!(a.to_bits() == b.to_bits(), "{f:?}({x})");
+            }
         }
+        assert_eq!(LibmFn::Exp.call(0.0), 1.0);
+        assert_eq!(LibmFn::Log.call(1.0), 0.0);
     }
 
     #[test]

@@ -18,10 +18,10 @@ use thiserror::Error;
 
 use crate::gp::expr::Expr;
 use crate::gp::interp::LayoutError;
-use crate::gp::ops::{LIBM, Lowering};
+use crate::gp::ops::{LIBM, LibmFn, Lowering};
 use crate::law::{InputKind, InputLayout, Law};
 
-use super::lower::{LawSource, LibmImports, build_function};
+use super::lower::{LawSource, LibmImports, build_function, build_kernel_function};
 
 /// The native signature of a compiled law: reads `n_inputs` doubles from `inputs`, writes
 /// `n_outputs` doubles to `outputs`. Calling it is `unsafe`: the pointers must be valid for those
@@ -55,6 +55,9 @@ pub struct CompilerOptions {
     /// Fold constant-only subtrees at compile time through the operator table (bit-exact: it is
     /// the interpreter's own computation). Off only to test the lowering of every operator.
     pub fold_constants: bool,
+    /// Emit the `libm` kernels inline (the default). Off, each one is a call to the crate's
+    /// function: the same bits, kept to measure what inlining buys.
+    pub inline_kernels: bool,
 }
 
 impl Default for CompilerOptions {
@@ -63,6 +66,7 @@ impl Default for CompilerOptions {
             regalloc: RegAlloc::SinglePass,
             verifier: cfg!(debug_assertions),
             fold_constants: true,
+            inline_kernels: true,
         }
     }
 }
@@ -185,6 +189,29 @@ impl CompiledLaw {
     }
 }
 
+/// One `libm` kernel compiled alone as `extern "C" fn(f64) -> f64`, exactly as it is emitted
+/// inside laws: for testing the translation against the crate on millions of inputs.
+#[derive(Clone)]
+pub struct CompiledKernel {
+    func: extern "C" fn(f64) -> f64,
+    _code: Arc<CodeMemory>,
+}
+
+impl CompiledKernel {
+    #[inline]
+    pub fn call(&self, x: f64) -> f64 {
+        (self.func)(x)
+    }
+}
+
+impl fmt::Debug for CompiledKernel {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.debug_struct("CompiledKernel")
+            .field("func", &(self.func as *const u8))
+            .finish()
+    }
+}
+
 impl fmt::Debug for CompiledLaw {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         f.debug_struct("CompiledLaw")
@@ -279,6 +306,53 @@ impl Compiler {
         &self.options
     }
 
+    fn new_module(&self) -> CodeMemory {
+        let mut builder = JITBuilder::with_isa(self.isa.clone(), default_libcall_names());
+        for f in LIBM {
+            builder.symbol(f.symbol(), f.function() as *const u8);
+        }
+        CodeMemory(Mutex::new(Some(JITModule::new(builder))))
+    }
+
+    /// Compile the bare kernel `f` (inline or called, as the options say) into a module of its
+    /// own.
+    pub fn compile_kernel(&self, f: LibmFn) -> Result<CompiledKernel, JitError> {
+        // An error drops `code`, which frees whatever was already emitted.
+        let mut code = self.new_module();
+        let module = code.module_mut();
+        let mut signature = module.make_signature();
+        signature.params.push(ir::AbiParam::new(ir::types::F64));
+        signature.returns.push(ir::AbiParam::new(ir::types::F64));
+        let mut imports = LibmImports::new(module);
+        let mut ctx = module.make_context();
+        let mut fctx = FunctionBuilderContext::new();
+        let id = module
+            .declare_anonymous_function(&signature)
+            .map_err(JitError::module)?;
+        ctx.func.signature = signature;
+        ctx.func.name = ir::UserFuncName::user(0, id.as_u32());
+        build_kernel_function(
+            &mut ctx.func,
+            &mut fctx,
+            module,
+            &mut imports,
+            f,
+            self.options.inline_kernels,
+        )?;
+        module
+            .define_function(id, &mut ctx)
+            .map_err(JitError::module)?;
+        module.finalize_definitions().map_err(JitError::module)?;
+        let ptr = module.get_finalized_function(id);
+        Ok(CompiledKernel {
+            // SAFETY: `ptr` is a finalised function of `code` defined with the signature
+            // `(f64) -> f64` in the platform's default C calling convention; `code` is kept alive
+            // by the returned handle.
+            func: unsafe { std::mem::transmute::<*const u8, extern "C" fn(f64) -> f64>(ptr) },
+            _code: Arc::new(code),
+        })
+    }
+
     /// Compile one law into a module of its own.
     pub fn compile(&self, expr: &Expr, layout: &InputLayout) -> Result<CompiledLaw, JitError> {
         let mut laws = self.compile_batch(std::slice::from_ref(expr), layout)?;
@@ -303,12 +377,8 @@ impl Compiler {
                 .map_err(|(kind, i)| JitError::layout(law, kind, i, layout))?;
         }
 
-        let mut builder = JITBuilder::with_isa(self.isa.clone(), default_libcall_names());
-        for f in LIBM {
-            builder.symbol(f.symbol(), f.function() as *const u8);
-        }
         // From here on an error drops `code`, which frees whatever was already emitted.
-        let mut code = CodeMemory(Mutex::new(Some(JITModule::new(builder))));
+        let mut code = self.new_module();
         let module = code.module_mut();
 
         let ptr_type = module.target_config().pointer_type();
@@ -346,6 +416,7 @@ impl Compiler {
                     expr,
                     layout,
                     fold_constants: self.options.fold_constants,
+                    inline_kernels: self.options.inline_kernels,
                     index: law,
                 },
             )?;

@@ -1,7 +1,8 @@
 //! Lowering of one expression to one Cranelift function `(inputs: *const f64, outputs: *mut f64)`.
 //! Every operator is translated from its [`Lowering`] in `gp::ops` into exactly the float
 //! operations the interpreter executes, in the same order; protected operators become
-//! compare+select (never `fmin`/`fmax`). Subtrees made only of constants are folded at compile time
+//! compare+select (never `fmin`/`fmax`); the `libm` kernels are emitted inline by
+//! [`super::kernels`] (or called, when the options say so). Subtrees made only of constants are folded at compile time
 //! by calling the operator table itself ([`Op::apply1`]/[`Op::apply2`]) — the very computation the
 //! interpreter performs at run time, so the result is the same double.
 
@@ -16,8 +17,9 @@ use crate::gp::ops::{LIBM, LibmFn, Lowering, Op};
 use crate::law::InputLayout;
 
 use super::compile::JitError;
+use super::kernels::KernelEmitter;
 
-/// The libm functions of one module: each declared at most once, on first use.
+/// The out-of-line kernel entry points of one module: each declared at most once, on first use.
 pub(crate) struct LibmImports {
     signature: ir::Signature,
     ids: Vec<(LibmFn, FuncId)>,
@@ -59,6 +61,8 @@ struct Emitter<'a, 'b> {
     imports: &'a mut LibmImports,
     /// Functions imported into the current function (at most one reference each).
     refs: Vec<(LibmFn, FuncRef)>,
+    /// Emit the kernels inline (else call the crate's functions).
+    inline: bool,
 }
 
 impl Emitter<'_, '_> {
@@ -69,8 +73,8 @@ impl Emitter<'_, '_> {
         }
     }
 
-    fn call(&mut self, f: LibmFn, x: Value) -> Result<Value, JitError> {
-        let fref = match self.refs.iter().find(|(g, _)| *g == f) {
+    fn func_ref(&mut self, f: LibmFn) -> Result<FuncRef, JitError> {
+        Ok(match self.refs.iter().find(|(g, _)| *g == f) {
             Some(&(_, r)) => r,
             None => {
                 let id = self.imports.id(self.module, f)?;
@@ -78,7 +82,20 @@ impl Emitter<'_, '_> {
                 self.refs.push((f, r));
                 r
             }
-        };
+        })
+    }
+
+    /// `f(x)`: the kernel inline, or a call to the crate's function.
+    fn call(&mut self, f: LibmFn, x: Value) -> Result<Value, JitError> {
+        if self.inline {
+            let fallback = if f.has_out_of_line_path() {
+                Some(self.func_ref(f)?)
+            } else {
+                None
+            };
+            return Ok(KernelEmitter { b: &mut self.b }.emit(f, x, fallback));
+        }
+        let fref = self.func_ref(f)?;
         let call = self.b.ins().call(fref, &[x]);
         Ok(self.b.inst_results(call)[0])
     }
@@ -146,6 +163,7 @@ pub(crate) struct LawSource<'a> {
     pub expr: &'a Expr,
     pub layout: &'a InputLayout,
     pub fold_constants: bool,
+    pub inline_kernels: bool,
     /// Position in the batch, for error messages.
     pub index: usize,
 }
@@ -163,16 +181,14 @@ pub(crate) fn build_function(
         expr,
         layout,
         fold_constants,
+        inline_kernels,
         index: law,
     } = law;
     let frontend_config = module.target_config();
-    let mut b = FunctionBuilder::new(func, fctx);
-    let block = b.create_block();
-    b.append_block_params_for_function_params(block);
-    b.switch_to_block(block);
-    b.seal_block(block);
-    let inputs = b.block_params(block)[0];
-    let outputs = b.block_params(block)[1];
+    let (b, params) = entry(func, fctx);
+    let [inputs, outputs] = params[..] else {
+        return Err(JitError::Malformed { law });
+    };
     // The inputs are never written by a law; outputs are written once each.
     let load_flags = MemFlagsData::trusted().with_readonly();
     let store_flags = MemFlagsData::trusted();
@@ -182,6 +198,7 @@ pub(crate) fn build_function(
         module,
         imports,
         refs: Vec::with_capacity(LIBM.len()),
+        inline: inline_kernels,
     };
     let mut loaded: Vec<Option<Value>> = vec![None; layout.len()];
     let mut stack: Vec<Operand> = Vec::with_capacity(16);
@@ -217,6 +234,49 @@ pub(crate) fn build_function(
         e.b.ins().store(store_flags, v, outputs, offset(k)?);
     }
     e.b.ins().return_(&[]);
+    e.b.finalize(frontend_config);
+    Ok(())
+}
+
+/// A builder positioned in `func`'s sealed entry block, and that block's parameters (the
+/// function's).
+fn entry<'a>(
+    func: &'a mut ir::Function,
+    fctx: &'a mut FunctionBuilderContext,
+) -> (FunctionBuilder<'a>, Vec<Value>) {
+    let mut b = FunctionBuilder::new(func, fctx);
+    let block = b.create_block();
+    b.append_block_params_for_function_params(block);
+    b.switch_to_block(block);
+    b.seal_block(block);
+    let params = b.block_params(block).to_vec();
+    (b, params)
+}
+
+/// Build `func` as the bare kernel `f`: `(x: f64) -> f64`, for testing the translation against
+/// the crate on many inputs without the law around it.
+pub(crate) fn build_kernel_function(
+    func: &mut ir::Function,
+    fctx: &mut FunctionBuilderContext,
+    module: &mut JITModule,
+    imports: &mut LibmImports,
+    f: LibmFn,
+    inline_kernels: bool,
+) -> Result<(), JitError> {
+    let frontend_config = module.target_config();
+    let (b, params) = entry(func, fctx);
+    let [x] = params[..] else {
+        return Err(JitError::Malformed { law: 0 });
+    };
+    let mut e = Emitter {
+        b,
+        module,
+        imports,
+        refs: Vec::with_capacity(1),
+        inline: inline_kernels,
+    };
+    let y = e.call(f, x)?;
+    e.b.ins().return_(&[y]);
     e.b.finalize(frontend_config);
     Ok(())
 }

@@ -1,17 +1,20 @@
 //! Cranelift: compiles gp expressions to native `unsafe extern "C" fn(*const f64, *mut f64)` laws
 //! that agree with the reference interpreter bit for bit (NaN-ness compared, not payloads).
 //!
-//! The JIT has no semantics of its own: every operator is lowered from [`crate::gp::ops::Lowering`]
-//! and calls the same libm symbols ([`crate::gp::ops::LibmFn`]) the interpreter calls. Code memory
+//! The JIT has no semantics of its own: every operator is lowered from [`crate::gp::ops::Lowering`],
+//! and the transcendental kernels ([`crate::gp::ops::LibmFn`], the `libm` crate's functions the
+//! interpreter calls) are emitted inline as an operation-for-operation translation of that crate's
+//! code (module `kernels`), with no call except sin/cos's huge-argument path. Code memory
 //! is owned by a shared handle and unmapped (`free_memory`) when the last [`CompiledLaw`] of its
 //! module is dropped, so a campaign compiling 100 000 laws keeps memory flat. It must never use
 //! Cranelift `fmin`/`fmax` (NaN rules differ from the interpreter's compare+select), never
 //! reassociate or fuse float operations, and never allocate in a compiled law.
 
 mod compile;
+mod kernels;
 mod lower;
 pub mod sample;
 
 pub use compile::{
-    CompileStats, CompiledLaw, Compiler, CompilerOptions, JitError, LawFn, RegAlloc,
+    CompileStats, CompiledKernel, CompiledLaw, Compiler, CompilerOptions, JitError, LawFn, RegAlloc,
 };
