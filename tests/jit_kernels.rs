@@ -275,6 +275,7 @@ fn inline_kernels_equal_the_libm_crate_bit_for_bit() {
     for regalloc in [RegAlloc::SinglePass, RegAlloc::Backtracking] {
         let compiler = Compiler::with_options(CompilerOptions {
             regalloc,
+            inline_kernels: true,
             ..CompilerOptions::default()
         })
         .unwrap();
@@ -310,7 +311,7 @@ fn inline_kernels_equal_the_libm_crate_bit_for_bit() {
 
 #[test]
 fn called_kernels_are_the_crate_too() {
-    // With inlining off the JIT calls the crate's C entry points: the comparison baseline.
+    // With inlining off (the default) the JIT calls the crate's C entry points.
     let compiler = Compiler::with_options(CompilerOptions {
         inline_kernels: false,
         ..CompilerOptions::default()
@@ -329,7 +330,17 @@ fn called_kernels_are_the_crate_too() {
 #[test]
 fn protected_operators_agree_at_their_thresholds() {
     // The operators as laws (clamp/guard + kernel), JIT against interpreter, bit for bit.
-    let compiler = Compiler::new().unwrap();
+    for inline_kernels in [false, true] {
+        let compiler = Compiler::with_options(CompilerOptions {
+            inline_kernels,
+            ..CompilerOptions::default()
+        })
+        .unwrap();
+        operators_at_thresholds(&compiler);
+    }
+}
+
+fn operators_at_thresholds(compiler: &Compiler) {
     let layout = InputLayout::sensors(1);
     let mut rng = ChaCha8Rng::seed_from_u64(17);
     let mut edges = specials();

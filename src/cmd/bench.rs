@@ -51,9 +51,9 @@ pub struct BenchArgs {
     /// Register allocator of the JIT.
     #[arg(long, value_enum, default_value_t = RegAllocArg::SinglePass)]
     pub regalloc: RegAllocArg,
-    /// How the JIT emits sin, cos, exp, log and tanh: inline IR (the default) or calls to the
-    /// same `libm` crate functions (same bits; shows what inlining buys).
-    #[arg(long, value_enum, default_value_t = KernelsArg::Inline)]
+    /// How the JIT emits sin, cos, exp, log and tanh: calls to the `libm` crate's functions (the
+    /// default) or their inline IR translation (same bits; compare the two).
+    #[arg(long, value_enum, default_value_t = KernelsArg::Call)]
     pub kernels: KernelsArg,
 }
 

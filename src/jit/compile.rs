@@ -55,8 +55,10 @@ pub struct CompilerOptions {
     /// Fold constant-only subtrees at compile time through the operator table (bit-exact: it is
     /// the interpreter's own computation). Off only to test the lowering of every operator.
     pub fold_constants: bool,
-    /// Emit the `libm` kernels inline (the default). Off, each one is a call to the crate's
-    /// function: the same bits, kept to measure what inlining buys.
+    /// Emit the `libm` kernels inline as IR (`jit::kernels`) instead of calling the crate's
+    /// functions. Both give the interpreter's bits. Off by default: measured on this code, the
+    /// inline translation (branches as selects) compiles ~40x slower and runs slower than the
+    /// calls (docs/kernels.md).
     pub inline_kernels: bool,
 }
 
@@ -66,7 +68,7 @@ impl Default for CompilerOptions {
             regalloc: RegAlloc::SinglePass,
             verifier: cfg!(debug_assertions),
             fold_constants: true,
-            inline_kernels: true,
+            inline_kernels: false,
         }
     }
 }
@@ -587,16 +589,22 @@ mod tests {
 
     #[test]
     fn generated_ir_passes_the_verifier() {
+        // Release builds skip the verifier; run it here over every operator, unfolded, MIMO.
+        for inline_kernels in [false, true] {
+            verifier_run(CompilerOptions {
+                verifier: true,
+                fold_constants: false,
+                inline_kernels,
+                ..CompilerOptions::default()
+            });
+        }
+    }
+
+    fn verifier_run(options: CompilerOptions) {
         use crate::gp::ops::ALL_OPS;
         use crate::jit::sample::LawSampler;
         use rand::SeedableRng;
-        // Release builds skip the verifier; run it here over every operator, unfolded, MIMO.
-        let c = Compiler::with_options(CompilerOptions {
-            verifier: true,
-            fold_constants: false,
-            ..CompilerOptions::default()
-        })
-        .unwrap();
+        let c = Compiler::with_options(options).unwrap();
         let mut sampler = LawSampler::new(&ALL_OPS, 2);
         sampler.layout.harmonics = 1;
         sampler.layout.last_actuation = 2;

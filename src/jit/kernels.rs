@@ -24,6 +24,14 @@ use cranelift_frontend::FunctionBuilder;
 
 use crate::gp::ops::LibmFn;
 
+// k_sin's coefficients (libm/src/math/k_sin.rs).
+const K_S1: f64 = -1.66666666666666324348e-01;
+const K_S2: f64 = 8.33333333332248946124e-03;
+const K_S3: f64 = -1.98412698298579493134e-04;
+const K_S4: f64 = 2.75573137070700676789e-06;
+const K_S5: f64 = -2.50507602534068634195e-08;
+const K_S6: f64 = 1.58969099521155010221e-10;
+
 /// Emits one kernel into the current block of a function under construction.
 pub(crate) struct KernelEmitter<'a, 'b> {
     pub b: &'a mut FunctionBuilder<'b>,
@@ -149,12 +157,43 @@ impl KernelEmitter<'_, '_> {
         let bits = self.bits(x);
         let hw = self.high_word(bits);
         let ix = self.b.ins().band_imm_s(hw, 0x7fff_ffff);
-        // rem_pio2's large path (|x| ~>= 2^20 pi/2), and inf/NaN: the crate's own function.
-        let huge = self.icmp(IntCC::UnsignedGreaterThanOrEqual, ix, 0x4139_21fb);
+        // Three real branches, as the crate has them: |x| ~<= pi/4 needs no reduction (the
+        // common case, kept short); rem_pio2's large path (|x| ~>= 2^20 pi/2, inf, NaN) is the
+        // crate's own function, out of line; the rest is reduced inline.
+        let le_pio4 = self.icmp(IntCC::UnsignedLessThanOrEqual, ix, 0x3fe9_21fb);
+        let tiny = self.b.create_block();
+        let rest = self.b.create_block();
         let cold = self.b.create_block();
         let hot = self.b.create_block();
         let join = self.b.create_block();
         let result = self.b.append_block_param(join, types::F64);
+        self.b.ins().brif(le_pio4, tiny, &[], rest, &[]);
+        self.b.seal_block(tiny);
+        self.b.seal_block(rest);
+
+        self.b.switch_to_block(tiny);
+        let r = if is_sin {
+            // |x| < 2^-26: x; else k_sin(x, 0.0, 0) = x + v*(S1 + z*r).
+            let (z, _, sr) = self.k_sin_r(x);
+            let v = self.mul(z, x);
+            let zr = self.mul(z, sr);
+            let s = self.kadd(K_S1, zr);
+            let vs = self.mul(v, s);
+            let ks0 = self.add(x, vs);
+            let tiny_x = self.icmp(IntCC::UnsignedLessThan, ix, 0x3e50_0000);
+            self.sel(tiny_x, x, ks0)
+        } else {
+            // |x| < 2^-27 sqrt(2): 1.0 (x as i32 == 0 always holds there); else k_cos(x, 0.0).
+            let zero = self.f(0.0);
+            let kc = self.k_cos(x, zero);
+            let tiny_x = self.icmp(IntCC::UnsignedLessThan, ix, 0x3e46_a09e);
+            let one = self.f(1.0);
+            self.sel(tiny_x, one, kc)
+        };
+        self.b.ins().jump(join, &[r.into()]);
+
+        self.b.switch_to_block(rest);
+        let huge = self.icmp(IntCC::UnsignedGreaterThanOrEqual, ix, 0x4139_21fb);
         self.b.ins().brif(huge, cold, &[], hot, &[]);
         self.b.seal_block(cold);
         self.b.seal_block(hot);
@@ -166,15 +205,79 @@ impl KernelEmitter<'_, '_> {
         self.b.ins().jump(join, &[r.into()]);
 
         self.b.switch_to_block(hot);
-        let r = self.sin_cos_inline(is_sin, x, bits, ix);
+        let r = self.sin_cos_reduced(is_sin, x, bits, ix);
         self.b.ins().jump(join, &[r.into()]);
         self.b.seal_block(join);
         self.b.switch_to_block(join);
         result
     }
 
-    /// sin/cos for `|x| < 2^20 pi/2`: rem_pio2's small and medium paths, then k_sin/k_cos.
-    fn sin_cos_inline(&mut self, is_sin: bool, x: Value, bits: Value, ix: Value) -> Value {
+    /// k_sin's `z = x*x`, `w = z*z` and `r = S2 + z*(S3 + z*S4) + z*w*(S5 + z*S6)`.
+    fn k_sin_r(&mut self, x: Value) -> (Value, Value, Value) {
+        let z = self.mul(x, x);
+        let w = self.mul(z, z);
+        let a = self.kmul_after(z, K_S4);
+        let a = self.kadd(K_S3, a);
+        let a = self.mul(z, a);
+        let a = self.kadd(K_S2, a);
+        let zw = self.mul(z, w);
+        let b6 = self.kmul_after(z, K_S6);
+        let b6 = self.kadd(K_S5, b6);
+        let bb = self.mul(zw, b6);
+        let r = self.add(a, bb);
+        (z, w, r)
+    }
+
+    /// k_sin(x, y, 1) = x - ((z*(0.5*y - v*r) - y) - v*S1).
+    fn k_sin1(&mut self, x: Value, y: Value) -> Value {
+        let (z, _, sr) = self.k_sin_r(x);
+        let v = self.mul(z, x);
+        let hy = self.kmul(0.5, y);
+        let vr = self.mul(v, sr);
+        let q = self.sub(hy, vr);
+        let q = self.mul(z, q);
+        let q = self.sub(q, y);
+        let vs1 = self.kmul_after(v, K_S1);
+        let q = self.sub(q, vs1);
+        self.sub(x, q)
+    }
+
+    /// k_cos(x, y): r = z*(C1 + z*(C2 + z*C3)) + w*w*(C4 + z*(C5 + z*C6)); hz = 0.5*z;
+    /// w = 1 - hz; w + (((1 - w) - hz) + (z*r - x*y)).
+    fn k_cos(&mut self, x: Value, y: Value) -> Value {
+        const C1: f64 = 4.16666666666666019037e-02;
+        const C2: f64 = -1.38888888888741095749e-03;
+        const C3: f64 = 2.48015872894767294178e-05;
+        const C4: f64 = -2.75573143513906633035e-07;
+        const C5: f64 = 2.08757232129817482790e-09;
+        const C6: f64 = -1.13596475577881948265e-11;
+        let z = self.mul(x, x);
+        let w = self.mul(z, z);
+        let c = self.kmul_after(z, C3);
+        let c = self.kadd(C2, c);
+        let c = self.mul(z, c);
+        let c = self.kadd(C1, c);
+        let c = self.mul(z, c);
+        let ww = self.mul(w, w);
+        let e = self.kmul_after(z, C6);
+        let e = self.kadd(C5, e);
+        let e = self.mul(z, e);
+        let e = self.kadd(C4, e);
+        let e = self.mul(ww, e);
+        let cr = self.add(c, e);
+        let hz = self.kmul(0.5, z);
+        let wc = self.ksub(1.0, hz);
+        let t = self.ksub(1.0, wc);
+        let t = self.sub(t, hz);
+        let zr = self.mul(z, cr);
+        let xy = self.mul(x, y);
+        let u = self.sub(zr, xy);
+        let t = self.add(t, u);
+        self.add(wc, t)
+    }
+
+    /// sin/cos for `pi/4 < |x| < 2^20 pi/2`: rem_pio2's small and medium paths, then k_sin/k_cos.
+    fn sin_cos_reduced(&mut self, is_sin: bool, x: Value, bits: Value, ix: Value) -> Value {
         const TO_INT: f64 = 1.5 / f64::EPSILON;
         const INV_PIO2: f64 = 6.36619772367581382433e-01;
         const PIO2_1: f64 = 1.57079632673412561417e+00;
@@ -272,72 +375,8 @@ impl KernelEmitter<'_, '_> {
         let y0 = self.sel(small, s_y0, m_y0);
         let y1 = self.sel(small, s_y1, m_y1);
         let n = self.sel(small, s_n, m_n);
-        // |x| ~<= pi/4: no reduction, k_sin(x, 0.0, 0) / k_cos(x, 0.0).
-        let le_pio4 = self.icmp(IntCC::UnsignedLessThanOrEqual, ix, 0x3fe9_21fb);
-        let zero = self.f(0.0);
-        let y0 = self.sel(le_pio4, x, y0);
-        let y1 = self.sel(le_pio4, zero, y1);
-        let n0 = self.i(0);
-        let n = self.sel(le_pio4, n0, n);
-
-        // k_sin (iy = 1) and k_cos on (y0, y1).
-        const S1: f64 = -1.66666666666666324348e-01;
-        const S2: f64 = 8.33333333332248946124e-03;
-        const S3: f64 = -1.98412698298579493134e-04;
-        const S4: f64 = 2.75573137070700676789e-06;
-        const S5: f64 = -2.50507602534068634195e-08;
-        const S6: f64 = 1.58969099521155010221e-10;
-        const C1: f64 = 4.16666666666666019037e-02;
-        const C2: f64 = -1.38888888888741095749e-03;
-        const C3: f64 = 2.48015872894767294178e-05;
-        const C4: f64 = -2.75573143513906633035e-07;
-        const C5: f64 = 2.08757232129817482790e-09;
-        const C6: f64 = -1.13596475577881948265e-11;
-        let z = self.mul(y0, y0);
-        let w = self.mul(z, z);
-        // r = S2 + z*(S3 + z*S4) + z*w*(S5 + z*S6)
-        let a = self.kmul_after(z, S4);
-        let a = self.kadd(S3, a);
-        let a = self.mul(z, a);
-        let a = self.kadd(S2, a);
-        let zw = self.mul(z, w);
-        let b6 = self.kmul_after(z, S6);
-        let b6 = self.kadd(S5, b6);
-        let bb = self.mul(zw, b6);
-        let sr = self.add(a, bb);
-        let v = self.mul(z, y0);
-        // iy = 1: x - ((z*(0.5*y - v*r) - y) - v*S1)
-        let hy = self.kmul(0.5, y1);
-        let vr = self.mul(v, sr);
-        let q = self.sub(hy, vr);
-        let q = self.mul(z, q);
-        let q = self.sub(q, y1);
-        let vs1 = self.kmul_after(v, S1);
-        let q = self.sub(q, vs1);
-        let ks = self.sub(y0, q);
-        // k_cos: r = z*(C1 + z*(C2 + z*C3)) + w*w*(C4 + z*(C5 + z*C6))
-        let c = self.kmul_after(z, C3);
-        let c = self.kadd(C2, c);
-        let c = self.mul(z, c);
-        let c = self.kadd(C1, c);
-        let c = self.mul(z, c);
-        let ww = self.mul(w, w);
-        let e = self.kmul_after(z, C6);
-        let e = self.kadd(C5, e);
-        let e = self.mul(z, e);
-        let e = self.kadd(C4, e);
-        let e = self.mul(ww, e);
-        let cr = self.add(c, e);
-        let hz = self.kmul(0.5, z);
-        let wc = self.ksub(1.0, hz);
-        // w + (((1.0 - w) - hz) + (z*r - x*y))
-        let t = self.ksub(1.0, wc);
-        let t = self.sub(t, hz);
-        let zr = self.mul(z, cr);
-        let xy = self.mul(y0, y1);
-        let u = self.sub(zr, xy);
-        let t = self.add(t, u);
-        let kc = self.add(wc, t);
+        let ks = self.k_sin1(y0, y1);
+        let kc = self.k_cos(y0, y1);
 
         // Quadrant n & 3.
         let odd = self.b.ins().band_imm_s(n, 1);
@@ -353,22 +392,7 @@ impl KernelEmitter<'_, '_> {
         let neg = self.b.ins().band_imm_s(sign_bit_of, 2);
         let neg = self.icmp(IntCC::NotEqual, neg, 0);
         let negated = self.b.ins().fneg(base);
-        let r = self.sel(neg, negated, base);
-        if is_sin {
-            // |x| ~<= pi/4: |x| < 2^-26 -> x, else k_sin(x, 0.0, 0) = x + v*(S1 + z*r).
-            let zr = self.mul(z, sr);
-            let s = self.kadd(S1, zr);
-            let vs = self.mul(v, s);
-            let ks0 = self.add(y0, vs);
-            let tiny = self.icmp(IntCC::UnsignedLessThan, ix, 0x3e50_0000);
-            let small_r = self.sel(tiny, x, ks0);
-            self.sel(le_pio4, small_r, r)
-        } else {
-            // |x| < 2^-27 sqrt(2): 1.0 (x as i32 == 0 always holds there).
-            let tiny = self.icmp(IntCC::UnsignedLessThan, ix, 0x3e46_a09e);
-            let one = self.f(1.0);
-            self.sel(tiny, one, r)
-        }
+        self.sel(neg, negated, base)
     }
 
     /// `a * c` with a constant second operand.
