@@ -2,7 +2,8 @@
 //! written once. The interpreter calls [`Op::apply1`]/[`Op::apply2`]; the JIT emits the same float
 //! operations in the same order from [`Op::lowering`]. The transcendental kernels are the pure-Rust
 //! `libm` crate's ([`LibmFn`]), never the platform's C library, so results are the same on every
-//! machine; the JIT inlines an operation-for-operation translation of those very functions.
+//! machine; the JIT calls those very functions (or, as an option, inlines an operation-for-
+//! operation translation of them).
 //! Printers and the simplifier read names and algebraic properties from here. Nothing here may
 //! allocate.
 
@@ -33,7 +34,8 @@ extern "C" fn libm_tanh(x: f64) -> f64 {
     libm::tanh(x)
 }
 
-/// A kernel of the `libm` crate: the interpreter calls it, the JIT inlines its translation.
+/// A kernel of the `libm` crate: the interpreter and the JIT call it (the JIT may inline its
+/// translation instead).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub enum LibmFn {
     Sin,
