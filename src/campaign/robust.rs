@@ -6,8 +6,10 @@
 //! K and W of as many unforced runs as there are evaluations, with their standard error, so the
 //! reference's own noise is stated beside the J it normalises (one unforced run scatters by a
 //! few per cent). Seeds derive from (seed, condition-independent index), so the law and the
-//! forcing see the same noise realisations and a report is reproducible. Nothing here writes the
-//! store.
+//! forcing see the same noise realisations and a report is reproducible. A caller may watch the
+//! runs and stop a study early ([`Observer`]). Nothing here writes the store.
+
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 
 use rayon::prelude::*;
 use serde::Serialize;
@@ -99,8 +101,49 @@ fn single_condition(cfg: &CampaignConfig, flow: FlowCondition) -> CampaignConfig
     c
 }
 
+/// Runs of one study: an unforced run and a run of the subject per evaluation and condition.
+pub fn runs_of(req: &RobustRequest) -> usize {
+    2 * req.evaluations * req.config.mixing_layer.flow.len()
+}
+
 /// Run `req.subject` in every condition.
 pub fn robustness(req: &RobustRequest) -> Result<RobustReport, CampaignError> {
+    robustness_observed(req, &Observer::silent())
+}
+
+/// Who watches a study: `progress(done, total)` after every run (from worker threads), and a
+/// flag that ends it early (the study then fails with [`stopped`]).
+pub struct Observer<'a> {
+    pub progress: &'a (dyn Fn(usize, usize) + Sync),
+    pub stop: &'a AtomicBool,
+    /// Runs done before this study and runs in all (several studies reported as one).
+    pub offset: usize,
+    pub total: Option<usize>,
+}
+
+impl Observer<'_> {
+    pub fn silent() -> Observer<'static> {
+        static NEVER: AtomicBool = AtomicBool::new(false);
+        fn nothing(_: usize, _: usize) {}
+        Observer {
+            progress: &nothing,
+            stop: &NEVER,
+            offset: 0,
+            total: None,
+        }
+    }
+}
+
+/// The error of a study ended by its observer's stop flag.
+pub fn stopped() -> CampaignError {
+    CampaignError::Conflict("the robustness study was stopped".into())
+}
+
+/// [`robustness`] with progress and an early stop.
+pub fn robustness_observed(
+    req: &RobustRequest,
+    obs: &Observer<'_>,
+) -> Result<RobustReport, CampaignError> {
     let cfg = &req.config;
     cfg.validate()?;
     if cfg.plant != PlantKind::MixingLayer {
@@ -134,6 +177,16 @@ pub fn robustness(req: &RobustRequest) -> Result<RobustReport, CampaignError> {
             )
         })
         .collect();
+    let done = AtomicUsize::new(obs.offset);
+    let total = obs.total.unwrap_or(obs.offset + runs_of(req));
+    // Checked before every run and counted after it.
+    let step = || -> Result<(), CampaignError> {
+        if obs.stop.load(Ordering::Relaxed) {
+            return Err(stopped());
+        }
+        Ok(())
+    };
+    let ran = || (obs.progress)(done.fetch_add(1, Ordering::Relaxed) + 1, total);
     let mut conditions = Vec::with_capacity(cfg.mixing_layer.flow.len());
     for &flow in &cfg.mixing_layer.flow {
         let one = single_condition(cfg, flow);
@@ -148,13 +201,17 @@ pub fn robustness(req: &RobustRequest) -> Result<RobustReport, CampaignError> {
             .map_init(
                 || Worker::new(&one, false),
                 |w, &(s, _)| -> Result<Unforced, CampaignError> {
+                    step()?;
                     let w = w
                         .as_mut()
                         .map_err(|e| CampaignError::Worker(e.to_string()))?;
-                    w.unforced(&zero, s)?
+                    let u = w
+                        .unforced(&zero, s)?
                         .into_iter()
                         .next()
-                        .ok_or(CampaignError::Internal("a worker without a plant"))
+                        .ok_or(CampaignError::Internal("a worker without a plant"))?;
+                    ran();
+                    Ok(u)
                 },
             )
             .collect::<Result<_, _>>()?;
@@ -177,16 +234,24 @@ pub fn robustness(req: &RobustRequest) -> Result<RobustReport, CampaignError> {
                         Ok::<_, CampaignError>((w, law))
                     },
                     |state, &(_, s)| -> Result<Outcome, CampaignError> {
+                        step()?;
                         let (w, law) = state
                             .as_mut()
                             .map_err(|e| CampaignError::Worker(e.to_string()))?;
-                        w.evaluate(law as &dyn Law, s, &pooled)
+                        let o = w.evaluate(law as &dyn Law, s, &pooled)?;
+                        ran();
+                        Ok(o)
                     },
                 )
                 .collect::<Result<_, _>>()?,
             (&Subject::Forcing { f, dc }, _) => seeds
                 .par_iter()
-                .map(|&(_, s)| openloop::measure(&one, f, dc, s, &pooled))
+                .map(|&(_, s)| -> Result<Outcome, CampaignError> {
+                    step()?;
+                    let o = openloop::measure(&one, f, dc, s, &pooled)?;
+                    ran();
+                    Ok(o)
+                })
                 .collect::<Result<_, _>>()?,
             (Subject::Law { .. }, None) => {
                 return Err(CampaignError::Internal("a law without its expression"));
@@ -255,6 +320,18 @@ pub fn campaign_robustness(
     evaluations: usize,
     seed: u64,
 ) -> Result<CampaignRobustness, CampaignError> {
+    campaign_robustness_observed(store, id, test, evaluations, seed, &Observer::silent())
+}
+
+/// [`campaign_robustness`] with progress over both studies and an early stop.
+pub fn campaign_robustness_observed(
+    store: &Store,
+    id: i64,
+    test: &[FlowCondition],
+    evaluations: usize,
+    seed: u64,
+    obs: &Observer<'_>,
+) -> Result<CampaignRobustness, CampaignError> {
     let row = store.campaign(id)?.ok_or(CampaignError::NoCampaign(id))?;
     let mut cfg: CampaignConfig = serde_json::from_str(&row.config_json)
         .map_err(|e| CampaignError::StoredConfig { id, source: e })?;
@@ -264,22 +341,31 @@ pub fn campaign_robustness(
             cfg.mixing_layer.flow.push(*f);
         }
     }
-    let study = |subject| {
-        robustness(&RobustRequest {
-            config: cfg.clone(),
-            subject,
-            evaluations,
-            seed,
-        })
+    let request = |subject| RobustRequest {
+        config: cfg.clone(),
+        subject,
+        evaluations,
+        seed,
+    };
+    let law = request(Subject::Law {
+        lisp: s.best.lisp.clone(),
+    });
+    let forcing = s
+        .open_loop
+        .map(|o| request(Subject::Forcing { f: o.f, dc: o.dc }));
+    let per_study = runs_of(&law);
+    let total = per_study * if forcing.is_some() { 2 } else { 1 };
+    let observe = |offset| Observer {
+        progress: obs.progress,
+        stop: obs.stop,
+        offset: obs.offset + offset,
+        total: Some(obs.total.unwrap_or(obs.offset + total)),
     };
     Ok(CampaignRobustness {
         campaign_id: id,
-        best_law: study(Subject::Law {
-            lisp: s.best.lisp.clone(),
-        })?,
-        open_loop: s
-            .open_loop
-            .map(|o| study(Subject::Forcing { f: o.f, dc: o.dc }))
+        best_law: robustness_observed(&law, &observe(0))?,
+        open_loop: forcing
+            .map(|r| robustness_observed(&r, &observe(per_study)))
             .transpose()?,
     })
 }

@@ -267,6 +267,38 @@ impl SysidRequest {
             self.window.is_finite() && self.window > 0.0 && self.window <= self.t_run,
             "0 < window <= t_run",
         )?;
+        // What OKID and ERA would refuse only after every run was simulated.
+        let m = self.okid.markov;
+        range(
+            "markov",
+            m as f64,
+            (3..=2000).contains(&m),
+            "3 <= markov <= 2000",
+        )?;
+        let samples = (self.t_run / self.dt).round() as usize;
+        let l = self.okid.observer_order;
+        // OKID's least squares wants twice as many rows (samples - l) as unknowns (1 + l (1 + NP)).
+        range(
+            "observer_order",
+            l as f64,
+            (1..=200).contains(&l) && samples >= l + 2 * (1 + l * (1 + NP)),
+            "1 <= observer_order <= 200 and t_run / dt >= 2 + 45 observer_order (OKID needs \
+             twice as many samples as unknowns)",
+        )?;
+        let rows = self.era_rows.unwrap_or((m - 1) / 2);
+        let cols = self.era_cols.unwrap_or((m - 1).saturating_sub(rows));
+        range(
+            "era_rows + era_cols",
+            (rows + cols) as f64,
+            rows >= 1 && cols >= 1 && rows + cols < m,
+            "era_rows, era_cols >= 1 and era_rows + era_cols <= markov - 1",
+        )?;
+        range(
+            "order",
+            self.order as f64,
+            self.order <= cols.min(rows * NP),
+            "order <= the Hankel matrix's columns, (markov - 1) - (markov - 1) / 2 by default",
+        )?;
         Ok(())
     }
 }

@@ -1,5 +1,5 @@
 //! `mlc sysid`: ERA/OKID system identification of the simulated mixing layer (the paper's
-//! appendix) as a summary table, JSON, or CSV files for figures.
+//! appendix) as a summary table, JSON, or figures (CSV data and PNG charts) in a directory.
 
 use std::io::IsTerminal;
 use std::path::Path;
@@ -7,6 +7,7 @@ use std::path::Path;
 use anyhow::{Context, Result};
 use clap::Args;
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
+use mlc::analysis::plot::{Chart, Curve, chart_png};
 use mlc::campaign::sysid::{SysidReport, SysidRequest, run_sysid};
 
 use super::plant_args::FlowArgs;
@@ -40,9 +41,13 @@ pub struct SysidArgs {
     /// Print the whole report as JSON.
     #[arg(long)]
     pub json: bool,
-    /// Write the figures' data as CSV files into this directory.
+    /// Write the figures into this directory: each figure's data as CSV and as a PNG chart.
     #[arg(long, value_name = "DIR")]
     pub figures: Option<std::path::PathBuf>,
+    /// The probe of the reconstruction figure (0: y = -92 mm on the low-speed side, 10: the
+    /// centre, 20: y = +92 mm on the high-speed side).
+    #[arg(long, default_value_t = 10)]
+    pub probe: usize,
     /// No progress bar.
     #[arg(long)]
     pub quiet: bool,
@@ -50,6 +55,14 @@ pub struct SysidArgs {
 
 pub fn run(a: SysidArgs) -> Result<()> {
     let plant = *a.flow.mixing_layer()?.config();
+    let probes = mlc::sim::mixing_layer::NP;
+    if a.probe >= probes {
+        anyhow::bail!(
+            "--probe {} is out of range: 0 <= probe <= {}",
+            a.probe,
+            probes - 1
+        );
+    }
     let req = SysidRequest {
         order: a.order,
         repeats: a.repeats,
@@ -84,6 +97,7 @@ pub fn run(a: SysidArgs) -> Result<()> {
     bar.finish_and_clear();
     if let Some(dir) = &a.figures {
         write_figures(dir, &report)?;
+        write_charts(dir, &report, a.probe)?;
     }
     if a.json {
         println!("{}", serde_json::to_string_pretty(&report)?);
@@ -294,4 +308,186 @@ fn write_figures(dir: &Path, r: &SysidReport) -> Result<()> {
         s.push('\n');
     }
     write(dir, "prediction.csv", s)
+}
+
+/// Probes drawn in the Bode charts: both edges, the quarters and the centre of the rake.
+const BODE_PROBES: [usize; 5] = [0, 5, 10, 15, 20];
+
+fn probe_name(i: usize) -> String {
+    match i {
+        10 => "probe 10 (centre)".into(),
+        _ => format!("probe {i}"),
+    }
+}
+
+fn curve(label: impl Into<String>, points: impl Iterator<Item = (f64, f64)>) -> Curve {
+    Curve {
+        label: label.into(),
+        points: points.collect(),
+    }
+}
+
+/// The PNG charts beside the CSV files: Bode magnitude and phase, the Hankel singular values'
+/// decay, the held-out reconstruction of one probe, the errors per probe, J_model against the
+/// map.
+fn write_charts(dir: &Path, r: &SysidReport, probe: usize) -> Result<()> {
+    let png = |name: &str, chart: Chart| -> Result<()> {
+        chart_png(&dir.join(name), &chart).with_context(|| format!("drawing {name}"))
+    };
+    let f = &r.bode.freq_hz;
+    let flow = format!(
+        "U1/U2 {}/{} m/s, x {} mm, R {}, order {}",
+        r.flow_condition.u1, r.flow_condition.u2, r.x_mm, r.request.repeats, r.order
+    );
+    let probes: Vec<usize> = BODE_PROBES
+        .into_iter()
+        .filter(|&i| i < r.bode.magnitude.len())
+        .collect();
+    png(
+        "bode_magnitude.png",
+        Chart {
+            caption: format!("Bode magnitude, command to u' ({flow})"),
+            x_label: "f (Hz)".into(),
+            y_label: "|G| (m/s per unit command)".into(),
+            log_x: true,
+            log_y: true,
+            curves: probes
+                .iter()
+                .map(|&i| {
+                    curve(
+                        probe_name(i),
+                        f.iter().copied().zip(r.bode.magnitude[i].iter().copied()),
+                    )
+                })
+                .collect(),
+            ..Chart::default()
+        },
+    )?;
+    png(
+        "bode_phase.png",
+        Chart {
+            caption: format!("Bode phase, unwrapped ({flow})"),
+            x_label: "f (Hz)".into(),
+            y_label: "phase (degrees)".into(),
+            log_x: true,
+            curves: probes
+                .iter()
+                .map(|&i| {
+                    curve(
+                        probe_name(i),
+                        f.iter()
+                            .copied()
+                            .zip(r.bode.phase_rad[i].iter().map(|p| p.to_degrees())),
+                    )
+                })
+                .collect(),
+            ..Chart::default()
+        },
+    )?;
+    let sv = &r.hankel_singular_values;
+    png(
+        "hankel_singular_values.png",
+        Chart {
+            caption: format!("Hankel singular values of ERA ({flow})"),
+            x_label: "index k".into(),
+            y_label: "sigma_k / sigma_1".into(),
+            log_y: true,
+            dots: true,
+            curves: vec![curve(
+                "sigma_k / sigma_1",
+                sv.iter()
+                    .enumerate()
+                    .map(|(k, v)| ((k + 1) as f64, v / sv[0])),
+            )],
+            marks: vec![(r.order as f64, format!("model order {}", r.order))],
+            ..Chart::default()
+        },
+    )?;
+    let w = &r.prediction_window;
+    let t = |k: usize| w.t0_s + k as f64 * w.dt;
+    png(
+        &format!("prediction_probe{probe}.png"),
+        Chart {
+            caption: format!(
+                "Held-out sequence, {}: phase average vs model (error {:.3})",
+                probe_name(probe),
+                r.prediction_error[probe]
+            ),
+            x_label: "t (s)".into(),
+            y_label: "u' (m/s), phase-averaged".into(),
+            curves: vec![
+                curve(
+                    format!("measured (average of {} runs)", r.holdout_repeats),
+                    w.measured[probe]
+                        .iter()
+                        .enumerate()
+                        .map(|(k, v)| (t(k), *v)),
+                ),
+                curve(
+                    format!("model, order {}", r.order),
+                    w.predicted[probe]
+                        .iter()
+                        .enumerate()
+                        .map(|(k, v)| (t(k), *v)),
+                ),
+            ],
+            ..Chart::default()
+        },
+    )?;
+    let per_probe =
+        |label: &str, v: &[f64]| curve(label, v.iter().enumerate().map(|(i, e)| (i as f64, *e)));
+    png(
+        "errors.png",
+        Chart {
+            caption: format!("Error per probe, 1 = the zero model ({flow})"),
+            x_label: "probe (0 = low-speed side, 10 = centre)".into(),
+            y_label: "|y - y_model| / |y|".into(),
+            dots: true,
+            curves: vec![
+                per_probe("held-out", &r.prediction_error),
+                per_probe("identification (fit)", &r.fit_error),
+                per_probe(
+                    "OKID Markov parameters as FIR, held-out",
+                    &r.fir_prediction_error,
+                ),
+                per_probe("noise floor of the average", &r.noise_floor),
+            ],
+            ..Chart::default()
+        },
+    )?;
+    let mut dcs: Vec<f64> = r.j_model.iter().map(|p| p.dc).collect();
+    dcs.dedup();
+    let dc = if dcs.contains(&0.5) {
+        0.5
+    } else {
+        dcs.first().copied().unwrap_or(0.5)
+    };
+    let at = || r.j_model.iter().filter(move |p| p.dc == dc);
+    let map_note = if r.k_u.is_finite() {
+        format!(
+            "K_u = {:.4} m^2/s^2 over {} map seeds",
+            r.k_u, r.request.map_seeds
+        )
+    } else {
+        "no map (--map-seeds 0): nothing to compare".into()
+    };
+    png(
+        "j_model.png",
+        Chart {
+            caption: format!(
+                "J_model vs the simulated open-loop map, dc = {} %",
+                dc * 100.0
+            ),
+            x_label: format!("forcing frequency f (Hz); {map_note}"),
+            y_label: "J_K = K / K_u (dimensionless)".into(),
+            log_x: true,
+            dots: true,
+            curves: vec![
+                curve("J_model (linear model)", at().map(|p| (p.f, p.j_model))),
+                curve("J_K, simulated map", at().map(|p| (p.f, p.j_k_map))),
+            ],
+            ..Chart::default()
+        },
+    )?;
+    Ok(())
 }

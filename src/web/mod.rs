@@ -36,6 +36,9 @@ pub struct App {
     /// Set once on shutdown: event streams end.
     pub shutdown: tokio::sync::watch::Receiver<bool>,
     pub maps: routes::maps::MapJobs,
+    /// System identification and robustness jobs (one running job of each kind).
+    pub sysid: routes::jobs::Jobs,
+    pub robust: routes::jobs::Jobs,
     /// Re-simulated figures (they never change).
     pub figures: routes::figures::FigureCache,
     /// Answers of the heavy read routes while their campaign is unchanged.

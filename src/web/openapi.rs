@@ -5,7 +5,9 @@ use axum::Json;
 use utoipa::OpenApi;
 
 use super::error::{ErrorBody, ErrorResponse};
-use super::routes::{campaigns, dto, events, export, figures, laws, maps, meta, read};
+use super::routes::{
+    campaigns, dto, events, export, figures, jobs, laws, maps, meta, read, robust, sysid,
+};
 
 #[derive(OpenApi)]
 #[openapi(
@@ -37,6 +39,14 @@ use super::routes::{campaigns, dto, events, export, figures, laws, maps, meta, r
         events::all_events,
         maps::create,
         maps::get,
+        sysid::create,
+        sysid::get,
+        sysid::delete,
+        sysid::events,
+        robust::create,
+        robust::get,
+        robust::delete,
+        robust::events,
         laws::parse,
         laws::evaluate,
         figures::run,
@@ -69,6 +79,11 @@ use super::routes::{campaigns, dto, events, export, figures, laws, maps, meta, r
         dto::EvaluateAnswer,
         maps::MapRequest,
         maps::MapStatus,
+        jobs::JobStatus,
+        jobs::Phase,
+        sysid::SysidJobRequest,
+        robust::RobustJobRequest,
+        robust::ForcingDto,
         figures::LawRun,
     ))
 )]

@@ -125,6 +125,8 @@ pub fn build_app(opts: &ServeOptions) -> Result<(Arc<App>, watch::Sender<bool>),
         manager,
         shutdown: rx,
         maps: Default::default(),
+        sysid: Default::default(),
+        robust: Default::default(),
         figures: Default::default(),
         views: Default::default(),
         simulations: tokio::sync::Semaphore::new(super::routes::figures::SIMULATIONS),
@@ -218,9 +220,13 @@ impl Server {
         let mut on_shutdown = shutdown_tx.subscribe();
         let manager = app.manager.clone();
         let timeout = opts.shutdown_timeout;
+        let jobs = app.clone();
         let graceful = async move {
             let _ = on_shutdown.wait_for(|s| *s).await;
             tracing::info!("shutting down: stopping campaigns");
+            // Science jobs stop at their next run; nothing of theirs is stored.
+            jobs.sysid.stop_all();
+            jobs.robust.stop_all();
             // Campaign threads commit and stop; their streams see the shutdown flag.
             let _ = tokio::task::spawn_blocking(move || manager.shutdown(timeout)).await;
         };

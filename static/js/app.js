@@ -14,6 +14,7 @@ const loaders = {
   campaign: () => import('./views/campaign.js'),
   maps: () => import('./views/map.js'),
   compare: () => import('./views/compare.js'),
+  sysid: () => import('./views/sysid.js'),
 };
 
 const root = document.getElementById('view');

@@ -77,3 +77,38 @@ export function follow(id, { onEvent, onResync }) {
     },
   };
 }
+
+/**
+ * Follows a background job (`/sysid/{id}` or `/robust/{id}`): `onProgress(status)` with every
+ * snapshot the server pushes (at most 10 a second), then `onEnd(status)` once, when it finished,
+ * failed or was cancelled. Each snapshot is the whole state, so a reconnect misses nothing; if the
+ * stream cannot be had at all, the status is polled instead. Returns { close() }.
+ */
+export function followJob(path, { onProgress, onEnd, poll }) {
+  let es = null;
+  let closed = false;
+  let timer = null;
+  let ended = false;
+  const end = (s) => { if (ended || closed) return; ended = true; es?.close(); clearTimeout(timer); onEnd(s); };
+  const pollOnce = async () => {
+    if (closed || ended) return;
+    try {
+      const s = await poll();
+      if (s.status === 'running') { onProgress(s); timer = setTimeout(pollOnce, 1500); } else end(s);
+    } catch { timer = setTimeout(pollOnce, 3000); }
+  };
+  es = new EventSource(apiUrl(`${path}/events`));
+  es.addEventListener('progress', (ev) => {
+    let d; try { d = JSON.parse(ev.data); } catch { return; }
+    if (d.status === 'running') onProgress(d);
+  });
+  for (const k of ['finished', 'failed', 'cancelled']) {
+    // The end event is small: the full status (with the result) is fetched once.
+    es.addEventListener(k, () => { es.close(); pollOnce(); });
+  }
+  es.onerror = () => {
+    if (closed || ended) return;
+    if (es.readyState === EventSource.CLOSED) { es.close(); pollOnce(); }
+  };
+  return { close() { closed = true; es?.close(); clearTimeout(timer); } };
+}

@@ -13,6 +13,7 @@ export function parse(loc = window.location) {
   else if (parts[0] === 'campaigns' && parts[1]) { page = 'campaign'; id = parts[1]; }
   else if (parts[0] === 'maps') { page = 'maps'; id = parts[1] || null; }
   else if (parts[0] === 'compare') page = 'compare';
+  else if (parts[0] === 'sysid') page = 'sysid';
   return { page, id, params, path: loc.pathname };
 }
 

@@ -8,10 +8,13 @@ pub mod dto;
 pub mod events;
 pub mod export;
 pub mod figures;
+pub mod jobs;
 pub mod laws;
 pub mod maps;
 pub mod meta;
 pub mod read;
+pub mod robust;
+pub mod sysid;
 
 use std::sync::Arc;
 
@@ -58,6 +61,12 @@ pub fn router(app: Arc<App>) -> Router {
         .route("/events", get(events::all_events))
         .route("/maps", post(maps::create))
         .route("/maps/{id}", get(maps::get))
+        .route("/sysid", post(sysid::create))
+        .route("/sysid/{id}", get(sysid::get).delete(sysid::delete))
+        .route("/sysid/{id}/events", get(sysid::events))
+        .route("/robust", post(robust::create))
+        .route("/robust/{id}", get(robust::get).delete(robust::delete))
+        .route("/robust/{id}/events", get(robust::events))
         .route("/laws/parse", post(laws::parse))
         .route("/laws/evaluate", post(laws::evaluate))
         .route("/laws/run", post(figures::run))

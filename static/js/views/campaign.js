@@ -3,7 +3,8 @@
 // never resets the zoom or the selection (both live in the URL, so a link shows a colleague the
 // same view). Tabs: the learning process with the best law; the flow (pseudo-visualisations and
 // figures of unforced / open loop / selected law); the selected individual with its genealogy; the
-// generations with a virtualised, server-sorted table; the paper's Table-3 statistics; and a box to
+// generations with a virtualised, server-sorted table; the paper's Table-3 statistics; the
+// robustness of the best law and the open-loop reference in another flow condition; and a box to
 // evaluate any law on the campaign's plant.
 
 import { api, apiUrl, ApiError } from '../api.js';
@@ -16,8 +17,9 @@ import { compareCharts, figureFacts, figuresOf, pseudoFigure } from '../lib/figu
 import { drawTree } from '../lib/tree.js';
 import { drawGenealogy } from '../lib/genealogy.js';
 import { virtualTable } from '../lib/vtable.js';
+import { robustPanel } from '../lib/robust.js';
 
-const TABS = [['learning', 'Learning process'], ['flow', 'Flow'], ['individual', 'Individual'], ['generations', 'Generations'], ['statistics', 'Statistics'], ['evaluate', 'Evaluate a law']];
+const TABS = [['learning', 'Learning process'], ['flow', 'Flow'], ['individual', 'Individual'], ['generations', 'Generations'], ['statistics', 'Statistics'], ['robustness', 'Robustness'], ['evaluate', 'Evaluate a law']];
 
 export async function mount(root, route) {
   const id = route.id;
@@ -365,6 +367,20 @@ export async function mount(root, route) {
     statsBox.append(h('p', {}, 'Export every evaluation: ', h('a', { href: apiUrl(`/campaigns/${id}/export?format=csv`) }, 'CSV'), ' · ', h('a', { href: apiUrl(`/campaigns/${id}/export?format=json`) }, 'JSON')));
   };
 
+  // ---------------------------------------------------------------- robustness tab
+  let robust = null;
+  const renderRobustness = () => {
+    if (robust) return;
+    if (campaign.plant !== 'mixing_layer' || !campaign.goal || campaign.goal === 'plant_cost') {
+      panels.robustness.append(h('p', { class: 'panel muted' }, 'Robustness runs the simulated mixing layer in other flow conditions; this campaign’s plant or goal has none.'));
+      robust = {};
+      return;
+    }
+    robust = robustPanel({ campaign, params, idParam: 'robust' });
+    panels.robustness.append(robust.el);
+    disposers.push(() => robust.destroy?.());
+  };
+
   // ---------------------------------------------------------------- evaluate tab
   const lawInput = h('textarea', { id: 'law-input', rows: 3, spellcheck: 'false', 'aria-describedby': 'law-error law-parsed' });
   const lawErr = h('pre', { class: 'field-error', id: 'law-error', role: 'alert' });
@@ -431,6 +447,7 @@ export async function mount(root, route) {
     if (tab === 'flow') renderFlow();
     if (tab === 'individual') renderIndividual();
     if (tab === 'statistics') renderStats();
+    if (tab === 'robustness') renderRobustness();
     if (tab === 'generations') {
       const g = tableGeneration();
       if (genSel.textContent !== String(g)) { genSel.textContent = String(g); table.reset(); }
