@@ -48,7 +48,8 @@ function plot(el, { title, xlabel, ylabel, xlog, ylog, series, data, marks = [],
   });
   const u = new uPlot({
     width: Math.max(280, el.clientWidth || 560), height, title,
-    scales: { x: { time: false, distr: xlog ? 3 : 1 }, y: { distr: ylog ? 3 : 1 }, ...scales },
+    // A log axis ends at the data, not at the next decade (uPlot's default).
+    scales: { x: { time: false, distr: xlog ? 3 : 1, ...(xlog ? { range: (u, lo, hi) => [lo, hi] } : {}) }, y: { distr: ylog ? 3 : 1 }, ...scales },
     axes: [axis(xlabel, xlog), axis(ylabel, ylog), ...extraAxes],
     series: [{ label: xlabel }, ...series.map((s) => ({ width: 1.6, spanGaps: true, ...s }))],
     legend: { show: true },
