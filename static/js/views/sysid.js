@@ -229,7 +229,7 @@ export async function mount(root, route) {
       series: [{ label: 'σ_k / σ_1', stroke: css('--fg'), points: { show: true, size: 5 } }],
       data: [sv.map((_, k) => k + 1), sv.map((v) => v / sv[0])], marks: [{ x: r.order, label: `order ${r.order}` }] }));
     const sw = r.order_sweep;
-    plots.push(plot(sweepEl, { title: 'error against model order', xlabel: 'model order r', ylabel: 'normalised rms error (1 = zero model)',
+    plots.push(plot(sweepEl, { title: 'error against model order', xlabel: 'model order r', ylabel: 'normalised rms error',
       series: [{ label: 'held-out', stroke: css('--best'), points: { show: true, size: 5 } }, { label: 'identification (fit)', stroke: css('--median'), dash: [6, 3], points: { show: true, size: 5 } }],
       data: [sw.map((o) => o.order), sw.map((o) => o.prediction_error_total), sw.map((o) => o.fit_error_total)], marks: [{ x: r.order, label: 'chosen' }] }));
 
