@@ -40,9 +40,10 @@ export async function mount(root, route) {
       runMsg.textContent = `map ${r.id} running…`;
       const poll = async () => {
         const m = await api(`/maps/${r.id}`);
-        if (m.status === 'running' || m.status === 'queued') { runMsg.textContent = `map ${r.id}: ${m.points?.length ?? 0} points…`; render(m.points || [], null); setTimeout(poll, 1500); return; }
-        runMsg.textContent = `map ${r.id}: ${m.status}`;
-        render(m.points || [], null, m.best);
+        // `points` is the count the job measures; the points themselves come in `result`.
+        if (m.status === 'running' || m.status === 'queued') { runMsg.textContent = `map ${r.id}: ${m.points} points, running…`; setTimeout(poll, 1500); return; }
+        runMsg.textContent = `map ${r.id}: ${m.status}${m.error ? ` — ${m.error}` : ''}`;
+        render(m.result?.points || [], null, m.result?.best);
       };
       poll();
     } catch (e) { runMsg.textContent = e.message; }
