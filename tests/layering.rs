@@ -69,42 +69,6 @@ const ALLOWED: &[Allowed] = &[
         what: "src/web/server.rs",
         why: "circle web/routes/mod.rs <-> web/server.rs (a unit test builds the app)",
     },
-    // web/routes/ is being reworked; its files should name `crate::web::...`.
-    Allowed {
-        file: "src/web/routes/campaigns.rs",
-        what: "super::super",
-        why: "climbs to crate::web",
-    },
-    Allowed {
-        file: "src/web/routes/events.rs",
-        what: "super::super",
-        why: "climbs to crate::web",
-    },
-    Allowed {
-        file: "src/web/routes/export.rs",
-        what: "super::super",
-        why: "climbs to crate::web",
-    },
-    Allowed {
-        file: "src/web/routes/figures.rs",
-        what: "super::super",
-        why: "climbs to crate::web",
-    },
-    Allowed {
-        file: "src/web/routes/laws.rs",
-        what: "super::super",
-        why: "climbs to crate::web",
-    },
-    Allowed {
-        file: "src/web/routes/maps.rs",
-        what: "super::super",
-        why: "climbs to crate::web",
-    },
-    Allowed {
-        file: "src/web/routes/read.rs",
-        what: "super::super",
-        why: "climbs to crate::web",
-    },
 ];
 
 #[test]

@@ -14,11 +14,11 @@ use crate::campaign::RunState;
 use crate::campaign::{CampaignConfig, expected_evaluations};
 use crate::store::{CampaignStatus, Store};
 
-use super::super::App;
-use super::super::error::ApiError;
-use super::super::extract::{ApiPath, json_bytes, parse_json};
 use super::dto::{CampaignDetail, CampaignRow, Created, StatusAnswer};
 use super::read::{finite, generation_dto, require_campaign, stored_config};
+use crate::web::App;
+use crate::web::error::ApiError;
+use crate::web::extract::{ApiPath, json_bytes, parse_json};
 
 fn now_ms() -> i64 {
     std::time::SystemTime::now()
@@ -138,7 +138,7 @@ pub fn detail(app: &App, store: &Store, id: i64) -> Result<CampaignDetail, ApiEr
 }
 
 #[utoipa::path(get, path = "/api/v1/campaigns/{id}", params(("id" = i64, Path)),
-    responses((status = 200, body = CampaignDetail), (status = 404, body = super::super::error::ErrorResponse)))]
+    responses((status = 200, body = CampaignDetail), (status = 404, body = crate::web::error::ErrorResponse)))]
 pub async fn get(
     State(app): State<Arc<App>>,
     ApiPath(id): ApiPath<i64>,
@@ -166,8 +166,8 @@ pub fn config_from_body(value: &Value) -> Result<CampaignConfig, ApiError> {
 #[utoipa::path(post, path = "/api/v1/campaigns",
     request_body(content = Object, description = "a campaign config, or {\"preset\": name, \"set\": {\"gp.generations\": 3}}"),
     responses((status = 201, body = Created, headers(("Location" = String))),
-              (status = 400, body = super::super::error::ErrorResponse),
-              (status = 422, body = super::super::error::ErrorResponse)))]
+              (status = 400, body = crate::web::error::ErrorResponse),
+              (status = 422, body = crate::web::error::ErrorResponse)))]
 pub async fn create(State(app): State<Arc<App>>, req: Request) -> Result<Response, ApiError> {
     let bytes = json_bytes(req).await?;
     let value: Value = parse_json(&bytes)?;
@@ -182,7 +182,7 @@ pub async fn create(State(app): State<Arc<App>>, req: Request) -> Result<Respons
     let a = app.clone();
     let id = tokio::task::spawn_blocking(move || a.manager.submit(cfg))
         .await
-        .map_err(super::super::error::rethrow)??;
+        .map_err(crate::web::error::rethrow)??;
     app.hub.set_direction(id, is_max);
     let location = format!("/api/v1/campaigns/{id}");
     Ok((
@@ -199,7 +199,7 @@ fn status_now(app: &App, store: &Store, id: i64) -> Result<String, ApiError> {
 }
 
 #[utoipa::path(post, path = "/api/v1/campaigns/{id}/stop", params(("id" = i64, Path)),
-    responses((status = 202, body = StatusAnswer), (status = 404, body = super::super::error::ErrorResponse)))]
+    responses((status = 202, body = StatusAnswer), (status = 404, body = crate::web::error::ErrorResponse)))]
 pub async fn stop(
     State(app): State<Arc<App>>,
     ApiPath(id): ApiPath<i64>,
@@ -219,8 +219,8 @@ pub async fn stop(
 }
 
 #[utoipa::path(post, path = "/api/v1/campaigns/{id}/resume", params(("id" = i64, Path)),
-    responses((status = 202, body = StatusAnswer), (status = 404, body = super::super::error::ErrorResponse),
-              (status = 409, body = super::super::error::ErrorResponse)))]
+    responses((status = 202, body = StatusAnswer), (status = 404, body = crate::web::error::ErrorResponse),
+              (status = 409, body = crate::web::error::ErrorResponse)))]
 pub async fn resume(
     State(app): State<Arc<App>>,
     ApiPath(id): ApiPath<i64>,
@@ -239,8 +239,8 @@ pub async fn resume(
 }
 
 #[utoipa::path(delete, path = "/api/v1/campaigns/{id}", params(("id" = i64, Path)),
-    responses((status = 204), (status = 404, body = super::super::error::ErrorResponse),
-              (status = 409, body = super::super::error::ErrorResponse)))]
+    responses((status = 204), (status = 404, body = crate::web::error::ErrorResponse),
+              (status = 409, body = crate::web::error::ErrorResponse)))]
 pub async fn delete(
     State(app): State<Arc<App>>,
     ApiPath(id): ApiPath<i64>,

@@ -22,11 +22,11 @@ use utoipa::IntoParams;
 use crate::campaign::RunState;
 use crate::store::CampaignStatus;
 
-use super::super::App;
-use super::super::error::ApiError;
-use super::super::extract::{ApiPath, ApiQuery};
-use super::super::hub::Item;
 use super::read::require_campaign;
+use crate::web::App;
+use crate::web::error::ApiError;
+use crate::web::extract::{ApiPath, ApiQuery};
+use crate::web::hub::Item;
 
 pub const KEEP_ALIVE: Duration = Duration::from_secs(15);
 
@@ -74,7 +74,7 @@ fn sse(stream: impl Stream<Item = Result<SseEvent, Infallible>> + Send + 'static
 
 #[utoipa::path(get, path = "/api/v1/campaigns/{id}/events", params(("id" = i64, Path), EventsQuery),
     responses((status = 200, description = "text/event-stream of started, open_loop_map, references, progress, generation, ended, failed, lagged, resync"),
-              (status = 404, body = super::super::error::ErrorResponse)))]
+              (status = 404, body = crate::web::error::ErrorResponse)))]
 pub async fn campaign_events(
     State(app): State<Arc<App>>,
     ApiPath(id): ApiPath<i64>,

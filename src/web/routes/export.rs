@@ -15,11 +15,11 @@ use tokio::sync::mpsc;
 
 use crate::store::{Store, StoreError};
 
-use super::super::App;
-use super::super::error::ApiError;
-use super::super::extract::{ApiPath, ApiQuery};
 use super::dto::ExportQuery;
 use super::read::require_campaign;
+use crate::web::App;
+use crate::web::error::ApiError;
+use crate::web::extract::{ApiPath, ApiQuery};
 
 const CHUNK: usize = 64 * 1024;
 
@@ -87,7 +87,7 @@ fn write_json(store: &Store, id: i64, out: &mut ChannelWriter) -> Result<(), Sto
 
 #[utoipa::path(get, path = "/api/v1/campaigns/{id}/export", params(("id" = i64, Path), ExportQuery),
     responses((status = 200, description = "the campaign as JSON or CSV (one line per evaluation), streamed"),
-              (status = 404, body = super::super::error::ErrorResponse)))]
+              (status = 404, body = crate::web::error::ErrorResponse)))]
 pub async fn export(
     State(app): State<Arc<App>>,
     ApiPath(id): ApiPath<i64>,

@@ -19,11 +19,11 @@ use crate::analysis::FigureWindow;
 use crate::campaign::CampaignConfig;
 use crate::campaign::law_run::{self, LawRunRequest, ReferenceKind};
 
-use super::super::App;
-use super::super::error::{ApiError, rethrow};
-use super::super::extract::{ApiPath, ApiQuery, json_bytes, parse_json};
 use super::campaigns::config_from_body;
 use super::read::{require_campaign, stored_config};
+use crate::web::App;
+use crate::web::error::{ApiError, rethrow};
+use crate::web::extract::{ApiPath, ApiQuery, json_bytes, parse_json};
 
 /// Simulations run for the API at once.
 pub const SIMULATIONS: usize = 2;
@@ -100,7 +100,7 @@ fn encode(v: &impl serde::Serialize) -> Result<Bytes, ApiError> {
 #[utoipa::path(get, path = "/api/v1/campaigns/{id}/evaluations/{g}/{slot}/{rep}/figures",
     params(("id" = i64, Path), ("g" = u32, Path), ("slot" = u32, Path), ("rep" = u32, Path)),
     responses((status = 200, description = "the evaluation re-simulated: {stored, recomputed, identical, figures}"),
-              (status = 404, body = super::super::error::ErrorResponse)))]
+              (status = 404, body = crate::web::error::ErrorResponse)))]
 pub async fn evaluation(
     State(app): State<Arc<App>>,
     ApiPath((id, g, slot, rep)): ApiPath<(i64, u32, u32, u32)>,
@@ -129,7 +129,7 @@ pub struct WhichQuery {
 #[utoipa::path(get, path = "/api/v1/campaigns/{id}/references/{g}/figures",
     params(("id" = i64, Path), ("g" = u32, Path), WhichQuery),
     responses((status = 200, description = "the generation's reference re-simulated, with its figures"),
-              (status = 404, body = super::super::error::ErrorResponse)))]
+              (status = 404, body = crate::web::error::ErrorResponse)))]
 pub async fn reference(
     State(app): State<Arc<App>>,
     ApiPath((id, g)): ApiPath<(i64, u32)>,
@@ -185,8 +185,8 @@ struct ForcingFigures {
 #[utoipa::path(get, path = "/api/v1/campaigns/{id}/map/figures",
     params(("id" = i64, Path), ForcingQuery),
     responses((status = 200, description = "one forcing of the campaign's map re-simulated: {f, dc, seed, k, w, figures}"),
-              (status = 404, body = super::super::error::ErrorResponse),
-              (status = 422, body = super::super::error::ErrorResponse)))]
+              (status = 404, body = crate::web::error::ErrorResponse),
+              (status = 422, body = crate::web::error::ErrorResponse)))]
 pub async fn forcing(
     State(app): State<Arc<App>>,
     ApiPath(id): ApiPath<i64>,
@@ -251,7 +251,7 @@ pub struct LawRun {
 
 #[utoipa::path(post, path = "/api/v1/laws/run", request_body = LawRun,
     responses((status = 200, description = "LawReport: J, cost, per-condition K/W/C_mu/duty/dominant frequency, figures"),
-              (status = 422, body = super::super::error::ErrorResponse)))]
+              (status = 422, body = crate::web::error::ErrorResponse)))]
 pub async fn run(State(app): State<Arc<App>>, req: Request) -> Result<Response, ApiError> {
     let bytes = json_bytes(req).await?;
     let r: LawRun = parse_json(&bytes)?;

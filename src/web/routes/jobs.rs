@@ -20,8 +20,8 @@ use serde_json::{Value, json};
 use tokio::sync::watch;
 use utoipa::ToSchema;
 
-use super::super::error::ApiError;
 use super::events::KEEP_ALIVE;
+use crate::web::error::ApiError;
 
 /// Finished jobs kept per kind for polling.
 const KEEP_JOBS: usize = 16;

@@ -13,10 +13,10 @@ use crate::gp::interp::Interpreter;
 use crate::jit::Compiler;
 use crate::law::{InputKind, InputLayout, Law};
 
-use super::super::App;
-use super::super::error::ApiError;
-use super::super::extract::ApiJson;
 use super::dto::{EvaluateAnswer, EvaluateRequest, LispRequest, ParsedLaw};
+use crate::web::App;
+use crate::web::error::ApiError;
+use crate::web::extract::ApiJson;
 
 /// Laws longer than this are refused before parsing (the body limit bounds them anyway).
 const MAX_LISP_BYTES: usize = 64 * 1024;
@@ -77,7 +77,7 @@ pub fn parse_law(text: &str) -> Result<Expr, ApiError> {
 }
 
 #[utoipa::path(post, path = "/api/v1/laws/parse", request_body = LispRequest,
-    responses((status = 200, body = ParsedLaw), (status = 422, body = super::super::error::ErrorResponse)))]
+    responses((status = 200, body = ParsedLaw), (status = 422, body = crate::web::error::ErrorResponse)))]
 pub async fn parse(ApiJson(req): ApiJson<LispRequest>) -> Result<Json<ParsedLaw>, ApiError> {
     let e = parse_law(&req.lisp)?;
     Ok(Json(ParsedLaw {
@@ -123,7 +123,7 @@ fn same(a: f64, b: f64) -> bool {
 }
 
 #[utoipa::path(post, path = "/api/v1/laws/evaluate", request_body = EvaluateRequest,
-    responses((status = 200, body = EvaluateAnswer), (status = 422, body = super::super::error::ErrorResponse)))]
+    responses((status = 200, body = EvaluateAnswer), (status = 422, body = crate::web::error::ErrorResponse)))]
 pub async fn evaluate(
     State(_app): State<Arc<App>>,
     ApiJson(req): ApiJson<EvaluateRequest>,
@@ -165,7 +165,7 @@ pub async fn evaluate(
         })
     })
     .await
-    .map_err(super::super::error::rethrow)??;
+    .map_err(crate::web::error::rethrow)??;
     Ok(Json(answer))
 }
 

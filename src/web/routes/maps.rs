@@ -17,10 +17,10 @@ use crate::campaign::config::{MapGrid, OpenLoopSource, PlantKind};
 use crate::campaign::openloop::map_points;
 use crate::store::OpenLoopPointRow;
 
-use super::super::App;
-use super::super::error::ApiError;
-use super::super::extract::{ApiPath, json_bytes, parse_json};
 use super::campaigns::config_from_body;
+use crate::web::App;
+use crate::web::error::ApiError;
+use crate::web::extract::{ApiPath, json_bytes, parse_json};
 
 /// Finished jobs kept for polling.
 const KEEP_JOBS: usize = 32;
@@ -106,8 +106,8 @@ fn now_ms() -> i64 {
 
 #[utoipa::path(post, path = "/api/v1/maps", request_body = MapRequest,
     responses((status = 202, body = MapStatus, headers(("Location" = String))),
-              (status = 409, body = super::super::error::ErrorResponse),
-              (status = 422, body = super::super::error::ErrorResponse)))]
+              (status = 409, body = crate::web::error::ErrorResponse),
+              (status = 422, body = crate::web::error::ErrorResponse)))]
 pub async fn create(State(app): State<Arc<App>>, req: Request) -> Result<Response, ApiError> {
     let bytes = json_bytes(req).await?;
     let r: MapRequest = parse_json(&bytes)?;
@@ -223,7 +223,7 @@ pub async fn create(State(app): State<Arc<App>>, req: Request) -> Result<Respons
 }
 
 #[utoipa::path(get, path = "/api/v1/maps/{id}", params(("id" = u64, Path)),
-    responses((status = 200, body = MapStatus), (status = 404, body = super::super::error::ErrorResponse)))]
+    responses((status = 200, body = MapStatus), (status = 404, body = crate::web::error::ErrorResponse)))]
 pub async fn get(
     State(app): State<Arc<App>>,
     ApiPath(id): ApiPath<u64>,

@@ -14,11 +14,11 @@ use crate::campaign::CampaignConfig;
 use crate::gp::Expr;
 use crate::store::{EvaluationRow, GenerationRow, IndividualRow as StoredIndividual, Store};
 
-use super::super::App;
-use super::super::error::ApiError;
-use super::super::extract::{ApiPath, ApiQuery, parse_hash};
 use super::dto::*;
 use super::laws::expr_tree;
+use crate::web::App;
+use crate::web::error::ApiError;
+use crate::web::extract::{ApiPath, ApiQuery, parse_hash};
 
 pub fn hex(x: u64) -> String {
     format!("{x:016x}")
@@ -149,7 +149,7 @@ pub fn generation_dto(store: &Store, id: i64, g: &GenerationRow) -> Result<Gener
 }
 
 #[utoipa::path(get, path = "/api/v1/campaigns/{id}/generations", params(("id" = i64, Path), AfterQuery),
-    responses((status = 200, body = Vec<Generation>), (status = 404, body = super::super::error::ErrorResponse)))]
+    responses((status = 200, body = Vec<Generation>), (status = 404, body = crate::web::error::ErrorResponse)))]
 pub async fn generations(
     State(app): State<Arc<App>>,
     ApiPath(id): ApiPath<i64>,
@@ -270,7 +270,7 @@ pub fn series_of(store: &Store, id: i64, max_points: usize) -> Result<Series, Ap
 }
 
 #[utoipa::path(get, path = "/api/v1/campaigns/{id}/series", params(("id" = i64, Path), SeriesQuery),
-    responses((status = 200, body = Series), (status = 404, body = super::super::error::ErrorResponse)))]
+    responses((status = 200, body = Series), (status = 404, body = crate::web::error::ErrorResponse)))]
 pub async fn series(
     State(app): State<Arc<App>>,
     ApiPath(id): ApiPath<i64>,
@@ -413,7 +413,7 @@ pub fn individuals_of(
 
 #[utoipa::path(get, path = "/api/v1/campaigns/{id}/generations/{g}/individuals",
     params(("id" = i64, Path), ("g" = u32, Path), IndividualsQuery),
-    responses((status = 200, body = IndividualPage), (status = 404, body = super::super::error::ErrorResponse)))]
+    responses((status = 200, body = IndividualPage), (status = 404, body = crate::web::error::ErrorResponse)))]
 pub async fn individuals(
     State(app): State<Arc<App>>,
     ApiPath((id, g)): ApiPath<(i64, u32)>,
@@ -519,7 +519,7 @@ pub fn individual_of(store: &Store, id: i64, hash: u64) -> Result<IndividualDeta
 
 #[utoipa::path(get, path = "/api/v1/campaigns/{id}/individuals/{hash}",
     params(("id" = i64, Path), ("hash" = String, Path, description = "16 hex digits")),
-    responses((status = 200, body = IndividualDetail), (status = 404, body = super::super::error::ErrorResponse)))]
+    responses((status = 200, body = IndividualDetail), (status = 404, body = crate::web::error::ErrorResponse)))]
 pub async fn individual(
     State(app): State<Arc<App>>,
     ApiPath((id, hash)): ApiPath<(i64, String)>,
@@ -554,7 +554,7 @@ pub fn best_of(store: &Store, id: i64) -> Result<Best, ApiError> {
 }
 
 #[utoipa::path(get, path = "/api/v1/campaigns/{id}/best", params(("id" = i64, Path)),
-    responses((status = 200, body = Best), (status = 404, body = super::super::error::ErrorResponse)))]
+    responses((status = 200, body = Best), (status = 404, body = crate::web::error::ErrorResponse)))]
 pub async fn best(
     State(app): State<Arc<App>>,
     ApiPath(id): ApiPath<i64>,
@@ -564,7 +564,7 @@ pub async fn best(
 
 #[utoipa::path(get, path = "/api/v1/campaigns/{id}/map", params(("id" = i64, Path)),
     responses((status = 200, description = "the stored open-loop map: {points: [{f, dc, seed, j, j_k, j_w, k, w, c_mu}], best}"),
-              (status = 404, body = super::super::error::ErrorResponse)))]
+              (status = 404, body = crate::web::error::ErrorResponse)))]
 pub async fn campaign_map(
     State(app): State<Arc<App>>,
     ApiPath(id): ApiPath<i64>,

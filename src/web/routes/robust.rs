@@ -20,10 +20,10 @@ use crate::campaign::robust::{
 use crate::campaign::{CampaignConfig, Objective};
 use crate::gp::Expr;
 
-use super::super::App;
-use super::super::error::ApiError;
-use super::super::extract::{ApiPath, json_bytes, parse_json};
 use super::jobs::{self, JobStatus};
+use crate::web::App;
+use crate::web::error::ApiError;
+use crate::web::extract::{ApiPath, json_bytes, parse_json};
 
 /// The job kind (and the route's name).
 pub const KIND: &str = "robust";
@@ -244,9 +244,9 @@ fn subject_plan(r: &RobustJobRequest) -> Result<(Plan, Value, usize), ApiError> 
 
 #[utoipa::path(post, path = "/api/v1/robust", request_body = RobustJobRequest,
     responses((status = 202, body = JobStatus, headers(("Location" = String))),
-              (status = 404, body = super::super::error::ErrorResponse),
-              (status = 409, body = super::super::error::ErrorResponse),
-              (status = 422, body = super::super::error::ErrorResponse)))]
+              (status = 404, body = crate::web::error::ErrorResponse),
+              (status = 409, body = crate::web::error::ErrorResponse),
+              (status = 422, body = crate::web::error::ErrorResponse)))]
 pub async fn create(State(app): State<Arc<App>>, req: Request) -> Result<Response, ApiError> {
     let bytes = json_bytes(req).await?;
     let r: RobustJobRequest = parse_json(&bytes)?;
@@ -342,7 +342,7 @@ pub async fn create(State(app): State<Arc<App>>, req: Request) -> Result<Respons
 
 #[utoipa::path(get, path = "/api/v1/robust/{id}", params(("id" = u64, Path)),
     responses((status = 200, body = JobStatus, description = "result: a RobustReport (law, forcing) or {campaign_id, best_law, open_loop} once finished"),
-              (status = 404, body = super::super::error::ErrorResponse)))]
+              (status = 404, body = crate::web::error::ErrorResponse)))]
 pub async fn get(
     State(app): State<Arc<App>>,
     ApiPath(id): ApiPath<u64>,
@@ -353,7 +353,7 @@ pub async fn get(
 #[utoipa::path(delete, path = "/api/v1/robust/{id}", params(("id" = u64, Path)),
     responses((status = 202, body = JobStatus, description = "a running job is stopping"),
               (status = 204, description = "an ended job is forgotten"),
-              (status = 404, body = super::super::error::ErrorResponse)))]
+              (status = 404, body = crate::web::error::ErrorResponse)))]
 pub async fn delete(
     State(app): State<Arc<App>>,
     ApiPath(id): ApiPath<u64>,
@@ -363,7 +363,7 @@ pub async fn delete(
 
 #[utoipa::path(get, path = "/api/v1/robust/{id}/events", params(("id" = u64, Path)),
     responses((status = 200, description = "text/event-stream of progress snapshots, then finished, failed or cancelled"),
-              (status = 404, body = super::super::error::ErrorResponse)))]
+              (status = 404, body = crate::web::error::ErrorResponse)))]
 pub async fn events(
     State(app): State<Arc<App>>,
     ApiPath(id): ApiPath<u64>,

@@ -17,10 +17,10 @@ use crate::campaign::CampaignConfig;
 use crate::campaign::config::FlowCondition;
 use crate::campaign::sysid::{SysidRequest, SysidRunError, run_sysid_until};
 
-use super::super::App;
-use super::super::error::ApiError;
-use super::super::extract::{ApiPath, json_bytes, parse_json};
 use super::jobs::{self, JobStatus};
+use crate::web::App;
+use crate::web::error::ApiError;
+use crate::web::extract::{ApiPath, json_bytes, parse_json};
 
 /// The job kind (and the route's name).
 pub const KIND: &str = "sysid";
@@ -115,8 +115,8 @@ pub fn request_of(r: &SysidJobRequest) -> Result<SysidRequest, ApiError> {
 
 #[utoipa::path(post, path = "/api/v1/sysid", request_body = SysidJobRequest,
     responses((status = 202, body = JobStatus, headers(("Location" = String))),
-              (status = 409, body = super::super::error::ErrorResponse),
-              (status = 422, body = super::super::error::ErrorResponse)))]
+              (status = 409, body = crate::web::error::ErrorResponse),
+              (status = 422, body = crate::web::error::ErrorResponse)))]
 pub async fn create(State(app): State<Arc<App>>, req: Request) -> Result<Response, ApiError> {
     let bytes = json_bytes(req).await?;
     let body: SysidJobRequest = parse_json(&bytes)?;
@@ -133,7 +133,7 @@ pub async fn create(State(app): State<Arc<App>>, req: Request) -> Result<Respons
 
 #[utoipa::path(get, path = "/api/v1/sysid/{id}", params(("id" = u64, Path)),
     responses((status = 200, body = JobStatus, description = "result: the SysidReport once finished"),
-              (status = 404, body = super::super::error::ErrorResponse)))]
+              (status = 404, body = crate::web::error::ErrorResponse)))]
 pub async fn get(
     State(app): State<Arc<App>>,
     ApiPath(id): ApiPath<u64>,
@@ -144,7 +144,7 @@ pub async fn get(
 #[utoipa::path(delete, path = "/api/v1/sysid/{id}", params(("id" = u64, Path)),
     responses((status = 202, body = JobStatus, description = "a running job is stopping"),
               (status = 204, description = "an ended job is forgotten"),
-              (status = 404, body = super::super::error::ErrorResponse)))]
+              (status = 404, body = crate::web::error::ErrorResponse)))]
 pub async fn delete(
     State(app): State<Arc<App>>,
     ApiPath(id): ApiPath<u64>,
@@ -154,7 +154,7 @@ pub async fn delete(
 
 #[utoipa::path(get, path = "/api/v1/sysid/{id}/events", params(("id" = u64, Path)),
     responses((status = 200, description = "text/event-stream of progress snapshots, then finished, failed or cancelled"),
-              (status = 404, body = super::super::error::ErrorResponse)))]
+              (status = 404, body = crate::web::error::ErrorResponse)))]
 pub async fn events(
     State(app): State<Arc<App>>,
     ApiPath(id): ApiPath<u64>,
