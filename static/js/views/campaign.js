@@ -152,7 +152,7 @@ export async function mount(root, route) {
       h('h2', {}, 'Best law'),
       h('div', { class: 'formula', id: 'best-infix' }, best.infix),
       h('details', {}, h('summary', {}, 'LISP'), h('pre', { class: 'formula', id: 'best-lisp' }, best.lisp)),
-      h('p', {}, `J = ${num(best.j)} (mean ${num(best.j_mean)}, rms ${num(best.j_rms)} over ${best.evaluations} evaluations) · `,
+      h('p', {}, `J = ${num(best.j)} (mean ${num(best.j_mean)} ± ${num(best.j_se)} standard error, rms ${num(best.j_rms)} over ${best.evaluations} evaluations) · `,
         h('a', { href: linkTo({ tab: 'individual', ind: best.individual }), 'data-link': true }, 'open this individual')),
       h('div', { class: 'tree-box', id: 'best-tree' }));
     try {
@@ -352,16 +352,22 @@ export async function mount(root, route) {
     const ol = sm?.open_loop || rows.find((r) => r.open_loop)?.open_loop;
     const bm = sm?.best || best;
     const td = (v, d) => h('td', { class: 'num' }, typeof v === 'string' ? v : num(v, d));
+    const ref = sm?.reference;
+    // The unforced J is 1 by definition; its uncertainty is the reference's own.
     const tbl = h('table', { id: 'table3' },
-      h('thead', {}, h('tr', {}, ['', 'mean J', 'rms J', 'measurements', 'frequency (Hz)', 'duty (%)', 'C_μ'].map((t) => h('th', { class: t ? 'num' : null, scope: 'col' }, t)))),
+      h('thead', {}, h('tr', {}, ['', 'mean J', 'rms J', '± se', 'measurements', 'frequency (Hz)', 'duty (%)', 'C_μ'].map((t) => h('th', { class: t ? 'num' : null, scope: 'col' }, t)))),
       h('tbody', {},
-        h('tr', {}, h('th', { scope: 'row' }, 'unforced'), td(um), td(ur), td(String(un)), td('—'), td('—'), td('—')),
-        ol ? h('tr', {}, h('th', { scope: 'row' }, 'open-loop reference'), td(om), td(or), td(String(on)), td(ol.f, 4), td(ol.dc * 100, 3), td('—')) : null,
-        bm ? h('tr', {}, h('th', { scope: 'row' }, 'best MLC law'), td(bm.j_mean), td(bm.j_rms), td(String(bm.evaluations ?? '—')),
+        h('tr', {}, h('th', { scope: 'row' }, 'unforced'), td(um), td(ur), td(ref ? ref.rel_se : NaN), td(String(ref ? ref.runs : un)), td('—'), td('—'), td('—')),
+        ol ? h('tr', {}, h('th', { scope: 'row' }, 'open-loop reference'), td(om), td(or), td(sm?.open_loop ? sm.open_loop.j_se : NaN), td(String(on)), td(ol.f, 4), td(ol.dc * 100, 3), td('—')) : null,
+        bm ? h('tr', {}, h('th', { scope: 'row' }, 'best MLC law'), td(bm.j_mean), td(bm.j_rms), td(bm.j_se), td(String(bm.evaluations ?? '—')),
           td(sm ? sm.dominant_hz : NaN, 4), td(sm ? sm.duty * 100 : NaN, 3), td(sm ? sm.c_mu : NaN, 3)) : null));
     clear(statsBox).append(h('h2', {}, 'Statistics (the paper’s Table 3)'),
       h('p', { class: 'muted' }, 'Mean and rms of J: the references over their measurement in every generation, the best law over every evaluation of it (re-evaluations included). Frequency is the forcing’s for the open loop and the dominant actuation frequency for the law.'),
       h('div', { class: 'scroll-x' }, tbl));
+    if (ref) {
+      statsBox.append(h('p', { class: 'muted', id: 'reference-note' },
+        `Unforced reference: ${ref.policy.replace('_', ' ')} policy, ${ref.runs_per_measurement} run(s) per measurement; the last estimate averages ${ref.runs} run(s), relative standard error ${num(ref.rel_se * 100, 2)} % (one run scatters by ${num(ref.single_run_rel_sd * 100, 2)} %). ± se is the standard error of the mean J with the reference’s included: no J is more precise than its reference.`));
+    }
     if (bm) statsBox.append(h('p', {}, 'Best law: ', h('code', {}, bm.infix)));
     if (sm?.wall_s) statsBox.append(h('p', { class: 'muted' }, `Wall time of the last run: ${duration(sm.wall_s)}.`));
     statsBox.append(h('p', {}, 'Export every evaluation: ', h('a', { href: apiUrl(`/campaigns/${id}/export?format=csv`) }, 'CSV'), ' · ', h('a', { href: apiUrl(`/campaigns/${id}/export?format=json`) }, 'JSON')));
