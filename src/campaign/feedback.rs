@@ -25,6 +25,7 @@ use crate::analysis::{j_k, j_w};
 use crate::gp::Expr;
 use crate::jit::Compiler;
 use crate::law::Law;
+use crate::sim::mixing_layer::FEEDBACK;
 
 use super::CampaignError;
 use super::config::{CampaignConfig, PiGain, PlantKind};
@@ -170,15 +171,17 @@ struct Run {
     /// Per feedback sensor, its raw values over the scoring window.
     feedback: Vec<Vec<f64>>,
     plenum: Vec<f64>,
+    /// Ticks before the scoring window (the laws' clocks start at the episode's first tick).
+    settle: usize,
 }
 
+/// Run `law` on `worker` (built with traces, one mixing-layer condition).
 fn run(
-    cfg: &CampaignConfig,
+    worker: &mut Worker,
     law: &dyn Law,
     seed: u64,
     unforced: &[Unforced],
 ) -> Result<Run, CampaignError> {
-    let mut worker = Worker::new(cfg, true)?;
     let (o, recorded) = worker.evaluate_recorded(law, seed, unforced)?;
     let r = recorded
         .first()
@@ -189,8 +192,7 @@ fn run(
     let settle = r.episode.settle_ticks as usize;
     let ticks = r.episode.ticks as usize;
     let ns = traces.n_sensors;
-    let plant = plants::mixing_layer(cfg, 0)?;
-    let feedback = crate::plant::Plant::feedback_sensors(&plant)
+    let feedback = FEEDBACK
         .iter()
         // sensors[k + 1] is what the plant answered to command k.
         .map(|&p| {
@@ -219,6 +221,7 @@ fn run(
         commands: r.episode.actuation.clone(),
         feedback,
         plenum,
+        settle,
     })
 }
 
@@ -260,18 +263,22 @@ pub fn feedback_check(req: &FeedbackCheckRequest) -> Result<FeedbackCheck, Campa
         n_inputs: n,
         value: 0.0,
     };
-    let unforced_of = |c: &CampaignConfig| Worker::new(c, false)?.unforced(&zero, req.seed);
-    let unforced = unforced_of(cfg)?;
+    // One traced worker per plant setting, reused by every run on it.
+    let mut worker = Worker::new(cfg, true)?;
+    let unforced = worker.unforced(&zero, req.seed)?;
 
     // Phase coherence.
-    let periodic = run(cfg, &PeriodicLaw::new(n, f, dc, dt), req.seed, &unforced)?;
+    let periodic = run(
+        &mut worker,
+        &PeriodicLaw::new(n, f, dc, dt),
+        req.seed,
+        &unforced,
+    )?;
     let ml = plants::ml_config(cfg, 0)?;
-    let plant = plants::mixing_layer(cfg, 0)?;
-    let probes = crate::plant::Plant::feedback_sensors(&plant).to_vec();
     let sensors = periodic
         .feedback
         .iter()
-        .zip(&probes)
+        .zip(&FEEDBACK)
         .enumerate()
         .filter_map(|(i, (y, &probe))| {
             let c = coherence_at(&periodic.commands, y, dt, f, COHERENCE_SEGMENT_S)?;
@@ -296,16 +303,16 @@ pub fn feedback_check(req: &FeedbackCheckRequest) -> Result<FeedbackCheck, Campa
     // Relays.
     let compiler = Compiler::new()?;
     let mut relays = Vec::new();
-    for i in 0..probes.len() {
+    for i in 0..FEEDBACK.len() {
         for lisp in [format!("S{i}"), format!("(- 0 S{i})")] {
             let expr = Expr::parse_with_layout(&lisp, &layout)?;
             let law = compiler.compile(&expr, &layout)?;
-            let closed = run(cfg, &law, req.seed, &unforced)?.figures;
+            let closed = run(&mut worker, &law, req.seed, &unforced)?.figures;
             let oscillates = closed.dominant_hz.is_finite()
                 && (RELAY_MIN_DUTY..=1.0 - RELAY_MIN_DUTY).contains(&closed.duty);
             let periodic = if oscillates {
                 let law = PeriodicLaw::new(n, closed.dominant_hz, closed.duty, dt);
-                Some(run(cfg, &law, req.seed, &unforced)?.figures)
+                Some(run(&mut worker, &law, req.seed, &unforced)?.figures)
             } else {
                 None
             };
@@ -323,10 +330,16 @@ pub fn feedback_check(req: &FeedbackCheckRequest) -> Result<FeedbackCheck, Campa
     for pi in [PiGain::Nominal, PiGain::HighGain] {
         let mut c = cfg.clone();
         c.mixing_layer.pi = pi;
-        let unforced = unforced_of(&c)?;
-        let full = run(&c, &PeriodicLaw::new(n, f, dc, dt), req.seed, &unforced)?;
+        let mut worker = Worker::new(&c, true)?;
+        let unforced = worker.unforced(&zero, req.seed)?;
+        let full = run(
+            &mut worker,
+            &PeriodicLaw::new(n, f, dc, dt),
+            req.seed,
+            &unforced,
+        )?;
         let half = run(
-            &c,
+            &mut worker,
             &PeriodicLaw::new(n, f, dc / 2.0, dt),
             req.seed,
             &unforced,
@@ -341,9 +354,8 @@ pub fn feedback_check(req: &FeedbackCheckRequest) -> Result<FeedbackCheck, Campa
                 dt,
                 tick: AtomicU64::new(0),
             };
-            let r = run(&c, &law, req.seed, &unforced)?;
-            let (start, on) =
-                burst_plenum(&r.plenum, burst_hz, dt, r.commands.len(), settle_ticks(&c));
+            let r = run(&mut worker, &law, req.seed, &unforced)?;
+            let (start, on) = burst_plenum(&r.plenum, burst_hz, dt, r.commands.len(), r.settle);
             bursts.push(BurstCheck {
                 burst_hz,
                 bursts: r.figures,
@@ -367,10 +379,6 @@ pub fn feedback_check(req: &FeedbackCheckRequest) -> Result<FeedbackCheck, Campa
         relays,
         actuator,
     })
-}
-
-fn settle_ticks(cfg: &CampaignConfig) -> usize {
-    (cfg.settle_time() / cfg.plant.dt()).round() as usize
 }
 
 /// Mean plenum pressure over the first [`BURST_START_S`] of every burst and over the whole
