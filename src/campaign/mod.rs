@@ -14,6 +14,7 @@ pub mod openloop;
 pub mod overrides;
 mod plants;
 pub mod presets;
+mod references;
 pub mod robust;
 mod run;
 pub mod summary;

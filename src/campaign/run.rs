@@ -28,10 +28,9 @@ use crate::store::{
     ReferenceRunRow, ReferenceUncertainty, Store, TraceRole, TraceRow,
 };
 
-mod references;
 mod rig;
 
-use references::UnforcedRun;
+use super::references::{self, UnforcedRun};
 
 use super::CampaignError;
 use super::config::{CampaignConfig, Objective, PlantKind, ReferencePolicy, StopRule};

@@ -241,29 +241,12 @@ fn reference_summary(
         Some(goal) => goal.j(unc.k_se / u.k, unc.w_se / u.w),
         None => 0.0,
     };
-    // One value per run: its mean over the flow conditions of the goal's quantity.
-    let mut per_run: Vec<(u32, u32, f64, usize)> = Vec::new();
-    for r in store.reference_runs(id)? {
-        let x = match cfg.goal.goal() {
-            Some(goal) => goal.j(r.k, r.w),
-            None => r.own,
-        };
-        match per_run.last_mut() {
-            Some(p) if (p.0, p.1) == (r.generation, r.run) => {
-                p.2 += x;
-                p.3 += 1;
-            }
-            _ => per_run.push((r.generation, r.run, x, 1)),
-        }
-    }
-    let xs: Vec<f64> = per_run.iter().map(|p| p.2 / p.3 as f64).collect();
-    let single_run_rel_sd = if xs.len() < 2 {
-        f64::NAN
-    } else {
-        let (m, sd) = mean_rms(xs.iter().copied());
-        let n = xs.len() as f64;
-        sd * (n / (n - 1.0)).sqrt() / m
-    };
+    let goal = cfg.goal.goal();
+    let single_run_rel_sd =
+        super::references::single_run_rel_sd(&store.reference_runs(id)?, |u| match goal {
+            Some(goal) => goal.j(u.k, u.w),
+            None => u.own,
+        });
     Ok(ReferenceSummary {
         policy: cfg.reference_policy().name(),
         runs_per_measurement: cfg.references.runs,

@@ -56,9 +56,9 @@ pub(super) fn estimate(
 }
 
 /// Each run's mean over its flow conditions of `f`.
-fn condition_means(runs: &[UnforcedRun], f: fn(&Unforced) -> f64) -> Vec<f64> {
+fn condition_means(runs: &[UnforcedRun], f: impl Fn(&Unforced) -> f64) -> Vec<f64> {
     runs.iter()
-        .map(|r| r.iter().map(f).sum::<f64>() / r.len().max(1) as f64)
+        .map(|r| r.iter().map(&f).sum::<f64>() / r.len().max(1) as f64)
         .collect()
 }
 
@@ -70,6 +70,13 @@ fn sample_std_dev(x: &[f64]) -> f64 {
     let n = x.len() as f64;
     let m = x.iter().sum::<f64>() / n;
     (x.iter().map(|v| (v - m) * (v - m)).sum::<f64>() / (n - 1.0)).sqrt()
+}
+
+/// The relative sample standard deviation of `f` over every stored run (per run its mean over
+/// the flow conditions): what one reference run is worth. NaN below two runs.
+pub(super) fn single_run_rel_sd(rows: &[ReferenceRunRow], f: impl Fn(&Unforced) -> f64) -> f64 {
+    let xs = condition_means(&runs_in(rows, ..), f);
+    sample_std_dev(&xs) / (xs.iter().sum::<f64>() / xs.len() as f64)
 }
 
 /// The stored runs of generations before `g`, in order, each as one [`UnforcedRun`].
