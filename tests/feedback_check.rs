@@ -14,6 +14,7 @@ fn diagnostics_apply_the_forcings_they_report() {
         seed: 3,
         forcing: (19.0, 0.5),
         burst_hz: vec![0.5, 1.0],
+        blob: false,
     })
     .unwrap();
     let c = &r.coherence;
@@ -64,7 +65,15 @@ fn diagnostics_apply_the_forcings_they_report() {
 #[test]
 fn the_command_prints_every_part_as_json_and_refuses_bad_forcing() {
     let out = Command::new(env!("CARGO_BIN_EXE_mlc"))
-        .args(["feedback-check", "--json", "--bursts", "1", "--flow", "hs"])
+        .args([
+            "feedback-check",
+            "--json",
+            "--bursts",
+            "1",
+            "--flow",
+            "hs",
+            "--no-blob",
+        ])
         .output()
         .unwrap();
     assert!(

@@ -4,7 +4,9 @@
 
 use mlc::sim::Flow;
 use mlc::sim::openloop::Forcing;
-use mlc::sim::vortex_blob::{ScalingRatios, VortexBlobLayer, blob_run, blob_spec, scaling_check};
+use mlc::sim::vortex_blob::{
+    BlobDrive, ScalingRatios, VortexBlobLayer, blob_driven, blob_run, blob_spec, scaling_check,
+};
 
 /// The blobs and the two closing sheets induce +-dU/2 about Uc: the rake's outer probes read
 /// the free streams once the domain has filled, the inner ones a layer that has rolled up.
@@ -76,6 +78,52 @@ fn same_seed_same_result_other_seed_differs() {
     assert!(unforced.unwrap_err().to_string().contains("dt"));
     assert!(VortexBlobLayer::new(Flow::ls(), 0.0).is_err());
     assert!(VortexBlobLayer::new(Flow::ls(), f64::NAN).is_err());
+}
+
+/// The closed-loop drive (the feedback check's): no command is the unforced run bit for bit, a
+/// relay on a rake probe closes on itself (it switches at a frequency of the layer's own
+/// structures), and a bad probe is refused by name.
+#[test]
+fn a_relay_closes_on_the_blob_layer() {
+    let spec = mlc::analysis::CostSpec {
+        t_eval: 2.0,
+        ..blob_spec()
+    };
+    let (flow, x) = (Flow::ls(), 0.2);
+    let none = blob_driven(flow, x, BlobDrive::Schedule(&[]), 2, spec).unwrap();
+    assert_eq!(
+        none.run,
+        blob_run(flow, x, Forcing::Unforced, 2, spec).unwrap()
+    );
+    assert_eq!(none.duty, 0.0);
+    let relay = blob_driven(
+        flow,
+        x,
+        BlobDrive::Relay {
+            probe: 10,
+            sign: 1.0,
+        },
+        2,
+        spec,
+    )
+    .unwrap();
+    eprintln!("{relay:?}");
+    assert!((0.2..0.8).contains(&relay.duty), "{relay:?}");
+    assert!((3.0..60.0).contains(&relay.dominant_hz), "{relay:?}");
+    assert!(relay.run.w > none.run.w, "{relay:?} vs {none:?}");
+    let e = blob_driven(
+        flow,
+        x,
+        BlobDrive::Relay {
+            probe: 21,
+            sign: 1.0,
+        },
+        2,
+        spec,
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(e.contains("probe"), "{e}");
 }
 
 /// docs/plant.md, section 2.7: moving the station downstream moves the map's optimum frequencies

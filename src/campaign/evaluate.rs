@@ -130,6 +130,28 @@ impl Worker {
         })
     }
 
+    /// A worker on one given plant (the diagnostics' plants with known answers): no C_mu
+    /// channel, non-finite law values are bad.
+    #[cfg(test)]
+    pub(crate) fn from_plant(
+        objective: Objective,
+        plant: Box<dyn Plant>,
+        ep: EpisodeConfig,
+    ) -> Result<Worker, CampaignError> {
+        let runner = EpisodeRunner::new(plant.as_ref(), ep)?;
+        let dt = plant.dt();
+        Ok(Worker {
+            objective,
+            nonfinite_is_bad: true,
+            dt,
+            conditions: vec![Condition {
+                plant,
+                runner,
+                c_mu: None,
+            }],
+        })
+    }
+
     /// Run `law` on every condition with `seed`.
     fn raw(&mut self, law: &dyn Law, seed: u64) -> Result<Vec<Raw>, CampaignError> {
         let mut out = Vec::with_capacity(self.conditions.len());

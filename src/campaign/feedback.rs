@@ -12,7 +12,10 @@
 //! - **the actuator**: bursts of the forcing switched on and off at 0.2-2 Hz against continuous
 //!   forcing at the same mean on-time (so about the same C_mu), with the nominal and the
 //!   high-gain PI plenum, and the plenum pressure at the start of the bursts and on average while
-//!   on.
+//!   on;
+//! - **the physics check** (optional, [`BlobCheck`]): jittered periods in the band model and in
+//!   the vortex-blob layer, and relays on the blob layer's rake, which say whether the band
+//!   model's preference for a clean period is physical (docs/plant.md section 3.6).
 //!
 //! Nothing here writes the store.
 
@@ -50,6 +53,8 @@ pub struct FeedbackCheckRequest {
     pub forcing: (f64, f64),
     /// Burst (switching) frequencies of the actuator check (Hz).
     pub burst_hz: Vec<f64>,
+    /// Also run the physics check against the vortex-blob layer ([`BlobCheck`]; seconds).
+    pub blob: bool,
 }
 
 /// J and actuator figures of one run.
@@ -120,6 +125,53 @@ pub struct ActuatorCheck {
     pub bursts: Vec<BurstCheck>,
 }
 
+/// Clean against jittered periods at one jitter level, in both models: J means over the seeds.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct RegularityPoint {
+    /// Rms of the period's relative jitter.
+    pub sigma: f64,
+    /// The campaign's model (the band model), through the campaign's loop.
+    pub j_k: f64,
+    pub j_w: f64,
+    /// The vortex-blob layer.
+    pub blob_j_k: f64,
+    pub blob_j_w: f64,
+}
+
+/// J and the command's figures of one blob-layer run.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct BlobFigures {
+    pub j_k: f64,
+    pub j_w: f64,
+    pub duty: f64,
+    pub dominant_hz: f64,
+}
+
+/// A relay `b = H(sign u'_k)` on the blob layer's rake.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct BlobRelayCheck {
+    pub probe: usize,
+    pub sign: f64,
+    pub oscillates: bool,
+    pub closed_loop: BlobFigures,
+    /// The clean square wave at the relay's dominant frequency and duty cycle.
+    pub periodic: Option<BlobFigures>,
+}
+
+/// Is the band model's preference for a clean period physical? The same two questions put to
+/// the vortex-blob layer, whose response to forcing comes from Biot-Savart alone: how J falls
+/// when the forcing's periods jitter (at the request's f and dc), and how relays on the rake's
+/// feedback probes compare with the clean square wave at their own frequency and duty cycle.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct BlobCheck {
+    pub f: f64,
+    pub dc: f64,
+    /// Seeds averaged per regularity point (the request's seed and the next ones).
+    pub seeds: u64,
+    pub regularity: Vec<RegularityPoint>,
+    pub relays: Vec<BlobRelayCheck>,
+}
+
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct FeedbackCheck {
     pub station_mm: f64,
@@ -129,6 +181,8 @@ pub struct FeedbackCheck {
     pub coherence: CoherenceCheck,
     pub relays: Vec<RelayCheck>,
     pub actuator: Vec<ActuatorCheck>,
+    /// When asked for.
+    pub blob: Option<BlobCheck>,
 }
 
 /// On/off bursts of periodic forcing: the carrier (f, dc) is on during the first half of each
@@ -163,6 +217,26 @@ impl Law for BurstLaw {
     }
 }
 
+/// A command per tick from a precomputed schedule (0 past its end): the jittered square waves.
+struct ScheduleLaw {
+    n_inputs: usize,
+    schedule: Vec<f64>,
+    tick: AtomicU64,
+}
+
+impl Law for ScheduleLaw {
+    fn n_inputs(&self) -> usize {
+        self.n_inputs
+    }
+    fn n_outputs(&self) -> usize {
+        1
+    }
+    fn eval(&self, _inputs: &[f64], outputs: &mut [f64]) {
+        let k = self.tick.fetch_add(1, Ordering::Relaxed) as usize;
+        outputs[0] = self.schedule.get(k).copied().unwrap_or(0.0);
+    }
+}
+
 /// One law on one config with `seed`: its figures, the scoring window's commands, the feedback
 /// sensors' values over it and the plenum trace.
 struct Run {
@@ -175,12 +249,14 @@ struct Run {
     settle: usize,
 }
 
-/// Run `law` on `worker` (built with traces, one mixing-layer condition).
+/// Run `law` on `worker` (built with traces, one condition); `feedback`: the plant's feedback
+/// sensors.
 fn run(
     worker: &mut Worker,
     law: &dyn Law,
     seed: u64,
     unforced: &[Unforced],
+    feedback: &[usize],
 ) -> Result<Run, CampaignError> {
     let (o, recorded) = worker.evaluate_recorded(law, seed, unforced)?;
     let r = recorded
@@ -192,7 +268,7 @@ fn run(
     let settle = r.episode.settle_ticks as usize;
     let ticks = r.episode.ticks as usize;
     let ns = traces.n_sensors;
-    let feedback = FEEDBACK
+    let feedback = feedback
         .iter()
         // sensors[k + 1] is what the plant answered to command k.
         .map(|&p| {
@@ -273,57 +349,17 @@ pub fn feedback_check(req: &FeedbackCheckRequest) -> Result<FeedbackCheck, Campa
         &PeriodicLaw::new(n, f, dc, dt),
         req.seed,
         &unforced,
+        &FEEDBACK,
     )?;
     let ml = plants::ml_config(cfg, 0)?;
-    let sensors = periodic
-        .feedback
-        .iter()
-        .zip(&FEEDBACK)
-        .enumerate()
-        .filter_map(|(i, (y, &probe))| {
-            let c = coherence_at(&periodic.commands, y, dt, f, COHERENCE_SEGMENT_S)?;
-            let period = 1.0 / c.f;
-            let lag = (-c.phase / (2.0 * std::f64::consts::PI * c.f)).rem_euclid(period);
-            Some(SensorCoherence {
-                input: format!("S{i}"),
-                probe,
-                coherence: c,
-                phase_delay_s: lag,
-            })
-        })
-        .collect();
     let coherence = CoherenceCheck {
         f,
         dc,
         convection_delay_s: ml.x / ml.flow.uc(),
+        sensors: sensor_coherences(&periodic, &FEEDBACK, dt, f),
         forcing: periodic.figures,
-        sensors,
     };
-
-    // Relays.
-    let compiler = Compiler::new()?;
-    let mut relays = Vec::new();
-    for i in 0..FEEDBACK.len() {
-        for lisp in [format!("S{i}"), format!("(- 0 S{i})")] {
-            let expr = Expr::parse_with_layout(&lisp, &layout)?;
-            let law = compiler.compile(&expr, &layout)?;
-            let closed = run(&mut worker, &law, req.seed, &unforced)?.figures;
-            let oscillates = closed.dominant_hz.is_finite()
-                && (RELAY_MIN_DUTY..=1.0 - RELAY_MIN_DUTY).contains(&closed.duty);
-            let periodic = if oscillates {
-                let law = PeriodicLaw::new(n, closed.dominant_hz, closed.duty, dt);
-                Some(run(&mut worker, &law, req.seed, &unforced)?.figures)
-            } else {
-                None
-            };
-            relays.push(RelayCheck {
-                lisp,
-                oscillates,
-                closed_loop: closed,
-                periodic,
-            });
-        }
-    }
+    let relays = relay_checks(&mut worker, &layout, &FEEDBACK, req.seed, &unforced)?;
 
     // The actuator: bursts against continuous forcing, nominal and high-gain plenum.
     let mut actuator = Vec::new();
@@ -337,12 +373,14 @@ pub fn feedback_check(req: &FeedbackCheckRequest) -> Result<FeedbackCheck, Campa
             &PeriodicLaw::new(n, f, dc, dt),
             req.seed,
             &unforced,
+            &FEEDBACK,
         )?;
         let half = run(
             &mut worker,
             &PeriodicLaw::new(n, f, dc / 2.0, dt),
             req.seed,
             &unforced,
+            &FEEDBACK,
         )?;
         let mut bursts = Vec::new();
         for &burst_hz in &req.burst_hz {
@@ -354,7 +392,7 @@ pub fn feedback_check(req: &FeedbackCheckRequest) -> Result<FeedbackCheck, Campa
                 dt,
                 tick: AtomicU64::new(0),
             };
-            let r = run(&mut worker, &law, req.seed, &unforced)?;
+            let r = run(&mut worker, &law, req.seed, &unforced, &FEEDBACK)?;
             let (start, on) = burst_plenum(&r.plenum, burst_hz, dt, r.commands.len(), r.settle);
             bursts.push(BurstCheck {
                 burst_hz,
@@ -371,6 +409,11 @@ pub fn feedback_check(req: &FeedbackCheckRequest) -> Result<FeedbackCheck, Campa
             bursts,
         });
     }
+    let blob = if req.blob {
+        Some(blob_check(cfg, &mut worker, &unforced, req)?)
+    } else {
+        None
+    };
     Ok(FeedbackCheck {
         station_mm: cfg.mixing_layer.station_mm,
         flow: cfg.mixing_layer.flow[0],
@@ -378,7 +421,191 @@ pub fn feedback_check(req: &FeedbackCheckRequest) -> Result<FeedbackCheck, Campa
         coherence,
         relays,
         actuator,
+        blob,
     })
+}
+
+/// The jitter levels of the regularity check.
+pub const JITTER_SIGMAS: [f64; 4] = [0.0, 0.1, 0.2, 0.3];
+/// Seeds per regularity point.
+const REGULARITY_SEEDS: u64 = 3;
+/// The jitter draws' stream is the run's seed with these bits flipped, so the schedule's
+/// randomness is not the plant's.
+const JITTER_STREAM: u64 = 0x6a17_7e12_5eed_0001;
+
+/// The regularity and relay questions put to both models (see [`BlobCheck`]). `worker` is the
+/// request's (nominal plenum), `unforced` its unforced run with `req.seed`.
+fn blob_check(
+    cfg: &CampaignConfig,
+    worker: &mut Worker,
+    unforced: &[Unforced],
+    req: &FeedbackCheckRequest,
+) -> Result<BlobCheck, CampaignError> {
+    use crate::sim::openloop::jittered_square;
+    use crate::sim::vortex_blob::{BlobDrive, BlobDriven, blob_driven, blob_spec};
+    use rayon::prelude::*;
+
+    let (f, dc) = req.forcing;
+    let ml = plants::ml_config(cfg, 0)?;
+    let (flow, x) = (ml.flow, ml.x);
+    let spec = blob_spec();
+    let n = cfg.gp_config().inputs.len();
+    let dt = cfg.plant.dt();
+    let band_ticks = ((cfg.settle_time() + cfg.t_eval()) / dt).ceil() as usize + 2;
+    let seeds: Vec<u64> = (0..REGULARITY_SEEDS).map(|i| req.seed + i).collect();
+    let plant_err = |e: crate::sim::openloop::OpenLoopError| CampaignError::Plant(e.to_string());
+    let blob_unforced: Vec<BlobDriven> = seeds
+        .par_iter()
+        .map(|&s| blob_driven(flow, x, BlobDrive::Schedule(&[]), s, spec))
+        .collect::<Result<_, _>>()
+        .map_err(plant_err)?;
+    let blob_figures = |d: &BlobDriven, u: &BlobDriven| BlobFigures {
+        j_k: j_k(d.run.k, u.run.k),
+        j_w: j_w(d.run.w, u.run.w),
+        duty: d.duty,
+        dominant_hz: d.dominant_hz,
+    };
+
+    // Regularity: the band model through the campaign's loop, one unforced run per seed.
+    let mut regularity = Vec::new();
+    let mut band_unforced = vec![unforced.to_vec()];
+    let zero = ConstantLaw {
+        n_inputs: n,
+        value: 0.0,
+    };
+    for &s in &seeds[1..] {
+        band_unforced.push(worker.unforced(&zero, s)?);
+    }
+    for &sigma in &JITTER_SIGMAS {
+        let (mut jk, mut jw) = (0.0, 0.0);
+        for (i, &s) in seeds.iter().enumerate() {
+            let schedule = jittered_square(f, dc, sigma, band_ticks, dt, s ^ JITTER_STREAM)
+                .map_err(plant_err)?;
+            let law = ScheduleLaw {
+                n_inputs: n,
+                schedule,
+                tick: AtomicU64::new(0),
+            };
+            let r = run(worker, &law, s, &band_unforced[i], &FEEDBACK)?.figures;
+            jk += r.j_k;
+            jw += r.j_w;
+        }
+        let blob: Vec<BlobFigures> = seeds
+            .par_iter()
+            .zip(&blob_unforced)
+            .map(|(&s, u)| {
+                let schedule =
+                    jittered_square(f, dc, sigma, spec.total_ticks(), spec.dt, s ^ JITTER_STREAM)?;
+                let d = blob_driven(flow, x, BlobDrive::Schedule(&schedule), s, spec)?;
+                Ok(blob_figures(&d, u))
+            })
+            .collect::<Result<_, crate::sim::openloop::OpenLoopError>>()
+            .map_err(plant_err)?;
+        let k = seeds.len() as f64;
+        regularity.push(RegularityPoint {
+            sigma,
+            j_k: jk / k,
+            j_w: jw / k,
+            blob_j_k: blob.iter().map(|b| b.j_k).sum::<f64>() / k,
+            blob_j_w: blob.iter().map(|b| b.j_w).sum::<f64>() / k,
+        });
+    }
+
+    // Relays on the blob layer's feedback probes, each against the clean wave at its own point.
+    let u0 = &blob_unforced[0];
+    let relays = FEEDBACK
+        .par_iter()
+        .flat_map(|&probe| [(probe, 1.0), (probe, -1.0)])
+        .map(|(probe, sign)| {
+            let d = blob_driven(flow, x, BlobDrive::Relay { probe, sign }, req.seed, spec)?;
+            let closed_loop = blob_figures(&d, u0);
+            let oscillates = d.dominant_hz.is_finite()
+                && (RELAY_MIN_DUTY..=1.0 - RELAY_MIN_DUTY).contains(&d.duty)
+                && d.dominant_hz < 0.5 / spec.dt;
+            let periodic = if oscillates {
+                let schedule =
+                    jittered_square(d.dominant_hz, d.duty, 0.0, spec.total_ticks(), spec.dt, 0)?;
+                let p = blob_driven(flow, x, BlobDrive::Schedule(&schedule), req.seed, spec)?;
+                Some(blob_figures(&p, u0))
+            } else {
+                None
+            };
+            Ok(BlobRelayCheck {
+                probe,
+                sign,
+                oscillates,
+                closed_loop,
+                periodic,
+            })
+        })
+        .collect::<Result<Vec<_>, crate::sim::openloop::OpenLoopError>>()
+        .map_err(plant_err)?;
+    Ok(BlobCheck {
+        f,
+        dc,
+        seeds: REGULARITY_SEEDS,
+        regularity,
+        relays,
+    })
+}
+
+/// Each feedback sensor's coherence with the periodic actuation of `periodic` at `f`, and the
+/// lag its phase implies (modulo the period).
+fn sensor_coherences(periodic: &Run, feedback: &[usize], dt: f64, f: f64) -> Vec<SensorCoherence> {
+    periodic
+        .feedback
+        .iter()
+        .zip(feedback)
+        .enumerate()
+        .filter_map(|(i, (y, &probe))| {
+            let c = coherence_at(&periodic.commands, y, dt, f, COHERENCE_SEGMENT_S)?;
+            let period = 1.0 / c.f;
+            let lag = (-c.phase / (2.0 * std::f64::consts::PI * c.f)).rem_euclid(period);
+            Some(SensorCoherence {
+                input: format!("S{i}"),
+                probe,
+                coherence: c,
+                phase_delay_s: lag,
+            })
+        })
+        .collect()
+}
+
+/// The relays `b = H(S_i)` and `b = H(-S_i)` of every feedback sensor, each closed on the
+/// plant of `worker` and, when it oscillates, compared with periodic forcing at its own
+/// dominant frequency and duty cycle.
+fn relay_checks(
+    worker: &mut Worker,
+    layout: &crate::law::InputLayout,
+    feedback: &[usize],
+    seed: u64,
+    unforced: &[Unforced],
+) -> Result<Vec<RelayCheck>, CampaignError> {
+    let compiler = Compiler::new()?;
+    let (n, dt) = (layout.len(), worker.dt());
+    let mut relays = Vec::new();
+    for i in 0..feedback.len() {
+        for lisp in [format!("S{i}"), format!("(- 0 S{i})")] {
+            let expr = Expr::parse_with_layout(&lisp, layout)?;
+            let law = compiler.compile(&expr, layout)?;
+            let closed = run(worker, &law, seed, unforced, feedback)?.figures;
+            let oscillates = closed.dominant_hz.is_finite()
+                && (RELAY_MIN_DUTY..=1.0 - RELAY_MIN_DUTY).contains(&closed.duty);
+            let periodic = if oscillates {
+                let law = PeriodicLaw::new(n, closed.dominant_hz, closed.duty, dt);
+                Some(run(worker, &law, seed, unforced, feedback)?.figures)
+            } else {
+                None
+            };
+            relays.push(RelayCheck {
+                lisp,
+                oscillates,
+                closed_loop: closed,
+                periodic,
+            });
+        }
+    }
+    Ok(relays)
 }
 
 /// Mean plenum pressure over the first [`BURST_START_S`] of every burst and over the whole
@@ -404,6 +631,71 @@ fn burst_plenum(plenum: &[f64], burst_hz: f64, dt: f64, n: usize, settle: usize)
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::rt::test_plant::DelayLine;
+    use crate::rt::{EpisodeConfig, InputConfig};
+
+    /// Phase coherence and relays on a pure delay (see [`DelayLine`]): coherence 1, the lag of
+    /// each sensor's own delay, and each `-S_i` relay at its known frequency and 50 % duty.
+    #[test]
+    fn the_diagnostics_find_a_delay_lines_known_answers() {
+        let delay = 24;
+        let ep = EpisodeConfig {
+            traces: true,
+            ..EpisodeConfig::default()
+        };
+        let inputs = ep.inputs.clone();
+        let mut worker = Worker::from_plant(
+            crate::campaign::config::Objective::MaxK,
+            Box::new(DelayLine::new(delay)),
+            ep,
+        )
+        .unwrap();
+        assert_eq!(inputs, InputConfig::default());
+        let layout = inputs.layout(3, 1);
+        let (n, dt, seed) = (layout.len(), worker.dt(), 1);
+        let zero = ConstantLaw {
+            n_inputs: n,
+            value: 0.0,
+        };
+        let unforced = worker.unforced(&zero, seed).unwrap();
+        let feedback = [0, 1, 2];
+
+        let f = 20.0;
+        let periodic = run(
+            &mut worker,
+            &PeriodicLaw::new(n, f, 0.5, dt),
+            seed,
+            &unforced,
+            &feedback,
+        )
+        .unwrap();
+        let sensors = sensor_coherences(&periodic, &feedback, dt, f);
+        assert_eq!(sensors.len(), 3);
+        for (i, s) in sensors.iter().enumerate() {
+            assert!(s.coherence.msc > 1.0 - 1e-9, "{s:?}");
+            let lag = (delay + i) as f64 * dt;
+            assert!((s.phase_delay_s - lag).abs() < 1e-6, "{i}: {s:?}");
+        }
+
+        let relays = relay_checks(&mut worker, &layout, &feedback, seed, &unforced).unwrap();
+        assert_eq!(relays.len(), 6);
+        for (i, pair) in relays.chunks(2).enumerate() {
+            let (plus, minus) = (&pair[0], &pair[1]);
+            assert_eq!(plus.lisp, format!("S{i}"));
+            assert!(!plus.oscillates, "{plus:?}");
+            assert!(minus.oscillates, "{minus:?}");
+            let expected = 1.0 / (2.0 * (delay + i + 1) as f64 * dt);
+            let c = &minus.closed_loop;
+            assert!(
+                (c.dominant_hz - expected).abs() < 0.05,
+                "{i}: {c:?} vs {expected}"
+            );
+            assert!((c.duty - 0.5).abs() < 0.01, "{c:?}");
+            let p = minus.periodic.as_ref().unwrap();
+            assert!((p.dominant_hz - c.dominant_hz).abs() < 0.05, "{p:?}");
+            assert!((p.duty - c.duty).abs() < 0.01, "{p:?}");
+        }
+    }
 
     #[test]
     fn bursts_are_the_carrier_gated_by_half_of_every_burst_period() {

@@ -4,7 +4,9 @@
 use anyhow::{Context, Result, bail};
 use clap::Args;
 
-use mlc::campaign::feedback::{FeedbackCheck, FeedbackCheckRequest, RunFigures, feedback_check};
+use mlc::campaign::feedback::{
+    BlobCheck, BlobFigures, FeedbackCheck, FeedbackCheckRequest, RunFigures, feedback_check,
+};
 use mlc::campaign::presets;
 
 use super::plant_args::campaign_flow;
@@ -26,6 +28,10 @@ pub struct FeedbackCheckArgs {
     pub bursts: String,
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
+    /// Skip the physics check against the vortex-blob layer (jittered periods, relays; about
+    /// 30 s of CPU).
+    #[arg(long)]
+    pub no_blob: bool,
     #[arg(long)]
     pub json: bool,
 }
@@ -57,6 +63,7 @@ pub fn run(a: FeedbackCheckArgs) -> Result<()> {
         seed: a.seed,
         forcing: (*f, *dc),
         burst_hz,
+        blob: !a.no_blob,
     })?;
     if a.json {
         println!("{}", serde_json::to_string_pretty(&report)?);
@@ -131,6 +138,55 @@ fn print_report(r: &FeedbackCheck) {
                 b.plenum_burst_start_mbar,
                 b.plenum_on_mbar
             );
+        }
+    }
+    if let Some(b) = &r.blob {
+        print_blob(b);
+    }
+}
+
+fn blob_figures(b: &BlobFigures) -> String {
+    format!(
+        "J_K {:.3}  J_W {:.3}  duty {:.2}  f {:.2} Hz",
+        b.j_k, b.j_w, b.duty, b.dominant_hz
+    )
+}
+
+fn print_blob(b: &BlobCheck) {
+    println!(
+        "
+the vortex-blob layer (Biot-Savart alone) against the band model; jittered periods at \
+         {} Hz, dc {:.0} %, means over {} seeds",
+        b.f,
+        b.dc * 100.0,
+        b.seeds
+    );
+    println!("  sigma   band J_K  band J_W   blob J_K  blob J_W");
+    for p in &b.regularity {
+        println!(
+            "  {:5.2}  {:8.3}  {:8.3}  {:9.3}  {:8.3}",
+            p.sigma, p.j_k, p.j_w, p.blob_j_k, p.blob_j_w
+        );
+    }
+    println!("  relays b = H(sign u'_k) on the blob layer's rake, and the clean wave there");
+    for l in &b.relays {
+        let name = format!(
+            "probe {:2} {}",
+            l.probe,
+            if l.sign > 0.0 { "+" } else { "-" }
+        );
+        match &l.periodic {
+            Some(p) => println!(
+                "  {name}  closed loop {}
+  {:10}  periodic    {}",
+                blob_figures(&l.closed_loop),
+                "",
+                blob_figures(p)
+            ),
+            None => println!(
+                "  {name}  does not oscillate: {}",
+                blob_figures(&l.closed_loop)
+            ),
         }
     }
 }

@@ -121,6 +121,81 @@ impl Plant for Oscillator {
     }
 }
 
+/// Sensors of [`DelayLine`].
+const DELAY_SENSORS: usize = 3;
+const DELAY_ALL: [usize; DELAY_SENSORS] = [0, 1, 2];
+
+/// A pure delay with known answers for the feedback diagnostics: sensor `i` reads the on/off
+/// command of `delay + i` periods before (the plant's answer to command `k` is
+/// `3 + 0.5 b(k - delay - i)`), with no noise. Periodic forcing makes every sensor a delayed
+/// copy of the actuation (coherence 1 at the forcing frequency, phase lag `(delay + i) dt`);
+/// the relay `b = -S_i` (on while sensor `i` reads below its mean) inverts the command every
+/// `delay + i + 1` periods (the law sees the answer to the previous command), so it closes
+/// on itself at `1 / (2 (delay + i + 1) dt)` with a 50 % duty cycle, and `b = +S_i` holds
+/// whatever state it starts in. Before the run the jets were on (the first `delay + i` answers
+/// read 3.5).
+#[derive(Clone, Debug)]
+pub struct DelayLine {
+    delay: usize,
+    /// Past commands, newest at `pos`.
+    ring: Vec<f64>,
+    pos: usize,
+}
+
+impl DelayLine {
+    /// A delay line at 1 kHz; `delay` periods for sensor 0.
+    pub fn new(delay: usize) -> DelayLine {
+        DelayLine {
+            delay,
+            ring: vec![0.0; delay + DELAY_SENSORS],
+            pos: 0,
+        }
+    }
+
+    fn write_sensors(&self, sensors: &mut [f64]) {
+        let n = self.ring.len();
+        for (i, s) in sensors.iter_mut().enumerate().take(DELAY_SENSORS) {
+            *s = 3.0 + 0.5 * self.ring[(self.pos + n - self.delay - i) % n];
+        }
+    }
+}
+
+impl Plant for DelayLine {
+    fn dt(&self) -> f64 {
+        1e-3
+    }
+    fn n_actuators(&self) -> usize {
+        1
+    }
+    fn actuator_kind(&self) -> ActuatorKind {
+        ActuatorKind::OnOff
+    }
+    fn n_sensors(&self) -> usize {
+        DELAY_SENSORS
+    }
+    fn feedback_sensors(&self) -> &[usize] {
+        &DELAY_ALL
+    }
+    fn cost_probes(&self) -> &[usize] {
+        &DELAY_ALL
+    }
+    fn reset(&mut self, _seed: u64, sensors: &mut [f64]) -> Result<(), PlantFault> {
+        // As if the jets had been on before the run: the sensors drop once the first commands
+        // arrive, which starts a relay (a constant start would leave u' = 0 and the relay off).
+        self.ring.iter_mut().for_each(|v| *v = 1.0);
+        self.pos = 0;
+        self.write_sensors(sensors);
+        Ok(())
+    }
+    fn step(&mut self, actuation: &[f64], sensors: &mut [f64]) -> Result<(), PlantFault> {
+        let b = actuation.first().copied().unwrap_or(0.0);
+        self.pos = (self.pos + 1) % self.ring.len();
+        self.ring[self.pos] = if b > 0.0 { 1.0 } else { 0.0 };
+        self.write_sensors(sensors);
+        Ok(())
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

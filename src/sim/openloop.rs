@@ -89,6 +89,46 @@ impl Forcing {
     }
 }
 
+/// A square wave at control-period resolution whose periods jitter: period i lasts
+/// `(1 + sigma z_i) / f` with `z_i` uniform of unit variance (drawn from `seed`), and is on for
+/// its first `dc`. `sigma = 0` is the clean wave; `sigma` must stay below `1/sqrt(3)` so every
+/// period is positive. One on-fraction (0 or 1) per period of `dt`, `ticks` of them.
+pub fn jittered_square(
+    f: f64,
+    dc: f64,
+    sigma: f64,
+    ticks: usize,
+    dt: f64,
+    seed: u64,
+) -> Result<Vec<f64>, OpenLoopError> {
+    use rand::{RngExt, SeedableRng};
+    Forcing::Periodic { f, dc }.validate()?;
+    let max_sigma = 1.0 / 3f64.sqrt();
+    if !(0.0..max_sigma).contains(&sigma) {
+        return Err(OpenLoopError::OutOfRange {
+            field: "sigma",
+            value: sigma,
+            allowed: "0 <= sigma < 1/sqrt(3) (every period positive)",
+        });
+    }
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    let mut draw = || 1.0 + sigma * 3f64.sqrt() * rng.random_range(-1.0..1.0);
+    // The phase in periods: a tick on a period's start or on the end of its on-time by the
+    // arithmetic is placed as exact arithmetic would place it (as the periodic law does).
+    const EPS: f64 = 1e-9;
+    let (mut phase, mut stretch) = (0.0f64, draw());
+    let mut out = Vec::with_capacity(ticks);
+    for _ in 0..ticks {
+        out.push(if phase < dc - EPS { 1.0 } else { 0.0 });
+        phase += f * dt / stretch;
+        if phase >= 1.0 - EPS {
+            phase -= 1.0;
+            stretch = draw();
+        }
+    }
+    Ok(out)
+}
+
 /// Result of one open-loop run.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct OpenLoopRun {
@@ -364,6 +404,43 @@ pub fn mean_open_loop_map(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn jittered_periods_keep_the_mean_frequency_and_duty() {
+        let (f, dc, dt, ticks) = (20.0, 0.5, 1e-3, 100_000);
+        // Clean: on for the first 25 of every 50 ticks.
+        let clean = jittered_square(f, dc, 0.0, 200, dt, 1).unwrap();
+        for (k, &b) in clean.iter().enumerate() {
+            assert_eq!(b, if k % 50 < 25 { 1.0 } else { 0.0 }, "tick {k}");
+        }
+        let starts = |s: &[f64]| -> Vec<usize> {
+            (1..s.len())
+                .filter(|&k| s[k] == 1.0 && s[k - 1] == 0.0)
+                .collect()
+        };
+        for sigma in [0.1, 0.3] {
+            let s = jittered_square(f, dc, sigma, ticks, dt, 7).unwrap();
+            let duty = s.iter().sum::<f64>() / ticks as f64;
+            assert!((duty - dc).abs() < 0.01, "sigma {sigma}: duty {duty}");
+            let st = starts(&s);
+            let periods: Vec<f64> = st.windows(2).map(|w| (w[1] - w[0]) as f64).collect();
+            let m = periods.iter().sum::<f64>() / periods.len() as f64;
+            let sd = (periods.iter().map(|p| (p - m) * (p - m)).sum::<f64>()
+                / periods.len() as f64)
+                .sqrt();
+            assert!((m - 50.0).abs() < 0.5, "sigma {sigma}: mean period {m}");
+            // Rms of the periods: sigma of 50 ticks, give or take the tick rounding.
+            assert!((sd / 50.0 - sigma).abs() < 0.02, "sigma {sigma}: rms {sd}");
+        }
+        assert_ne!(
+            jittered_square(f, dc, 0.1, 1000, dt, 1).unwrap(),
+            jittered_square(f, dc, 0.1, 1000, dt, 2).unwrap()
+        );
+        let e = jittered_square(f, dc, 0.6, 10, dt, 1)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("sigma"), "{e}");
+    }
 
     #[test]
     fn mean_map_needs_maps_on_one_grid() {

@@ -9,7 +9,7 @@
 
 use super::mixing_layer::{Flow, NP, SUBSTEPS};
 use super::openloop::{Forcing, OpenLoopError, jw_weighted_optimum};
-use crate::analysis::{CostAccumulator, CostSpec};
+use crate::analysis::{CostAccumulator, CostSpec, MovingMean, dominant_frequency, mean};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
@@ -232,21 +232,39 @@ pub fn blob_run(
             allowed: "unforced or periodic (the blob layer has no steady-blowing effect)",
         });
     }
-    let mut layer = VortexBlobLayer::new(flow, x)?;
-    layer.reset(seed);
-    let mut acc = CostAccumulator::new(NP, spec)?;
-    let mut frac = [0.0; SUBSTEPS];
-    let mut s = [0.0; NP];
-    let mut mean = [0.0; NP];
     let dc = match forcing {
         Forcing::Periodic { dc, .. } => dc,
         _ => 0.0,
     };
-    let settle = spec.settle_ticks();
-    for tick in 0..spec.total_ticks() {
+    let mut frac = [0.0; SUBSTEPS];
+    let (run, _) = blob_episode(flow, x, seed, spec, |tick, _| {
         forcing.fractions(tick, spec.dt, &mut frac);
-        let on = frac.iter().sum::<f64>() / SUBSTEPS as f64;
-        layer.step(on, dc, &mut s);
+        (frac.iter().sum::<f64>() / SUBSTEPS as f64, dc)
+    })?;
+    Ok(run)
+}
+
+/// One run of the layer whose jets take, each period, the on-fraction and the mean it is
+/// displaced about from `command(tick, rake)` (`rake`: the probes' reading after the previous
+/// period, zeros before the first): the costs, the mean-profile thickness and the commands.
+fn blob_episode(
+    flow: Flow,
+    x: f64,
+    seed: u64,
+    spec: CostSpec,
+    mut command: impl FnMut(usize, &[f64; NP]) -> (f64, f64),
+) -> Result<(BlobRun, Vec<f64>), OpenLoopError> {
+    let mut layer = VortexBlobLayer::new(flow, x)?;
+    layer.reset(seed);
+    let mut acc = CostAccumulator::new(NP, spec)?;
+    let mut s = [0.0; NP];
+    let mut mean = [0.0; NP];
+    let settle = spec.settle_ticks();
+    let mut commands = Vec::with_capacity(spec.total_ticks());
+    for tick in 0..spec.total_ticks() {
+        let (on, about) = command(tick, &s);
+        commands.push(on);
+        layer.step(on, about, &mut s);
         acc.feed(&s);
         if tick >= settle {
             mean.iter_mut().zip(&s).for_each(|(m, v)| *m += v);
@@ -263,10 +281,86 @@ pub fn blob_run(
         })
         .sum();
     let c = acc.costs();
-    Ok(BlobRun {
-        k: c.k,
-        w: c.w,
-        theta,
+    Ok((
+        BlobRun {
+            k: c.k,
+            w: c.w,
+            theta,
+        },
+        commands,
+    ))
+}
+
+/// What drives the jets in a [`blob_driven`] run. Either way the sheet is displaced about the
+/// command's causal moving mean over the cost window `tau` (a closed loop's duty cycle is not
+/// known in advance).
+#[derive(Clone, Copy, Debug)]
+pub enum BlobDrive<'a> {
+    /// One on-fraction (0..1) per period from the first; 0 past its end.
+    Schedule(&'a [f64]),
+    /// The relay `b = H(sign u'_k)` on rake probe `probe`: its streamwise velocity less the
+    /// causal moving mean over `tau`, read after the previous period, as the campaign's loop
+    /// gives a law `S = u'`.
+    Relay { probe: usize, sign: f64 },
+}
+
+/// A driven run: the costs, and the command's duty cycle and dominant frequency over the
+/// scoring window.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct BlobDriven {
+    pub run: BlobRun,
+    pub duty: f64,
+    /// NaN for a constant command.
+    pub dominant_hz: f64,
+}
+
+/// One run of the layer under `drive` (see [`BlobDrive`]), `spec` timing.
+pub fn blob_driven(
+    flow: Flow,
+    x: f64,
+    drive: BlobDrive<'_>,
+    seed: u64,
+    spec: CostSpec,
+) -> Result<BlobDriven, OpenLoopError> {
+    if spec.dt != DT {
+        return Err(OpenLoopError::OutOfRange {
+            field: "dt",
+            value: spec.dt,
+            allowed: "0.001 s (the blob layer sheds and samples once per millisecond)",
+        });
+    }
+    if let BlobDrive::Relay { probe, .. } = drive
+        && probe >= NP
+    {
+        return Err(OpenLoopError::OutOfRange {
+            field: "probe",
+            value: probe as f64,
+            allowed: "a rake probe, 0..=20",
+        });
+    }
+    let window = (spec.tau / spec.dt).round() as usize;
+    let mut probe_mean = MovingMean::new(1, window);
+    let mut command_mean = MovingMean::new(1, window);
+    let (run, commands) = blob_episode(flow, x, seed, spec, |tick, rake| {
+        let on = match drive {
+            BlobDrive::Schedule(s) => s.get(tick).copied().unwrap_or(0.0),
+            BlobDrive::Relay { probe, sign } => {
+                if tick == 0 {
+                    0.0
+                } else {
+                    let u = rake[probe];
+                    let m = probe_mean.push(&[u])[0];
+                    if sign * (u - m) > 0.0 { 1.0 } else { 0.0 }
+                }
+            }
+        };
+        (on, command_mean.push(&[on])[0])
+    })?;
+    let scored = &commands[spec.settle_ticks().min(commands.len())..];
+    Ok(BlobDriven {
+        run,
+        duty: mean(scored),
+        dominant_hz: dominant_frequency(scored, DT).unwrap_or(f64::NAN),
     })
 }
 
