@@ -136,6 +136,7 @@ fn bench_reports_rows_for_a_law_file() {
         "ratio",
         "compile_p50_us",
         "compile_p99_us",
+        "compile_cpu_p50_us",
     ] {
         assert!(r[key].as_f64().is_some_and(|x| x > 0.0), "{key}: {r}");
     }

@@ -34,7 +34,8 @@ struct Case {
     layout: InputLayout,
     laws: Vec<Expr>,
     inputs: Vec<Vec<f64>>,
-    /// Which compiler: 0, 1 default; 2 without constant folding; 3 backtracking allocator.
+    /// Which compiler: 0 default; 1 without Cranelift's optimiser; 2 without constant folding;
+    /// 3 backtracking allocator.
     variant: usize,
 }
 
@@ -61,7 +62,12 @@ fn case_strategy() -> impl Strategy<Value = Case> {
 fn jit_matches_interpreter_bit_for_bit() {
     let compilers = [
         Compiler::new().unwrap(),
-        Compiler::new().unwrap(),
+        // opt_level none: no e-graph rewrite may be what made the two agree.
+        Compiler::with_options(CompilerOptions {
+            optimize: false,
+            ..CompilerOptions::default()
+        })
+        .unwrap(),
         // Folding off makes every operator meet constant operands in machine code too.
         Compiler::with_options(CompilerOptions {
             fold_constants: false,

@@ -55,6 +55,16 @@ pub struct BenchArgs {
     /// default) or their inline IR translation (same bits; compare the two).
     #[arg(long, value_enum, default_value_t = KernelsArg::Call)]
     pub kernels: KernelsArg,
+    /// Cranelift's optimisation level for the laws: `speed` (the default: e-graph rewrites and
+    /// value numbering) or `none` (faster compiles, slower calls; compare the two).
+    #[arg(long, value_enum, default_value_t = OptLevelArg::Speed)]
+    pub opt_level: OptLevelArg,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum OptLevelArg {
+    Speed,
+    None,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
@@ -97,6 +107,9 @@ pub struct Row {
     /// One module per law ([`Compiler::compile`]).
     pub compile_p50_us: f64,
     pub compile_p99_us: f64,
+    /// The same compiles in this thread's CPU time: not inflated while other processes hold the
+    /// core, so it compares runs on a loaded machine.
+    pub compile_cpu_p50_us: f64,
     /// The same laws in one module ([`Compiler::compile_batch`]), per law.
     pub batch_compile_us: f64,
     pub code_bytes: f64,
@@ -107,6 +120,20 @@ const PASSES: usize = 9;
 /// Input vectors each law is called on, cycled.
 const INPUT_VECTORS: usize = 64;
 const SENSORS: usize = 3;
+
+/// This thread's CPU time.
+fn thread_cpu() -> Duration {
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: clock_gettime only writes the timespec it is given.
+    unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts) };
+    Duration::new(
+        u64::try_from(ts.tv_sec).unwrap_or(0),
+        u32::try_from(ts.tv_nsec).unwrap_or(0),
+    )
+}
 
 fn percentile(sorted: &[Duration], p: f64) -> Duration {
     if sorted.is_empty() {
@@ -149,14 +176,17 @@ fn measure(
     drop(compiler.compile(&exprs[0], layout)?);
     // Compile time, one module per law; the handles are dropped outside the timed region.
     let mut times = Vec::with_capacity(exprs.len());
+    let mut cpu_times = Vec::with_capacity(exprs.len());
     let mut jits: Vec<CompiledLaw> = Vec::with_capacity(exprs.len());
     for e in exprs {
-        let t = Instant::now();
+        let (t, c) = (Instant::now(), thread_cpu());
         let law = compiler.compile(e, layout)?;
         times.push(t.elapsed());
+        cpu_times.push(thread_cpu().saturating_sub(c));
         jits.push(law);
     }
     times.sort();
+    cpu_times.sort();
     let code_bytes =
         jits.iter().map(|l| l.stats().code_bytes).sum::<usize>() as f64 / jits.len() as f64;
     drop(jits);
@@ -228,6 +258,7 @@ fn measure(
         ratio: interp_ns / jit_ns,
         compile_p50_us: us(percentile(&times, 0.50)),
         compile_p99_us: us(percentile(&times, 0.99)),
+        compile_cpu_p50_us: us(percentile(&cpu_times, 0.50)),
         batch_compile_us: us(batch) / exprs.len() as f64,
         code_bytes,
     })
@@ -279,6 +310,7 @@ pub fn run(args: BenchArgs) -> Result<()> {
             RegAllocArg::Backtracking => RegAlloc::Backtracking,
         },
         inline_kernels: args.kernels == KernelsArg::Inline,
+        optimize: args.opt_level == OptLevelArg::Speed,
         ..CompilerOptions::default()
     })?;
     let mut rows = Vec::new();
@@ -315,7 +347,7 @@ pub fn run(args: BenchArgs) -> Result<()> {
         println!("{}", serde_json::to_string_pretty(&rows)?);
     } else {
         println!(
-            "{:<8} {:>6} {:>8} {:>8} {:>10} {:>7} {:>12} {:>12} {:>12} {:>7}",
+            "{:<8} {:>6} {:>8} {:>8} {:>10} {:>7} {:>12} {:>12} {:>12} {:>12} {:>7}",
             "set",
             "nodes",
             "jit_ns",
@@ -324,12 +356,13 @@ pub fn run(args: BenchArgs) -> Result<()> {
             "ratio",
             "compile_p50",
             "compile_p99",
+            "cpu_p50",
             "batch/law",
             "code_B"
         );
         for r in &rows {
             println!(
-                "{:<8} {:>6.1} {:>8.2} {:>8.2} {:>10.2} {:>6.1}x {:>10.1}us {:>10.1}us {:>10.1}us {:>7.0}",
+                "{:<8} {:>6.1} {:>8.2} {:>8.2} {:>10.2} {:>6.1}x {:>10.1}us {:>10.1}us {:>10.1}us {:>10.1}us {:>7.0}",
                 r.set,
                 r.nodes,
                 r.jit_ns,
@@ -338,16 +371,18 @@ pub fn run(args: BenchArgs) -> Result<()> {
                 r.ratio,
                 r.compile_p50_us,
                 r.compile_p99_us,
+                r.compile_cpu_p50_us,
                 r.batch_compile_us,
                 r.code_bytes
             );
         }
         println!(
-            "({} laws per row, {} calls per side: per law the best of {PASSES} interleaved windows, regalloc {:?}, kernels {:?}, inputs uniform in [-1, 1]; load average {})",
+            "({} laws per row, {} calls per side: per law the best of {PASSES} interleaved windows, regalloc {:?}, kernels {:?}, opt level {:?}, inputs uniform in [-1, 1]; load average {})",
             rows.first().map_or(0, |r| r.laws),
             args.calls,
             args.regalloc,
             args.kernels,
+            args.opt_level,
             load_average()
         );
     }

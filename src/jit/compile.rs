@@ -60,6 +60,11 @@ pub struct CompilerOptions {
     /// inline translation (branches as selects) compiles ~40x slower and runs slower than the
     /// calls (docs/kernels.md).
     pub inline_kernels: bool,
+    /// Cranelift's mid-end optimiser (`opt_level = speed`: e-graph rewrites, value numbering)
+    /// instead of `opt_level = none`. On by default: measured, `none` halves a 30-node law's
+    /// compile time but its calls are up to 1.5x slower (arithmetic laws of 100 nodes), and a
+    /// law is called ~12 000 times per evaluation (docs/performance.md).
+    pub optimize: bool,
 }
 
 impl Default for CompilerOptions {
@@ -69,6 +74,7 @@ impl Default for CompilerOptions {
             verifier: cfg!(debug_assertions),
             fold_constants: true,
             inline_kernels: false,
+            optimize: true,
         }
     }
 }
@@ -285,7 +291,7 @@ impl Compiler {
 
     pub fn with_options(options: CompilerOptions) -> Result<Compiler, JitError> {
         let mut flags = settings::builder();
-        flags.set("opt_level", "speed")?;
+        flags.set("opt_level", if options.optimize { "speed" } else { "none" })?;
         // JITModule requires non-PIC code and absolute calls (libm may be far from the code).
         flags.set("is_pic", "false")?;
         flags.set("use_colocated_libcalls", "false")?;
@@ -593,6 +599,15 @@ mod tests {
         assert_eq!(
             f.regalloc_algorithm(),
             settings::RegallocAlgorithm::SinglePass
+        );
+        let unoptimised = Compiler::with_options(CompilerOptions {
+            optimize: false,
+            ..CompilerOptions::default()
+        })
+        .unwrap();
+        assert_eq!(
+            unoptimised.isa.flags().opt_level(),
+            settings::OptLevel::None
         );
     }
 
