@@ -264,9 +264,6 @@ pub struct Compiler {
     /// Cranelift contexts kept warm between compiles (their buffers stay allocated); one per
     /// concurrently compiling thread at most.
     scratch: Mutex<Vec<Scratch>>,
-    /// Pages of freed modules, reused by the next ones (no fresh mapping, no page faults).
-    #[cfg(all(target_arch = "x86_64", unix))]
-    pool: Arc<super::memory::CodePool>,
 }
 
 struct Scratch {
@@ -310,8 +307,6 @@ impl Compiler {
             isa,
             options,
             scratch: Mutex::new(Vec::new()),
-            #[cfg(all(target_arch = "x86_64", unix))]
-            pool: Arc::default(),
         })
     }
 
@@ -324,10 +319,6 @@ impl Compiler {
         for f in LIBM {
             builder.symbol(f.symbol(), f.function() as *const u8);
         }
-        #[cfg(all(target_arch = "x86_64", unix))]
-        builder.memory_provider(Box::new(super::memory::PooledMemory::new(Arc::clone(
-            &self.pool,
-        ))));
         CodeMemory(Mutex::new(Some(JITModule::new(builder))))
     }
 

@@ -7,16 +7,13 @@
 //! [`CompilerOptions::inline_kernels`], an inline operation-for-operation translation of that
 //! crate's code (module `kernels`) with no call except sin/cos's huge-argument path. Code memory
 //! is owned by a shared handle and unmapped (`free_memory`) when the last [`CompiledLaw`] of its
-//! module is dropped (on x86_64 its pages return to the compiler's pool, module `memory`), so a
-//! campaign compiling 100 000 laws keeps memory flat. It must never use
+//! module is dropped, so a campaign compiling 100 000 laws keeps memory flat. It must never use
 //! Cranelift `fmin`/`fmax` (NaN rules differ from the interpreter's compare+select), never
 //! reassociate or fuse float operations, and never allocate in a compiled law.
 
 mod compile;
 mod kernels;
 mod lower;
-#[cfg(all(target_arch = "x86_64", unix))]
-mod memory;
 pub mod sample;
 
 pub use compile::{
