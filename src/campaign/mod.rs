@@ -17,6 +17,7 @@ pub mod presets;
 mod references;
 pub mod robust;
 mod run;
+pub mod slurm;
 pub mod summary;
 pub mod sysid;
 
