@@ -64,6 +64,21 @@ pub enum EventKind {
         /// Told from the store rather than measured now.
         replayed: bool,
     },
+    /// Where an evaluation is, when its evaluator knows (a cluster's queue): queued, running
+    /// on a node, or lost (it is tried again while attempts remain). An in-process evaluation
+    /// has none of these; its `Evaluation` is the only event.
+    EvaluationState {
+        generation: u32,
+        /// The individual's slot and repetition; `None` for a reference run.
+        slot: Option<u32>,
+        repetition: Option<u32>,
+        /// The unforced reference run's number, for a reference measured by the evaluator.
+        reference_run: Option<u32>,
+        /// 1 for the first try; more is a retry.
+        attempt: u32,
+        #[serde(flatten)]
+        state: EvaluationState,
+    },
     /// A generation is complete (and stored).
     Generation {
         generation: u32,
@@ -92,6 +107,7 @@ impl EventKind {
             EventKind::OpenLoopMap { .. } => "open_loop_map",
             EventKind::References { .. } => "references",
             EventKind::Evaluation { .. } => "evaluation",
+            EventKind::EvaluationState { .. } => "evaluation_state",
             EventKind::Generation { .. } => "generation",
             EventKind::Ended { .. } => "ended",
             EventKind::Failed { .. } => "failed",
@@ -102,6 +118,20 @@ impl EventKind {
     pub fn is_last(&self) -> bool {
         matches!(self, EventKind::Ended { .. } | EventKind::Failed { .. })
     }
+}
+
+/// What an evaluator says of an evaluation in flight. Serialises as `{"state": "queued", "job":
+/// "123_4", "reason": "Priority"}`, `{"state": "running", "job": "123_4", "node": "n17"}` or
+/// `{"state": "lost", "job": "123_4", "reason": "..."}`.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(tag = "state", rename_all = "snake_case")]
+pub enum EvaluationState {
+    /// Waiting in the queue (`reason`: the scheduler's, e.g. `Priority`, `Resources`).
+    Queued { job: String, reason: String },
+    /// Running on `node`.
+    Running { job: String, node: String },
+    /// Its task ended or vanished without its result.
+    Lost { job: String, reason: String },
 }
 
 /// Why a run ended without an error. Serialises as `{"kind": "finished"}`,

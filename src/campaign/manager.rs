@@ -20,6 +20,7 @@ use crate::store::{CampaignStatus, Durability, Store, StoreError};
 use super::CampaignError;
 use super::config::CampaignConfig;
 use super::event::{EndReason, Event, EventKind};
+use super::in_flight::{FlightRow, FlightSummary, InFlight};
 use super::run::{RunOptions, create, run};
 
 /// A sink call longer than this is logged: the campaign waited for it.
@@ -90,6 +91,8 @@ pub struct Progress {
     pub eta_s: Option<f64>,
     /// The best J of the last complete generation.
     pub best_j: Option<f64>,
+    /// The evaluations in flight, when the evaluator reports where they are (a cluster).
+    pub in_flight: Option<FlightSummary>,
 }
 
 /// The manager: cheap to clone (one `Arc`), shared by every handler and thread.
@@ -142,6 +145,7 @@ struct Live {
     /// Start of the rate's window.
     clock: Instant,
     best_j: Option<f64>,
+    flight: InFlight,
 }
 
 impl Live {
@@ -158,10 +162,12 @@ impl Live {
             started_ms: unix_ms(),
             clock: now,
             best_j: None,
+            flight: InFlight::default(),
         }
     }
 
     fn observe(&mut self, k: &EventKind) {
+        self.flight.observe(k);
         match k {
             EventKind::Started {
                 committed,
@@ -215,6 +221,7 @@ impl Live {
             rate,
             eta_s: rate.map(|r| self.expected.saturating_sub(evaluations) as f64 / r),
             best_j: self.best_j,
+            in_flight: self.flight.reporting().then(|| self.flight.summary()),
         }
     }
 }
@@ -515,6 +522,14 @@ impl Manager {
         let live = lock(&self.inner.state).running.get(&id)?.live.clone();
         let p = lock(&live).progress(id);
         Some(p)
+    }
+
+    /// The evaluations of a running campaign in flight on its evaluator (at most `limit`, in
+    /// key order); `None` unless it is running. Empty for an in-process evaluator.
+    pub fn in_flight(&self, id: i64, limit: usize) -> Option<Vec<FlightRow>> {
+        let live = lock(&self.inner.state).running.get(&id)?.live.clone();
+        let rows = lock(&live).flight.rows(limit);
+        Some(rows)
     }
 
     /// Queue every campaign whose stored status is `running` or `created` (a previous process

@@ -8,6 +8,7 @@ pub mod config;
 mod evaluate;
 pub mod event;
 pub mod feedback;
+pub mod in_flight;
 pub mod law_run;
 pub mod manager;
 pub mod openloop;

@@ -278,7 +278,22 @@ fn progress(bar: &ProgressBar, n_g: &AtomicUsize, e: &Event) {
         } => {
             bar.set_message(format!("gen {generation} best J {j:.4}"));
         }
-        EventKind::Ended { .. } | EventKind::Failed { .. } => {}
+        // A cluster's lost task is worth a line (it is retried, or becomes a bad value).
+        EventKind::EvaluationState {
+            generation,
+            slot,
+            repetition,
+            attempt,
+            state: mlc::campaign::event::EvaluationState::Lost { reason, .. },
+            ..
+        } => {
+            let which = match (slot, repetition) {
+                (Some(s), Some(r)) => format!("g{generation}/{s}.{r}"),
+                _ => format!("a reference run of generation {generation}"),
+            };
+            bar.println(format!("{which} (attempt {attempt}): {reason}"));
+        }
+        EventKind::EvaluationState { .. } | EventKind::Ended { .. } | EventKind::Failed { .. } => {}
     }
 }
 

@@ -5,6 +5,9 @@
 //! behind it is told `lagged`). Evaluation events are coalesced into `progress` events, at most
 //! one per [`PROGRESS_INTERVAL`]; every other event (start, map, references, generation, end,
 //! failure) is published as it comes and never dropped from the ring before older ones.
+//! Evaluation states (a cluster's queued / running / lost) are folded into the campaign's
+//! in-flight table and go out as one `evaluation_states` snapshot per [`PROGRESS_INTERVAL`] at
+//! most (its counts and its rows), so a generation of thousands of queued tasks is a few events.
 //!
 //! It must never block the publisher on I/O or on a client, and never depend on a request.
 
@@ -15,10 +18,15 @@ use std::time::{Duration, Instant};
 use serde_json::{Value, json};
 use tokio::sync::broadcast;
 
+use crate::campaign::in_flight::InFlight;
+use crate::campaign::{Event, EventKind};
+
 /// Shortest time between two progress events of one campaign (the contract's 10 per second).
 pub const PROGRESS_INTERVAL: Duration = Duration::from_millis(100);
 /// Evaluation events carried by one progress event (the newest ones).
 pub const PROGRESS_LAST: usize = 32;
+/// Rows of in-flight evaluations carried by one `evaluation_states` event (the first by key).
+pub const FLIGHT_ROWS: usize = 200;
 
 /// One event as it goes out on the wire.
 #[derive(Debug)]
@@ -70,6 +78,10 @@ struct CampaignStream {
     /// Larger J is better (for `best_j_so_far`); unknown until told.
     is_max: Option<bool>,
     progress: Progress,
+    flight: InFlight,
+    /// The in-flight table changed since its last snapshot went out.
+    flight_dirty: bool,
+    flight_emit: Option<Instant>,
 }
 
 #[derive(Debug, Default)]
@@ -113,6 +125,36 @@ impl Hub {
     /// Drop a deleted campaign's buffer.
     pub fn forget(&self, campaign_id: i64) {
         self.lock().campaigns.remove(&campaign_id);
+    }
+
+    /// Publish one campaign event: its evaluation states are folded into the in-flight table
+    /// (sent as coalesced `evaluation_states` snapshots); everything else as
+    /// [`Hub::publish_value`].
+    pub fn publish(&self, e: &Event) {
+        let state = matches!(e.kind, EventKind::EvaluationState { .. });
+        let now = Instant::now();
+        {
+            let mut st = self.lock();
+            let c = st.campaigns.entry(e.campaign_id).or_default();
+            if c.flight.observe(&e.kind) {
+                c.flight_dirty = true;
+            }
+            let due = c
+                .flight_emit
+                .is_none_or(|t| now.duration_since(t) >= PROGRESS_INTERVAL);
+            // A run's end goes out after the snapshot that empties the table.
+            if c.flight_dirty && (due || e.kind.is_last()) {
+                Self::flush_flight(&mut st, &self.tx, self.ring_capacity, e.campaign_id, now);
+            }
+        }
+        if state {
+            return;
+        }
+        // Serialising an event cannot fail (plain fields); if it ever did, the event is
+        // dropped rather than the campaign thread stopped.
+        if let Ok(v) = serde_json::to_value(e) {
+            self.publish_value(e.campaign_id, v);
+        }
     }
 
     /// Publish one event given as its JSON (`{"event": name, "campaign_id", ...}`).
@@ -196,24 +238,51 @@ impl Hub {
         );
     }
 
-    /// Emit the progress events that waited for the interval (called by a ticker).
+    /// Emit the progress events and in-flight snapshots that waited for the interval (called
+    /// by a ticker).
     pub fn tick(&self) {
         let now = Instant::now();
         let mut st = self.lock();
-        let due: Vec<i64> = st
-            .campaigns
-            .iter()
-            .filter(|(_, c)| {
-                c.progress.pending_count > 0
-                    && c.progress
-                        .last_emit
-                        .is_none_or(|t| now.duration_since(t) >= PROGRESS_INTERVAL)
-            })
-            .map(|(id, _)| *id)
-            .collect();
-        for id in due {
+        let due =
+            |last: Option<Instant>| last.is_none_or(|t| now.duration_since(t) >= PROGRESS_INTERVAL);
+        let mut progress = Vec::new();
+        let mut flight = Vec::new();
+        for (&id, c) in &st.campaigns {
+            if c.progress.pending_count > 0 && due(c.progress.last_emit) {
+                progress.push(id);
+            }
+            if c.flight_dirty && due(c.flight_emit) {
+                flight.push(id);
+            }
+        }
+        for id in progress {
             Self::flush_progress(&mut st, &self.tx, self.ring_capacity, id, now);
         }
+        for id in flight {
+            Self::flush_flight(&mut st, &self.tx, self.ring_capacity, id, now);
+        }
+    }
+
+    /// Emit the campaign's in-flight snapshot: counts and rows.
+    fn flush_flight(
+        st: &mut State,
+        tx: &broadcast::Sender<Arc<Item>>,
+        ring: usize,
+        id: i64,
+        now: Instant,
+    ) {
+        let Some(c) = st.campaigns.get_mut(&id) else {
+            return;
+        };
+        let value = json!({
+            "event": "evaluation_states",
+            "campaign_id": id,
+            "summary": c.flight.summary(),
+            "in_flight": c.flight.rows(FLIGHT_ROWS),
+        });
+        c.flight_dirty = false;
+        c.flight_emit = Some(now);
+        Self::emit(st, tx, ring, id, "evaluation_states".into(), value, false);
     }
 
     fn flush_progress(
@@ -428,6 +497,69 @@ mod tests {
         assert_eq!(r.items.iter().map(|i| i.seq).collect::<Vec<_>>(), [3, 4, 5]);
         assert!(r.ended && !r.resync);
         assert!(hub.replay_campaign(1, Some(99)).resync);
+    }
+
+    #[test]
+    fn evaluation_states_go_out_as_coalesced_snapshots() {
+        use crate::campaign::event::EvaluationState;
+        let hub = Hub::new(1000, 1000);
+        let mut rx = hub.subscribe();
+        let event = |kind| Event {
+            campaign_id: 1,
+            kind,
+        };
+        let state = |slot, attempt, state| {
+            event(EventKind::EvaluationState {
+                generation: 1,
+                slot: Some(slot),
+                repetition: Some(0),
+                reference_run: None,
+                attempt,
+                state,
+            })
+        };
+        for slot in 0..100 {
+            hub.publish(&state(
+                slot,
+                1,
+                EvaluationState::Queued {
+                    job: format!("5_{}", slot / 10),
+                    reason: "Priority".into(),
+                },
+            ));
+        }
+        hub.publish(&state(
+            3,
+            2,
+            EvaluationState::Running {
+                job: "6_0".into(),
+                node: "n7".into(),
+            },
+        ));
+        // The first state goes out at once; the rest wait for the interval (or a tick).
+        let first: Vec<Arc<Item>> = std::iter::from_fn(|| rx.try_recv().ok()).collect();
+        assert_eq!(first.len(), 1);
+        assert_eq!(first[0].name, "evaluation_states");
+        std::thread::sleep(PROGRESS_INTERVAL);
+        hub.tick();
+        let i = rx.try_recv().unwrap();
+        assert_eq!(i.name, "evaluation_states");
+        let v: Value = serde_json::from_str(&i.data).unwrap();
+        assert_eq!(v["summary"]["queued"], 99);
+        assert_eq!(v["summary"]["running"], 1);
+        assert_eq!(v["summary"]["retried"], 1);
+        assert_eq!(v["summary"]["nodes"]["n7"], 1);
+        assert_eq!(v["in_flight"][3]["node"], "n7");
+        assert_eq!(v["in_flight"].as_array().unwrap().len(), 100);
+        assert!(rx.try_recv().is_err());
+        // The end of the run empties the table, and its snapshot goes out before `ended`.
+        hub.publish(&event(EventKind::Ended {
+            reason: crate::campaign::EndReason::Finished,
+        }));
+        let names: Vec<String> = std::iter::from_fn(|| rx.try_recv().ok())
+            .map(|i| i.name.clone())
+            .collect();
+        assert_eq!(names, ["evaluation_states", "ended"]);
     }
 
     #[test]

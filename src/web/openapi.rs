@@ -27,6 +27,7 @@ use super::routes::{
         campaigns::get,
         campaigns::stop,
         campaigns::resume,
+        campaigns::in_flight,
         campaigns::delete,
         read::generations,
         read::series,
@@ -85,6 +86,8 @@ use super::routes::{
         robust::RobustJobRequest,
         robust::ForcingDto,
         figures::LawRun,
+        crate::campaign::in_flight::FlightRow,
+        crate::campaign::in_flight::FlightSummary,
     ))
 )]
 pub struct ApiDoc;

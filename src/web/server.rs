@@ -100,13 +100,7 @@ pub fn build_app(opts: &ServeOptions) -> Result<(Arc<App>, watch::Sender<bool>),
     check_options(opts)?;
     let hub = Arc::new(Hub::new(opts.replay_buffer, opts.broadcast_buffer));
     let h = hub.clone();
-    let sink: EventSink = Arc::new(move |e: &Event| {
-        // Serialising an event cannot fail (plain fields); if it ever did, the event is
-        // dropped rather than the campaign thread stopped.
-        if let Ok(v) = serde_json::to_value(e) {
-            h.publish_value(e.campaign_id, v);
-        }
-    });
+    let sink: EventSink = Arc::new(move |e: &Event| h.publish(e));
     let manager = Manager::new(
         ManagerOptions {
             db: opts.db.clone(),

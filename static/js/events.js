@@ -5,7 +5,7 @@
 
 import { apiUrl } from './api.js';
 
-const KINDS = ['started', 'open_loop_map', 'references', 'progress', 'generation', 'ended', 'failed'];
+const KINDS = ['started', 'open_loop_map', 'references', 'progress', 'evaluation_states', 'generation', 'ended', 'failed'];
 const listeners = new Set();
 let connState = 'idle';
 

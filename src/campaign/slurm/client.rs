@@ -388,33 +388,35 @@ fn indices_of(job: &str, id: &str) -> Option<Vec<u32>> {
 
 /// `squeue -h -r -o %i|%T|%N|%r` lines: `5_1|RUNNING|vm|None`.
 fn parse_squeue(job: &str, out: &str) -> BTreeMap<u32, TaskState> {
-    let mut m = BTreeMap::new();
-    for line in out.lines() {
-        let f: Vec<&str> = line.trim().split('|').collect();
-        if f.len() < 4 {
-            continue;
-        }
-        if let Some(ix) = indices_of(job, f[0]) {
-            for i in ix {
-                m.insert(i, TaskState::from_words(f[1], f[2], f[3], ""));
-            }
-        }
-    }
-    m
+    parse_table(job, out, 4, |f| TaskState::from_words(f[1], f[2], f[3], ""))
 }
 
 /// `sacct -n -P -X -o JobID,State,NodeList,Reason,ExitCode` lines: `5_1|CANCELLED by 0|vm|None|0:15`,
 /// `5_[2-5%2]|PENDING|None assigned|JobArrayTaskLimit|0:0`.
 fn parse_sacct(job: &str, out: &str) -> BTreeMap<u32, TaskState> {
+    parse_table(job, out, 5, |f| {
+        TaskState::from_words(f[1], f[2], f[3], f[4])
+    })
+}
+
+/// `|`-separated lines whose first field is a task id of `job`, each line's state for every
+/// index it names; lines with fewer than `fields` fields are skipped.
+fn parse_table(
+    job: &str,
+    out: &str,
+    fields: usize,
+    state: impl Fn(&[&str]) -> TaskState,
+) -> BTreeMap<u32, TaskState> {
     let mut m = BTreeMap::new();
     for line in out.lines() {
         let f: Vec<&str> = line.trim().split('|').collect();
-        if f.len() < 5 {
+        if f.len() < fields {
             continue;
         }
         if let Some(ix) = indices_of(job, f[0]) {
+            let st = state(&f);
             for i in ix {
-                m.insert(i, TaskState::from_words(f[1], f[2], f[3], f[4]));
+                m.insert(i, st.clone());
             }
         }
     }

@@ -7,3 +7,6 @@
 //! the cluster is the campaign on one machine, bit for bit.
 
 pub mod client;
+pub mod settings;
+
+pub use settings::SlurmSettings;

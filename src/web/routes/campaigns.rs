@@ -94,6 +94,7 @@ pub fn campaign_row(
             .filter(|x| x.is_finite()),
         queue_position,
         message: row.message.clone(),
+        in_flight: progress.and_then(|p| p.in_flight),
     })
 }
 
@@ -145,6 +146,27 @@ pub async fn get(
 ) -> Result<Json<CampaignDetail>, ApiError> {
     let a = app.clone();
     app.store(move |s| detail(&a, s, id).map(Json)).await
+}
+
+/// Most rows `GET .../in-flight` answers.
+const IN_FLIGHT_ROWS: usize = 10_000;
+
+#[utoipa::path(get, path = "/api/v1/campaigns/{id}/in-flight", params(("id" = i64, Path)),
+    responses((status = 200, body = Vec<crate::campaign::in_flight::FlightRow>,
+               description = "the running campaign's evaluations in flight on its evaluator (queued, running on which node, lost), in (generation, slot, repetition) order; empty when it is not running or evaluates in process"),
+              (status = 404, body = crate::web::error::ErrorResponse)))]
+pub async fn in_flight(
+    State(app): State<Arc<App>>,
+    ApiPath(id): ApiPath<i64>,
+) -> Result<Json<Vec<crate::campaign::in_flight::FlightRow>>, ApiError> {
+    let a = app.clone();
+    app.store(move |s| {
+        require_campaign(s, id)?;
+        Ok(Json(
+            a.manager.in_flight(id, IN_FLIGHT_ROWS).unwrap_or_default(),
+        ))
+    })
+    .await
 }
 
 /// A config from a request body: a full config object, or `{"preset", "set"}`.

@@ -34,6 +34,9 @@ pub struct CampaignRow {
     /// Position in the queue (queued campaigns, 0 = next).
     pub queue_position: Option<usize>,
     pub message: Option<String>,
+    /// Running campaigns whose evaluator reports where evaluations are (a Slurm cluster): how
+    /// many are queued, running (per node), lost, retried. `null` otherwise.
+    pub in_flight: Option<crate::campaign::in_flight::FlightSummary>,
 }
 
 /// One campaign: the list row, its config, references and (when finished) its summary.

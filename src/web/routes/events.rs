@@ -73,7 +73,7 @@ fn sse(stream: impl Stream<Item = Result<SseEvent, Infallible>> + Send + 'static
 }
 
 #[utoipa::path(get, path = "/api/v1/campaigns/{id}/events", params(("id" = i64, Path), EventsQuery),
-    responses((status = 200, description = "text/event-stream of started, open_loop_map, references, progress, generation, ended, failed, lagged, resync"),
+    responses((status = 200, description = "text/event-stream of started, open_loop_map, references, progress, evaluation_states, generation, ended, failed, lagged, resync"),
               (status = 404, body = crate::web::error::ErrorResponse)))]
 pub async fn campaign_events(
     State(app): State<Arc<App>>,

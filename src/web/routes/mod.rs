@@ -47,6 +47,7 @@ pub fn router(app: Arc<App>) -> Router {
         )
         .route("/campaigns/{id}/stop", post(campaigns::stop))
         .route("/campaigns/{id}/resume", post(campaigns::resume))
+        .route("/campaigns/{id}/in-flight", get(campaigns::in_flight))
         .route("/campaigns/{id}/generations", get(read::generations))
         .route("/campaigns/{id}/series", get(read::series))
         .route(

@@ -39,7 +39,9 @@ export async function mount(root, route) {
   const bar = h('div', { class: 'progress', role: 'progressbar', 'aria-label': 'evaluations done' }, h('span', {}));
   const facts = h('dl', { class: 'kv', id: 'facts' });
   const actions = h('div', { class: 'ops-actions' });
-  const header = h('div', { class: 'panel' }, h('div', { class: 'row' }, title, statusEl), bar, h('div', { class: 'row', style: { marginTop: '6px' } }, facts), actions);
+  // Evaluations in flight on a cluster (Slurm): counts as badges, each evaluation in a table.
+  const flightEl = h('div', { class: 'in-flight', id: 'in-flight', hidden: true });
+  const header = h('div', { class: 'panel' }, h('div', { class: 'row' }, title, statusEl), bar, flightEl, h('div', { class: 'row', style: { marginTop: '6px' } }, facts), actions);
   const tablist = h('div', { class: 'tabs', role: 'tablist', 'aria-label': 'Campaign views' });
   const panels = {};
   root.append(header, tablist);
@@ -91,6 +93,37 @@ export async function mount(root, route) {
       h('a', { class: 'button', href: apiUrl(`/campaigns/${c.id}/export?format=csv`), download: `campaign-${c.id}.csv` }, 'Export CSV'),
       h('a', { class: 'button', href: apiUrl(`/campaigns/${c.id}/export?format=json`), download: `campaign-${c.id}.json` }, 'Export JSON')].filter(Boolean));
   };
+  let flight = { summary: null, rows: [] };
+  const renderFlight = () => {
+    const s = flight.summary;
+    const any = s && (s.queued || s.running || s.lost || s.retried);
+    flightEl.hidden = !any || !['running', 'queued'].includes(campaign.status);
+    if (flightEl.hidden) return;
+    const nodes = Object.entries(s.nodes || {}).map(([n, k]) => `${n} ×${k}`).join(', ');
+    const badges = [
+      h('span', { class: 'flight queued', 'data-count': s.queued }, `${int(s.queued)} queued`),
+      h('span', { class: 'flight running', 'data-count': s.running, title: nodes }, `${int(s.running)} running${nodes ? ` on ${nodes}` : ''}`),
+      s.retried ? h('span', { class: 'flight retried', 'data-count': s.retried }, `${int(s.retried)} retried`) : null,
+      s.lost ? h('span', { class: 'flight lost', 'data-count': s.lost }, `${int(s.lost)} lost, to retry`) : null,
+    ].filter(Boolean);
+    const MAX = 100;
+    const rows = flight.rows.slice(0, MAX).map((r) => h('tr', { class: `flight-row ${r.state}` },
+      h('td', {}, r.generation), h('td', {}, r.reference_run != null ? `ref ${r.reference_run}` : `${r.slot}.${r.repetition}`),
+      h('td', {}, r.attempt), h('td', {}, h('span', { class: `flight ${r.state}` }, r.state)), h('td', {}, r.job),
+      h('td', {}, r.node ?? ''), h('td', { class: 'muted' }, r.reason ?? '')));
+    const open = flightEl.querySelector('details')?.open ?? false;
+    flightEl.replaceChildren(h('span', { class: 'muted' }, 'cluster: '), ...badges,
+      h('details', { open },
+        h('summary', {}, `evaluations in flight (${int(flight.rows.length)}${flight.rows.length > MAX ? `, first ${MAX}` : ''})`),
+        h('table', { class: 'flight-table' },
+          h('thead', {}, h('tr', {}, ['gen', 'slot.rep', 'attempt', 'state', 'job', 'node', 'reason'].map((c) => h('th', {}, c)))),
+          h('tbody', {}, rows))));
+  };
+  async function loadFlight() {
+    if (!campaign.in_flight) { flight = { summary: null, rows: [] }; renderFlight(); return; }
+    try { flight = { summary: campaign.in_flight, rows: await api(`/campaigns/${id}/in-flight`) }; } catch { /* the next refresh tries again */ }
+    renderFlight();
+  }
   async function act(what) {
     try { await api(`/campaigns/${id}/${what}`, { method: 'POST' }); } catch (e) { toast(e.message); }
     refreshCampaign();
@@ -469,6 +502,7 @@ export async function mount(root, route) {
       const before = campaign.status;
       campaign = await api(`/campaigns/${id}`);
       renderHeader();
+      loadFlight();
       onStatus();
       // A campaign that ended between two events: take its last generations.
       if (before !== campaign.status) { loadGenerations(); seriesSoon(); renderBest(); }
@@ -477,6 +511,7 @@ export async function mount(root, route) {
 
   // ---------------------------------------------------------------- first render
   renderHeader();
+  loadFlight();
   initChart();
   await Promise.all([loadGenerations(), loadSeries(), renderBest()]);
   const firstRender = performance.now() - t0;
@@ -499,7 +534,7 @@ export async function mount(root, route) {
     if (isActive() && !sub) {
       sub = follow(id, {
         onEvent(kind, d) {
-          if (kind === 'progress') {
+          if (kind === 'evaluation_states') { flight = { summary: d.summary, rows: d.in_flight || [] }; renderFlight(); } else if (kind === 'progress') {
             live = d; if (d.best_j_so_far != null && campaign.best_j == null) campaign.best_j = d.best_j_so_far;
             renderHeader();
           } else if (kind === 'generation') onGeneration(d);
