@@ -23,6 +23,8 @@ pub const MAX_MAP_DUTY_CYCLES: usize = 20;
 /// The valves switch at most at 500 Hz (paper §2).
 pub const MAX_FORCING_HZ: f64 = 500.0;
 pub const MAX_HARMONICS: usize = 16;
+/// Upper bound of `retry.max_attempts`.
+pub const MAX_ATTEMPTS: u32 = 10;
 
 /// Which plant a campaign drives.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
@@ -328,6 +330,49 @@ impl Default for FinalStatistics {
     }
 }
 
+/// Which evaluator a campaign uses (`evaluator` in the config). It changes where the work runs,
+/// never a result.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case", tag = "kind", deny_unknown_fields)]
+pub enum EvaluatorConfig {
+    /// Threads of this process (`parallelism`), the default.
+    #[default]
+    InProcess,
+    /// Slurm job arrays. Reserved: its fields are filled by the Slurm evaluator.
+    Slurm(SlurmSettings),
+}
+
+impl EvaluatorConfig {
+    pub fn is_default(&self) -> bool {
+        *self == EvaluatorConfig::InProcess
+    }
+}
+
+/// Settings of the Slurm evaluator (the extension point of `evaluator: {"kind": "slurm", ...}`).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SlurmSettings {}
+
+/// How often a retryable failure is tried again before it becomes a bad value.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RetryPolicy {
+    /// Attempts per request, the first included (1 = never retry).
+    pub max_attempts: u32,
+}
+
+impl Default for RetryPolicy {
+    fn default() -> Self {
+        RetryPolicy { max_attempts: 2 }
+    }
+}
+
+impl RetryPolicy {
+    pub fn is_default(&self) -> bool {
+        *self == RetryPolicy::default()
+    }
+}
+
 /// Everything a campaign needs. `Default` is the paper's standard experiment (MaxW, LS,
 /// x = 200 mm, Table 1's GP parameters).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -361,6 +406,14 @@ pub struct CampaignConfig {
     /// each generation's best: the end of the scoring window. 0 stores none.
     pub trace_seconds: f64,
     pub final_statistics: FinalStatistics,
+    /// Where evaluations run (`campaign::evaluator`); never changes a result. Left out of the
+    /// stored config when it is the default, so campaigns stored before it keep their hash.
+    #[serde(skip_serializing_if = "EvaluatorConfig::is_default")]
+    pub evaluator: EvaluatorConfig,
+    /// How often a failed evaluation an evaluator may retry is tried before it becomes a bad
+    /// value. Left out of the stored config when it is the default.
+    #[serde(skip_serializing_if = "RetryPolicy::is_default")]
+    pub retry: RetryPolicy,
 }
 
 impl Default for CampaignConfig {
@@ -382,6 +435,8 @@ impl Default for CampaignConfig {
             nonfinite_is_bad: true,
             trace_seconds: 1.0,
             final_statistics: FinalStatistics::default(),
+            evaluator: EvaluatorConfig::default(),
+            retry: RetryPolicy::default(),
         }
     }
 }
@@ -473,6 +528,15 @@ impl CampaignConfig {
         }
         let dt = self.plant.dt();
         let ml = self.plant == PlantKind::MixingLayer;
+        if !(1..=MAX_ATTEMPTS).contains(&self.retry.max_attempts) {
+            c.fail(
+                "retry.max_attempts",
+                format!(
+                    "must be in [1, {MAX_ATTEMPTS}], got {}",
+                    self.retry.max_attempts
+                ),
+            );
+        }
 
         if ml {
             let m = &self.mixing_layer;

@@ -57,9 +57,27 @@ pub struct Outcome {
     pub wall_ns: u64,
 }
 
-/// A raw measurement of one condition before normalisation.
-#[derive(Clone, Copy, Debug)]
-pub(super) struct Raw {
+impl Outcome {
+    /// The outcome of an evaluation that measured nothing (its evaluator failed): a bad value.
+    pub fn failed(wall_ns: u64) -> Outcome {
+        Outcome {
+            j: f64::NAN,
+            cost: BAD_COST,
+            k: f64::NAN,
+            w: f64::NAN,
+            c_mu: f64::NAN,
+            duty: f64::NAN,
+            dominant_hz: f64::NAN,
+            bad: true,
+            wall_ns,
+        }
+    }
+}
+
+/// A raw measurement of one flow condition before normalisation: what an evaluator returns
+/// (NaN for what the plant does not define), turned into J by [`combine`].
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Raw {
     pub k: f64,
     pub w: f64,
     pub own: f64,
@@ -130,8 +148,8 @@ impl Worker {
         })
     }
 
-    /// Run `law` on every condition with `seed`.
-    fn raw(&mut self, law: &dyn Law, seed: u64) -> Result<Vec<Raw>, CampaignError> {
+    /// Run `law` on every condition with `seed`: one raw measurement per condition.
+    pub fn measure(&mut self, law: &dyn Law, seed: u64) -> Result<Vec<Raw>, CampaignError> {
         let mut out = Vec::with_capacity(self.conditions.len());
         for c in &mut self.conditions {
             let ep = c.runner.run(law, c.plant.as_mut(), seed)?;
@@ -143,7 +161,7 @@ impl Worker {
     /// Measure the unforced flow (or any reference law) of every condition.
     pub fn unforced(&mut self, law: &dyn Law, seed: u64) -> Result<Vec<Unforced>, CampaignError> {
         Ok(self
-            .raw(law, seed)?
+            .measure(law, seed)?
             .into_iter()
             .map(|r| Unforced {
                 k: r.k,
@@ -161,7 +179,7 @@ impl Worker {
         unforced: &[Unforced],
     ) -> Result<Outcome, CampaignError> {
         let start = Instant::now();
-        let raws = self.raw(law, seed)?;
+        let raws = self.measure(law, seed)?;
         let mut o = combine(self.objective, &raws, unforced);
         o.wall_ns = start.elapsed().as_nanos().min(u128::from(u64::MAX)) as u64;
         Ok(o)

@@ -6,6 +6,7 @@
 
 pub mod config;
 mod evaluate;
+pub mod evaluator;
 pub mod event;
 pub mod feedback;
 pub mod law_run;
@@ -22,8 +23,11 @@ pub mod sysid;
 
 use thiserror::Error;
 
-pub use config::{CampaignConfig, ConfigError, Objective, PlantKind, Violation, Violations};
-pub use evaluate::{ConstantLaw, Outcome, PeriodicLaw, Unforced, Worker, j_of_cost};
+pub use config::{
+    CampaignConfig, ConfigError, EvaluatorConfig, Objective, PlantKind, RetryPolicy, SlurmSettings,
+    Violation, Violations,
+};
+pub use evaluate::{ConstantLaw, Outcome, PeriodicLaw, Raw, Unforced, Worker, j_of_cost};
 pub use event::{
     BreedingStatistics, CostStatistics, EndReason, Event, EventKind, GenerationStatistics,
     JQuartiles,

@@ -12,8 +12,8 @@
 //! uninterrupted one does. This module never prints; it reports through [`Event`]s.
 
 use std::collections::HashMap;
+use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::{Arc, Mutex, mpsc};
 use std::time::{Duration, Instant};
 
 use rayon::prelude::*;
@@ -34,7 +34,8 @@ use super::references::{self, UnforcedRun};
 
 use super::CampaignError;
 use super::config::{CampaignConfig, Objective, PlantKind, ReferencePolicy, StopRule};
-use super::evaluate::{ConstantLaw, FINAL_SLOT, Outcome, Unforced, Worker, j_of_cost};
+use super::evaluate::{ConstantLaw, FINAL_SLOT, Outcome, Unforced, Worker, combine, j_of_cost};
+use super::evaluator::{self, EvalOutcome, Evaluator, Request, RequestKey, Sink};
 use super::event::{EndReason, Event, EventKind, GenerationStatistics};
 use super::openloop;
 use super::summary::{Summary, summary};
@@ -120,13 +121,16 @@ pub fn create(store: &Store, cfg: &CampaignConfig) -> Result<i64, CampaignError>
     })?)
 }
 
-/// The newest campaign with this config (up to `parallelism`, which changes no result) that has
+/// The newest campaign with this config (up to `parallelism` and `evaluator`, which change no
+/// result) that has
 /// not finished, to resume it, if any.
 pub fn find_unfinished(store: &Store, cfg: &CampaignConfig) -> Result<Option<i64>, CampaignError> {
     let cfg = cfg.resolved();
     let same = |c: &crate::store::CampaignRow| {
         serde_json::from_str::<CampaignConfig>(&c.config_json).is_ok_and(|mut stored| {
             stored.parallelism = cfg.parallelism;
+            // Where evaluations run changes no result either.
+            stored.evaluator = cfg.evaluator.clone();
             stored.resolved() == cfg
         })
     };
@@ -229,43 +233,15 @@ struct GenRefs {
     uncertainty: ReferenceUncertainty,
 }
 
-/// Workers are built once per thread and lent out per rayon task.
-struct Workers {
-    cfg: CampaignConfig,
-    idle: Mutex<Vec<Worker>>,
-}
-
-struct Lease<'w> {
-    pool: &'w Workers,
-    worker: Option<Result<Worker, CampaignError>>,
-}
-
-impl Workers {
-    fn lease(&self) -> Lease<'_> {
-        let idle = self.idle.lock().ok().and_then(|mut v| v.pop());
-        Lease {
-            pool: self,
-            worker: Some(idle.map_or_else(|| Worker::new(&self.cfg, false), Ok)),
-        }
-    }
-}
-
-impl Drop for Lease<'_> {
-    fn drop(&mut self) {
-        if let Some(Ok(w)) = self.worker.take()
-            && let Ok(mut v) = self.pool.idle.lock()
-        {
-            v.push(w);
-        }
-    }
-}
-
 struct Runner<'s> {
     store: &'s mut Store,
     id: i64,
     cfg: CampaignConfig,
     opts: &'s RunOptions,
-    pool: rayon::ThreadPool,
+    pool: Arc<rayon::ThreadPool>,
+    /// Where the evaluations of laws run (`None` on a rig, whose laws run one at a time on
+    /// `tracer`).
+    evaluator: Option<Box<dyn Evaluator>>,
     compiler: Compiler,
     layout: InputLayout,
     /// A worker with traces on, for references and the figures of each generation's best.
@@ -292,9 +268,15 @@ impl<'s> Runner<'s> {
             PlantKind::Rig => 1,
             _ => opts.parallelism.unwrap_or(cfg.parallelism),
         };
-        let pool = rayon::ThreadPoolBuilder::new()
-            .num_threads(threads)
-            .build()?;
+        let pool = Arc::new(
+            rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()?,
+        );
+        let evaluator = match cfg.plant {
+            PlantKind::Rig => None,
+            _ => Some(evaluator::build(&cfg, pool.clone())?),
+        };
         // On a rig this is the one connection every run of the campaign goes through.
         let tracer = Worker::new(&cfg, true)?;
         let layout = cfg.gp_config().inputs;
@@ -303,6 +285,7 @@ impl<'s> Runner<'s> {
             id,
             opts,
             pool,
+            evaluator,
             compiler: Compiler::new()?,
             layout,
             tracer,
@@ -338,10 +321,6 @@ impl<'s> Runner<'s> {
         if self.stopping() {
             return Ok(RunEnd::Stopped);
         }
-        let workers = Workers {
-            cfg: self.cfg.clone(),
-            idle: Mutex::new(Vec::new()),
-        };
         let mut engine = Engine::new(self.cfg.gp_config())?;
         loop {
             if self.stopping() {
@@ -410,7 +389,7 @@ impl<'s> Runner<'s> {
                     .refs
                     .clone()
                     .ok_or(CampaignError::Internal("references missing"))?;
-                let results = self.evaluate_batch(&workers, &todo, &refs, on_event)?;
+                let results = self.evaluate_batch(&todo, &refs, on_event)?;
                 let complete = results.len() == todo.len();
                 if !results.is_empty() {
                     progress = Some(engine.tell(results)?);
@@ -424,22 +403,21 @@ impl<'s> Runner<'s> {
                 if let Some(reason) =
                     self.complete_generation(generation as u32, &snap, on_event)?
                 {
-                    return self.finish(reason, &snap, &workers, on_event);
+                    return self.finish(reason, &snap, on_event);
                 }
             }
         }
         let snap = engine.snapshot();
-        self.finish(EndReason::Finished, &snap, &workers, on_event)
+        self.finish(EndReason::Finished, &snap, on_event)
     }
 
     fn finish(
         &mut self,
         reason: EndReason,
         last: &GenerationSnapshot,
-        workers: &Workers,
         on_event: &mut dyn FnMut(EventKind),
     ) -> Result<RunEnd, CampaignError> {
-        if !self.final_statistics(last, workers, on_event)? {
+        if !self.final_statistics(last, on_event)? {
             return Ok(RunEnd::Stopped);
         }
         let message = reason.message(&self.cfg);
@@ -460,7 +438,6 @@ impl<'s> Runner<'s> {
     fn final_statistics(
         &mut self,
         last: &GenerationSnapshot,
-        workers: &Workers,
         on_event: &mut dyn FnMut(EventKind),
     ) -> Result<bool, CampaignError> {
         let fs = self.cfg.final_statistics.clone();
@@ -528,7 +505,7 @@ impl<'s> Runner<'s> {
             .refs
             .clone()
             .ok_or(CampaignError::Internal("references missing"))?;
-        let results = self.evaluate_batch(workers, &todo, &refs, on_event)?;
+        let results = self.evaluate_batch(&todo, &refs, on_event)?;
         Ok(results.len() == todo.len())
     }
 
@@ -779,33 +756,11 @@ impl<'s> Runner<'s> {
         Ok(())
     }
 
-    /// Compile a batch of laws: one module per worker thread's share, in parallel (a large first
-    /// generation would otherwise compile on one core while the other waits).
-    fn compile(&self, exprs: &[Expr]) -> Result<Vec<crate::jit::CompiledLaw>, CampaignError> {
-        let threads = self.pool.current_num_threads().max(1);
-        if exprs.len() < 64 || threads == 1 {
-            return Ok(self.compiler.compile_batch(exprs, &self.layout)?);
-        }
-        let chunk = exprs.len().div_ceil(threads);
-        let (compiler, layout) = (&self.compiler, &self.layout);
-        let parts: Vec<Result<Vec<_>, _>> = self.pool.install(|| {
-            exprs
-                .par_chunks(chunk)
-                .map(|c| compiler.compile_batch(c, layout))
-                .collect()
-        });
-        let mut laws = Vec::with_capacity(exprs.len());
-        for p in parts {
-            laws.extend(p?);
-        }
-        Ok(laws)
-    }
-
-    /// Evaluate `todo` in parallel, committing as results arrive. Returns the (request, cost)
-    /// pairs of what was evaluated: all of `todo` unless a stop was requested.
+    /// Evaluate `todo` through the campaign's evaluator, committing as results arrive. Returns
+    /// the (request, cost) pairs of what was evaluated: all of `todo` unless a stop was
+    /// requested.
     fn evaluate_batch(
         &mut self,
-        workers: &Workers,
         todo: &[&EvalRequest],
         refs: &GenRefs,
         on_event: &mut dyn FnMut(EventKind),
@@ -813,83 +768,36 @@ impl<'s> Runner<'s> {
         if self.cfg.plant == PlantKind::Rig {
             return self.evaluate_on_rig(todo, refs, on_event);
         }
-        let t0 = Instant::now();
-        let exprs: Vec<Expr> = todo.iter().map(|r| r.expr.clone()).collect();
-        let laws = self.compile(&exprs)?;
-        let compile = t0.elapsed();
-        let abort = AtomicBool::new(false);
-        let stop = &self.opts.stop;
-        let (tx, rx) = mpsc::channel::<(usize, Result<Outcome, CampaignError>)>();
-        let mut results = Vec::with_capacity(todo.len());
-        let mut pending: Vec<EvaluationRow> = Vec::new();
-        let (store, id) = (&mut *self.store, self.id);
-        let (commit_every, interval) = (self.opts.commit_every.max(1), self.opts.commit_interval);
-        let pool = &self.pool;
-        let unforced = &refs.unforced;
-        let laws = &laws;
-        let abort_ref = &abort;
-        std::thread::scope(|s| -> Result<(), CampaignError> {
-            s.spawn(move || {
-                pool.install(|| {
-                    (0..todo.len()).into_par_iter().for_each_init(
-                        || workers.lease(),
-                        |lease, i| {
-                            if stop.load(Ordering::Relaxed) || abort_ref.load(Ordering::Relaxed) {
-                                return;
-                            }
-                            let out = match lease.worker.as_mut() {
-                                Some(Ok(w)) => w.evaluate(&laws[i], todo[i].seed, unforced),
-                                Some(Err(e)) => Err(CampaignError::Worker(e.to_string())),
-                                None => Err(CampaignError::Internal("empty lease")),
-                            };
-                            // The receiver only goes away on abort.
-                            let _ = tx.send((i, out));
-                        },
-                    );
-                });
-            });
-            let mut last_commit = Instant::now();
-            let mut flush = |pending: &mut Vec<EvaluationRow>,
-                             last: &mut Instant|
-             -> Result<(), CampaignError> {
-                if !pending.is_empty() {
-                    store.insert_evaluations(id, pending)?;
-                    pending.clear();
-                }
-                *last = Instant::now();
-                Ok(())
-            };
-            let outcome = (|| -> Result<(), CampaignError> {
-                loop {
-                    match rx.recv_timeout(interval) {
-                        Ok((i, out)) => {
-                            let o = out?;
-                            let r = todo[i];
-                            record(r, &o, &mut pending, &mut results, on_event);
-                            if pending.len() >= commit_every || last_commit.elapsed() >= interval {
-                                flush(&mut pending, &mut last_commit)?;
-                            }
-                        }
-                        Err(mpsc::RecvTimeoutError::Timeout) => {
-                            flush(&mut pending, &mut last_commit)?;
-                        }
-                        Err(mpsc::RecvTimeoutError::Disconnected) => break,
-                    }
-                }
-                flush(&mut pending, &mut last_commit)
-            })();
-            if outcome.is_err() {
-                abort_ref.store(true, Ordering::Relaxed);
-            }
-            outcome
-        })?;
-        tracing::debug!(
-            laws = todo.len(),
-            compile_ms = compile.as_secs_f64() * 1e3,
-            total_ms = t0.elapsed().as_secs_f64() * 1e3,
-            "evaluated a batch"
-        );
-        Ok(results)
+        let batch: Vec<Request> = todo
+            .iter()
+            .map(|r| Request::new(RequestKey::Law(r.id), r.expr.clone(), r.seed))
+            .collect();
+        let evaluator = self
+            .evaluator
+            .as_mut()
+            .ok_or(CampaignError::Internal("no evaluator"))?;
+        let mut sink = Committer {
+            store: &mut *self.store,
+            id: self.id,
+            objective: self.cfg.goal,
+            unforced: &refs.unforced,
+            todo: todo.iter().map(|r| (r.id, *r)).collect(),
+            pending: Vec::new(),
+            results: Vec::with_capacity(todo.len()),
+            commit_every: self.opts.commit_every.max(1),
+            interval: self.opts.commit_interval,
+            last_commit: Instant::now(),
+            on_event,
+        };
+        evaluator::evaluate_with_retry(
+            evaluator.as_mut(),
+            self.cfg.retry,
+            &batch,
+            &self.opts.stop,
+            &mut sink,
+        )?;
+        sink.flush()?;
+        Ok(sink.results)
     }
 
     /// Persist a completed generation (best, statistics, the best's trace) unless a previous
@@ -1032,6 +940,71 @@ pub(crate) fn stored_unforced_estimate(
         return Ok(None);
     }
     Ok(Some(references::estimate(&runs, &[]).0))
+}
+
+/// The campaign's side of a batch: each outcome normalised with the generation's references,
+/// queued for the store, told to GP (by the caller) and announced; commits every
+/// `commit_every` outcomes or `interval`.
+struct Committer<'a, 'e> {
+    store: &'a mut Store,
+    id: i64,
+    objective: Objective,
+    unforced: &'a [Unforced],
+    /// The batch's requests by key; an outcome removes its request, so a duplicate is noticed.
+    todo: HashMap<RequestId, &'a EvalRequest>,
+    pending: Vec<EvaluationRow>,
+    results: Vec<(RequestId, f64)>,
+    commit_every: usize,
+    interval: Duration,
+    last_commit: Instant,
+    on_event: &'e mut dyn FnMut(EventKind),
+}
+
+impl Committer<'_, '_> {
+    fn flush(&mut self) -> Result<(), CampaignError> {
+        if !self.pending.is_empty() {
+            self.store.insert_evaluations(self.id, &self.pending)?;
+            self.pending.clear();
+        }
+        self.last_commit = Instant::now();
+        Ok(())
+    }
+}
+
+impl Sink for Committer<'_, '_> {
+    fn outcome(&mut self, o: EvalOutcome) -> Result<(), CampaignError> {
+        let RequestKey::Law(rid) = o.key else {
+            return Err(CampaignError::Internal(
+                "a reference outcome in a batch of laws",
+            ));
+        };
+        let Some(r) = self.todo.remove(&rid) else {
+            // A second outcome of the same request (a resubmitted task whose first run also
+            // finished): the first one counts.
+            tracing::warn!(request = %rid, "a second outcome of one request ignored");
+            return Ok(());
+        };
+        let out = match &o.result {
+            Ok(raws) => Outcome {
+                wall_ns: o.wall_ns,
+                ..combine(self.objective, raws, self.unforced)
+            },
+            Err(_) => Outcome::failed(o.wall_ns),
+        };
+        record(r, &out, &mut self.pending, &mut self.results, self.on_event);
+        if self.pending.len() >= self.commit_every || self.last_commit.elapsed() >= self.interval {
+            self.flush()?;
+        }
+        Ok(())
+    }
+
+    fn idle(&mut self) -> Result<(), CampaignError> {
+        self.flush()
+    }
+
+    fn poll_interval(&self) -> Duration {
+        self.interval
+    }
 }
 
 /// Queue one fresh evaluation for the store, hand its cost to GP and announce it: the same for

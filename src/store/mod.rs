@@ -971,11 +971,24 @@ impl Store {
     /// open-loop map and traces, in a deterministic order and without row ids, timestamps,
     /// status or wall times. Two runs of the same config and seed give the same hash.
     pub fn content_hash(&self, campaign: i64) -> Result<u64> {
+        self.hash_of(campaign, true)
+    }
+
+    /// [`Store::content_hash`] without the config: what two campaigns that differ only in where
+    /// or how their evaluations ran (another evaluator, a plant behind a program instead of in
+    /// the process) must agree on.
+    pub fn results_hash(&self, campaign: i64) -> Result<u64> {
+        self.hash_of(campaign, false)
+    }
+
+    fn hash_of(&self, campaign: i64, with_config: bool) -> Result<u64> {
         let c = self
             .campaign(campaign)?
             .ok_or(StoreError::NoCampaign(campaign))?;
         let mut h = Fnv::new();
-        h.str(&c.config_json);
+        if with_config {
+            h.str(&c.config_json);
+        }
         h.u64(c.seed);
         let mut inds = self.individuals(campaign)?;
         inds.sort_by_key(|i| i.hash);

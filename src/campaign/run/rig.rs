@@ -191,7 +191,7 @@ impl Runner<'_> {
         on_event: &mut dyn FnMut(EventKind),
     ) -> Result<Vec<(RequestId, f64)>, CampaignError> {
         let exprs: Vec<Expr> = todo.iter().map(|r| r.expr.clone()).collect();
-        let laws = self.compile(&exprs)?;
+        let laws = self.compiler.compile_batch(&exprs, &self.layout)?;
         let (commit_every, interval) = (self.opts.commit_every.max(1), self.opts.commit_interval);
         let mut results = Vec::with_capacity(todo.len());
         let mut pending: Vec<EvaluationRow> = Vec::new();

@@ -1,0 +1,486 @@
+//! The evaluation seam: a campaign hands a batch of requests (a law, a seed, a key) to an
+//! [`Evaluator`] and gets back one [`EvalOutcome`] per request, in any order. An evaluator
+//! measures; it never normalises, never touches the store or the GP engine: it returns each flow
+//! condition's raw numbers ([`Raw`]) and the campaign turns them into J and a cost with the
+//! generation's references (`evaluate::combine`), so every evaluator computes the same numbers by
+//! construction and results, keyed by (generation, slot, repetition), cannot depend on arrival
+//! order, the machine or retries.
+//!
+//! [`InProcess`] (rayon on this machine's cores, the JIT, one plant per thread) is the default and
+//! the first implementation. A failure an evaluator can describe (a crashed or timed-out plant
+//! program, a malformed result) is a [`Failure`]: retried up to the [`RetryPolicy`] when the
+//! evaluator says it may be, then stored as a bad value with its reason. Only what makes every
+//! further evaluation impossible (a plant that cannot be built, a store error in the sink) is an
+//! `Err` that stops the campaign.
+
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex, mpsc};
+use std::time::{Duration, Instant};
+
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+use crate::gp::{Expr, RequestId};
+use crate::jit::{CompiledLaw, Compiler};
+use crate::law::InputLayout;
+
+use super::CampaignError;
+use super::config::{CampaignConfig, EvaluatorConfig, RetryPolicy};
+use super::evaluate::{Raw, Worker};
+
+/// Which run a request is, as the campaign keys its results.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case", tag = "kind")]
+pub enum RequestKey {
+    /// An evaluation of an individual (or of a final-statistics candidate).
+    Law(RequestId),
+    /// Unforced reference run `run` of generation `generation` (the zero law), measured through
+    /// the evaluator when the plant is not in this process.
+    Reference { generation: u32, run: u32 },
+}
+
+impl std::fmt::Display for RequestKey {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            RequestKey::Law(id) => write!(f, "{id}"),
+            RequestKey::Reference { generation, run } => write!(f, "g{generation}/ref{run}"),
+        }
+    }
+}
+
+/// One run to measure: the law as text (what crosses a process or machine boundary; it parses
+/// back to `expr` exactly) and parsed, and the seed of the plant's noise, already derived from
+/// (campaign seed, generation, slot, repetition) by the engine or the campaign.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Request {
+    pub key: RequestKey,
+    /// The law in the OpenMLC LISP dialect (`Expr::to_lisp`).
+    pub lisp: String,
+    pub expr: Expr,
+    pub seed: u64,
+    /// 1 for the first try; a retry of a failure counts up.
+    pub attempt: u32,
+}
+
+impl Request {
+    pub fn new(key: RequestKey, expr: Expr, seed: u64) -> Request {
+        Request {
+            key,
+            lisp: expr.to_lisp(),
+            expr,
+            seed,
+            attempt: 1,
+        }
+    }
+}
+
+/// Why a request produced no measurement: stored as the bad value's reason.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Failure {
+    /// One line for a person: "timed out after 30 s", "exit status 3: <stderr tail>", ...
+    pub reason: String,
+    /// True when another attempt may succeed (a lost node, a crash); false when it cannot (a
+    /// result that does not parse is a bug of the plant program, not bad luck).
+    pub retryable: bool,
+}
+
+/// What one request gave: each flow condition's raw numbers, or a failure.
+#[derive(Clone, Debug, PartialEq)]
+pub struct EvalOutcome {
+    pub key: RequestKey,
+    /// The attempt this outcome is from (1-based).
+    pub attempt: u32,
+    /// Wall time of the measurement (not part of any result).
+    pub wall_ns: u64,
+    /// One entry per flow condition, in the config's order.
+    pub result: Result<Vec<Raw>, Failure>,
+}
+
+/// Where the caller's side of a batch goes: outcomes as they arrive, and a chance to commit when
+/// nothing arrived for a while. Called on the thread that called [`Evaluator::evaluate`].
+pub trait Sink {
+    /// One request's outcome. An error stops the batch (and the campaign).
+    fn outcome(&mut self, o: EvalOutcome) -> Result<(), CampaignError>;
+    /// Nothing arrived for [`Sink::poll_interval`]: commit what is pending.
+    fn idle(&mut self) -> Result<(), CampaignError>;
+    /// The longest an evaluator waits between calls to `outcome` or `idle`.
+    fn poll_interval(&self) -> Duration;
+}
+
+/// Measures batches of requests. One per campaign run, built from the config
+/// ([`build`]); it may keep plants, a thread pool, a cluster connection across batches.
+pub trait Evaluator: Send {
+    /// A short name for logs ("in_process").
+    fn name(&self) -> &'static str;
+
+    /// Measure every request of `batch` and hand each outcome to `sink` exactly once, in any
+    /// order. When `stop` becomes true, finish or abandon what is in flight and return `Ok`
+    /// (requests without an outcome are evaluated again after a resume, with the same seeds).
+    /// `Err` only for what stops the campaign; a request that failed is an outcome.
+    fn evaluate(
+        &mut self,
+        batch: &[Request],
+        stop: &AtomicBool,
+        sink: &mut dyn Sink,
+    ) -> Result<(), CampaignError>;
+}
+
+/// The evaluator `cfg` asks for, running on `pool` (shared with the campaign's own parallel
+/// work: references, the open-loop map).
+pub fn build(
+    cfg: &CampaignConfig,
+    pool: Arc<rayon::ThreadPool>,
+) -> Result<Box<dyn Evaluator>, CampaignError> {
+    match &cfg.evaluator {
+        EvaluatorConfig::InProcess => Ok(Box::new(InProcess::new(cfg, pool)?)),
+        EvaluatorConfig::Slurm(_) => Err(CampaignError::Worker(
+            "the Slurm evaluator is not built into this version".into(),
+        )),
+    }
+}
+
+/// Evaluate `batch` with `evaluator`, trying retryable failures again (with `attempt` counted up)
+/// up to `policy.max_attempts`; every request's last outcome goes to `sink`.
+pub fn evaluate_with_retry(
+    evaluator: &mut dyn Evaluator,
+    policy: RetryPolicy,
+    batch: &[Request],
+    stop: &AtomicBool,
+    sink: &mut dyn Sink,
+) -> Result<(), CampaignError> {
+    struct Retrying<'a> {
+        sink: &'a mut dyn Sink,
+        max_attempts: u32,
+        again: Vec<(RequestKey, u32)>,
+    }
+    impl Sink for Retrying<'_> {
+        fn outcome(&mut self, o: EvalOutcome) -> Result<(), CampaignError> {
+            match &o.result {
+                Err(f) if f.retryable && o.attempt < self.max_attempts => {
+                    tracing::info!(key = %o.key, attempt = o.attempt, reason = %f.reason, "retrying");
+                    self.again.push((o.key, o.attempt));
+                    Ok(())
+                }
+                _ => self.sink.outcome(o),
+            }
+        }
+        fn idle(&mut self) -> Result<(), CampaignError> {
+            self.sink.idle()
+        }
+        fn poll_interval(&self) -> Duration {
+            self.sink.poll_interval()
+        }
+    }
+    let mut retrying = Retrying {
+        sink,
+        max_attempts: policy.max_attempts.max(1),
+        again: Vec::new(),
+    };
+    let mut current: Vec<Request> = Vec::new();
+    let mut first = true;
+    loop {
+        let this: &[Request] = if first { batch } else { &current };
+        evaluator.evaluate(this, stop, &mut retrying)?;
+        first = false;
+        if retrying.again.is_empty() || stop.load(Ordering::Relaxed) {
+            return Ok(());
+        }
+        let again = std::mem::take(&mut retrying.again);
+        current = again
+            .into_iter()
+            .filter_map(|(key, attempt)| {
+                batch.iter().find(|r| r.key == key).map(|r| Request {
+                    attempt: attempt + 1,
+                    ..r.clone()
+                })
+            })
+            .collect();
+    }
+}
+
+/// Workers are built once per thread and lent out per rayon task.
+struct Workers {
+    cfg: CampaignConfig,
+    idle: Mutex<Vec<Worker>>,
+}
+
+struct Lease<'w> {
+    pool: &'w Workers,
+    worker: Option<Result<Worker, CampaignError>>,
+}
+
+impl Workers {
+    fn lease(&self) -> Lease<'_> {
+        let idle = self.idle.lock().ok().and_then(|mut v| v.pop());
+        Lease {
+            pool: self,
+            worker: Some(idle.map_or_else(|| Worker::new(&self.cfg, false), Ok)),
+        }
+    }
+}
+
+impl Drop for Lease<'_> {
+    fn drop(&mut self) {
+        if let Some(Ok(w)) = self.worker.take()
+            && let Ok(mut v) = self.pool.idle.lock()
+        {
+            v.push(w);
+        }
+    }
+}
+
+/// The default evaluator: the batch JIT-compiled, then one task per request on a rayon pool,
+/// each on a plant of its thread's worker.
+pub struct InProcess {
+    pool: Arc<rayon::ThreadPool>,
+    compiler: Compiler,
+    layout: InputLayout,
+    workers: Workers,
+}
+
+impl InProcess {
+    pub fn new(
+        cfg: &CampaignConfig,
+        pool: Arc<rayon::ThreadPool>,
+    ) -> Result<InProcess, CampaignError> {
+        Ok(InProcess {
+            pool,
+            compiler: Compiler::new()?,
+            layout: cfg.gp_config().inputs,
+            workers: Workers {
+                cfg: cfg.clone(),
+                idle: Mutex::new(Vec::new()),
+            },
+        })
+    }
+
+    /// Compile a batch of laws: one module per worker thread's share, in parallel (a large first
+    /// generation would otherwise compile on one core while the other waits).
+    fn compile(&self, exprs: &[&Expr]) -> Result<Vec<CompiledLaw>, CampaignError> {
+        let threads = self.pool.current_num_threads().max(1);
+        let owned: Vec<Expr> = exprs.iter().map(|e| (*e).clone()).collect();
+        if owned.len() < 64 || threads == 1 {
+            return Ok(self.compiler.compile_batch(&owned, &self.layout)?);
+        }
+        let chunk = owned.len().div_ceil(threads);
+        let (compiler, layout) = (&self.compiler, &self.layout);
+        let parts: Vec<Result<Vec<_>, _>> = self.pool.install(|| {
+            owned
+                .par_chunks(chunk)
+                .map(|c| compiler.compile_batch(c, layout))
+                .collect()
+        });
+        let mut laws = Vec::with_capacity(owned.len());
+        for p in parts {
+            laws.extend(p?);
+        }
+        Ok(laws)
+    }
+}
+
+impl Evaluator for InProcess {
+    fn name(&self) -> &'static str {
+        "in_process"
+    }
+
+    fn evaluate(
+        &mut self,
+        batch: &[Request],
+        stop: &AtomicBool,
+        sink: &mut dyn Sink,
+    ) -> Result<(), CampaignError> {
+        if batch.is_empty() {
+            return Ok(());
+        }
+        let t0 = Instant::now();
+        let exprs: Vec<&Expr> = batch.iter().map(|r| &r.expr).collect();
+        let laws = self.compile(&exprs)?;
+        let compile = t0.elapsed();
+        let abort = AtomicBool::new(false);
+        let (tx, rx) = mpsc::channel::<(usize, u64, Result<Vec<Raw>, CampaignError>)>();
+        let interval = sink.poll_interval();
+        let (pool, workers, laws, abort_ref) = (&self.pool, &self.workers, &laws, &abort);
+        std::thread::scope(|s| -> Result<(), CampaignError> {
+            s.spawn(move || {
+                pool.install(|| {
+                    (0..batch.len()).into_par_iter().for_each_init(
+                        || workers.lease(),
+                        |lease, i| {
+                            if stop.load(Ordering::Relaxed) || abort_ref.load(Ordering::Relaxed) {
+                                return;
+                            }
+                            let start = Instant::now();
+                            let out = match lease.worker.as_mut() {
+                                Some(Ok(w)) => w.measure(&laws[i], batch[i].seed),
+                                Some(Err(e)) => Err(CampaignError::Worker(e.to_string())),
+                                None => Err(CampaignError::Internal("empty lease")),
+                            };
+                            let wall = start.elapsed().as_nanos().min(u128::from(u64::MAX)) as u64;
+                            // The receiver only goes away on abort.
+                            let _ = tx.send((i, wall, out));
+                        },
+                    );
+                });
+            });
+            let outcome = (|| -> Result<(), CampaignError> {
+                loop {
+                    match rx.recv_timeout(interval) {
+                        Ok((i, wall_ns, out)) => {
+                            let r = &batch[i];
+                            sink.outcome(EvalOutcome {
+                                key: r.key,
+                                attempt: r.attempt,
+                                wall_ns,
+                                result: Ok(out?),
+                            })?;
+                        }
+                        Err(mpsc::RecvTimeoutError::Timeout) => sink.idle()?,
+                        Err(mpsc::RecvTimeoutError::Disconnected) => return Ok(()),
+                    }
+                }
+            })();
+            if outcome.is_err() {
+                abort_ref.store(true, Ordering::Relaxed);
+            }
+            outcome
+        })?;
+        tracing::debug!(
+            laws = batch.len(),
+            compile_ms = compile.as_secs_f64() * 1e3,
+            total_ms = t0.elapsed().as_secs_f64() * 1e3,
+            "evaluated a batch"
+        );
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Fails each request's first `fail_first` attempts (retryable unless the seed is odd).
+    struct Flaky {
+        fail_first: u32,
+        calls: Vec<usize>,
+    }
+
+    impl Evaluator for Flaky {
+        fn name(&self) -> &'static str {
+            "flaky"
+        }
+        fn evaluate(
+            &mut self,
+            batch: &[Request],
+            _stop: &AtomicBool,
+            sink: &mut dyn Sink,
+        ) -> Result<(), CampaignError> {
+            self.calls.push(batch.len());
+            // Backwards: arrival order is not request order.
+            for r in batch.iter().rev() {
+                let result = if r.attempt <= self.fail_first {
+                    Err(Failure {
+                        reason: format!("attempt {}", r.attempt),
+                        retryable: r.seed % 2 == 0,
+                    })
+                } else {
+                    Ok(Vec::new())
+                };
+                sink.outcome(EvalOutcome {
+                    key: r.key,
+                    attempt: r.attempt,
+                    wall_ns: 0,
+                    result,
+                })?;
+            }
+            Ok(())
+        }
+    }
+
+    #[derive(Default)]
+    struct Collect(Vec<EvalOutcome>);
+
+    impl Sink for Collect {
+        fn outcome(&mut self, o: EvalOutcome) -> Result<(), CampaignError> {
+            self.0.push(o);
+            Ok(())
+        }
+        fn idle(&mut self) -> Result<(), CampaignError> {
+            Ok(())
+        }
+        fn poll_interval(&self) -> Duration {
+            Duration::from_millis(10)
+        }
+    }
+
+    fn batch(seeds: &[u64]) -> Vec<Request> {
+        let expr = Expr::parse("(+ S0 1)").unwrap();
+        seeds
+            .iter()
+            .enumerate()
+            .map(|(i, &s)| {
+                let key = RequestKey::Law(RequestId {
+                    generation: 1,
+                    slot: i as u32,
+                    repetition: 0,
+                });
+                Request::new(key, expr.clone(), s)
+            })
+            .collect()
+    }
+
+    #[test]
+    fn retryable_failures_are_tried_again_up_to_the_limit_and_others_are_not() {
+        let stop = AtomicBool::new(false);
+        let b = batch(&[2, 3, 4]);
+        // One failure each, two attempts allowed: the even seeds succeed on the second try,
+        // the odd one (not retryable) comes back failed at once.
+        let mut ev = Flaky {
+            fail_first: 1,
+            calls: Vec::new(),
+        };
+        let mut sink = Collect::default();
+        let policy = RetryPolicy { max_attempts: 2 };
+        evaluate_with_retry(&mut ev, policy, &b, &stop, &mut sink).unwrap();
+        assert_eq!(ev.calls, vec![3, 2]);
+        assert_eq!(sink.0.len(), 3);
+        let mut got: Vec<(u64, u32, bool)> = sink
+            .0
+            .iter()
+            .map(|o| {
+                let r = b.iter().find(|r| r.key == o.key).unwrap();
+                (r.seed, o.attempt, o.result.is_ok())
+            })
+            .collect();
+        got.sort();
+        assert_eq!(got, vec![(2, 2, true), (3, 1, false), (4, 2, true)]);
+
+        // Failing more often than allowed: the last failure is the outcome, with its reason.
+        let mut ev = Flaky {
+            fail_first: 5,
+            calls: Vec::new(),
+        };
+        let mut sink = Collect::default();
+        let policy = RetryPolicy { max_attempts: 3 };
+        evaluate_with_retry(&mut ev, policy, &b[..1], &stop, &mut sink).unwrap();
+        assert_eq!(ev.calls, vec![1, 1, 1]);
+        assert_eq!(sink.0.len(), 1);
+        assert_eq!(sink.0[0].attempt, 3);
+        assert_eq!(sink.0[0].result.as_ref().unwrap_err().reason, "attempt 3");
+    }
+
+    #[test]
+    fn the_evaluator_config_reads_its_kind_and_defaults_in_process() {
+        let c: EvaluatorConfig = serde_json::from_str(r#"{"kind": "in_process"}"#).unwrap();
+        assert!(c.is_default());
+        let c: EvaluatorConfig = serde_json::from_str(r#"{"kind": "slurm"}"#).unwrap();
+        assert!(matches!(c, EvaluatorConfig::Slurm(_)));
+        assert!(serde_json::from_str::<EvaluatorConfig>(r#"{"kind": "mpi"}"#).is_err());
+        // The default is left out of a stored config, so older campaigns keep their hash.
+        let json = serde_json::to_value(CampaignConfig::default()).unwrap();
+        assert!(json.get("evaluator").is_none() && json.get("retry").is_none());
+        let mut cfg = CampaignConfig::default();
+        cfg.retry.max_attempts = 0;
+        let v = cfg.validate().unwrap_err();
+        assert!(v.fields().contains(&"retry.max_attempts"), "{v}");
+    }
+}
