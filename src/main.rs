@@ -50,6 +50,8 @@ enum Command {
     Sysid(cmd::sysid::SysidArgs),
     /// Can feedback work on the simulated mixing layer? Phase coherence, relay laws, bursts.
     FeedbackCheck(cmd::feedback_check::FeedbackCheckArgs),
+    /// One Slurm array task of a campaign: evaluate its chunk of a manifest, write the results.
+    Worker(cmd::worker::WorkerArgs),
 }
 
 fn main() -> ExitCode {
@@ -84,5 +86,6 @@ fn dispatch(cli: Cli) -> Result<()> {
         Command::Robust(a) => cmd::robust::run(a),
         Command::Sysid(a) => cmd::sysid::run(a),
         Command::FeedbackCheck(a) => cmd::feedback_check::run(a),
+        Command::Worker(a) => cmd::worker::run(a),
     }
 }

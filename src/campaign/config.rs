@@ -338,7 +338,7 @@ pub enum EvaluatorConfig {
     /// Threads of this process (`parallelism`), the default.
     #[default]
     InProcess,
-    /// Slurm job arrays. Reserved: its fields are filled by the Slurm evaluator.
+    /// Slurm job arrays (`campaign::evaluator::slurm`).
     Slurm(SlurmSettings),
 }
 
@@ -348,10 +348,8 @@ impl EvaluatorConfig {
     }
 }
 
-/// Settings of the Slurm evaluator (the extension point of `evaluator: {"kind": "slurm", ...}`).
-#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct SlurmSettings {}
+/// Settings of the Slurm evaluator (`evaluator: {"kind": "slurm", ...}`), with the evaluator.
+pub use super::evaluator::slurm::SlurmSettings;
 
 /// How often a retryable failure is tried again before it becomes a bad value.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -536,6 +534,18 @@ impl CampaignConfig {
                     self.retry.max_attempts
                 ),
             );
+        }
+        if let EvaluatorConfig::Slurm(slurm) = &self.evaluator {
+            if self.plant == PlantKind::Rig {
+                c.fail(
+                    "evaluator.kind",
+                    "a rig campaign runs its laws on the machine connected to the rig: use \
+                     in_process",
+                );
+            }
+            for (field, message) in slurm.violations("evaluator") {
+                c.fail(field, message);
+            }
         }
 
         if ml {

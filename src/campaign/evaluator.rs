@@ -27,6 +27,9 @@ use crate::law::InputLayout;
 use super::CampaignError;
 use super::config::{CampaignConfig, EvaluatorConfig, RetryPolicy};
 use super::evaluate::{Raw, Worker};
+use super::event::EvaluationState;
+
+pub mod slurm;
 
 /// Which run a request is, as the campaign keys its results.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
@@ -105,6 +108,9 @@ pub trait Sink {
     fn idle(&mut self) -> Result<(), CampaignError>;
     /// The longest an evaluator waits between calls to `outcome` or `idle`.
     fn poll_interval(&self) -> Duration;
+    /// Where a request is, when the evaluator knows (a cluster's queue, the node it runs on,
+    /// a lost task): for the dashboard only, never part of a result.
+    fn state(&mut self, _key: RequestKey, _attempt: u32, _state: &EvaluationState) {}
 }
 
 /// Measures batches of requests. One per campaign run, built from the config
@@ -133,9 +139,11 @@ pub fn build(
 ) -> Result<Box<dyn Evaluator>, CampaignError> {
     match &cfg.evaluator {
         EvaluatorConfig::InProcess => Ok(Box::new(InProcess::new(cfg, pool)?)),
-        EvaluatorConfig::Slurm(_) => Err(CampaignError::Worker(
-            "the Slurm evaluator is not built into this version".into(),
-        )),
+        EvaluatorConfig::Slurm(s) => Ok(Box::new(slurm::Slurm::new(
+            cfg,
+            s,
+            slurm::client::Client::default(),
+        )?)),
     }
 }
 
@@ -166,6 +174,9 @@ pub fn evaluate_with_retry(
         }
         fn idle(&mut self) -> Result<(), CampaignError> {
             self.sink.idle()
+        }
+        fn state(&mut self, key: RequestKey, attempt: u32, state: &EvaluationState) {
+            self.sink.state(key, attempt, state);
         }
         fn poll_interval(&self) -> Duration {
             self.sink.poll_interval()

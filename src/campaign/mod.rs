@@ -19,7 +19,6 @@ pub mod presets;
 mod references;
 pub mod robust;
 mod run;
-pub mod slurm;
 pub mod summary;
 pub mod sysid;
 

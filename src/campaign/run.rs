@@ -36,7 +36,7 @@ use super::CampaignError;
 use super::config::{CampaignConfig, Objective, PlantKind, ReferencePolicy, StopRule};
 use super::evaluate::{ConstantLaw, FINAL_SLOT, Outcome, Unforced, Worker, combine, j_of_cost};
 use super::evaluator::{self, EvalOutcome, Evaluator, Request, RequestKey, Sink};
-use super::event::{EndReason, Event, EventKind, GenerationStatistics};
+use super::event::{EndReason, EvaluationState, Event, EventKind, GenerationStatistics};
 use super::openloop;
 use super::summary::{Summary, summary};
 
@@ -1004,6 +1004,21 @@ impl Sink for Committer<'_, '_> {
 
     fn poll_interval(&self) -> Duration {
         self.interval
+    }
+
+    fn state(&mut self, key: RequestKey, attempt: u32, state: &EvaluationState) {
+        let (generation, slot, repetition, reference_run) = match key {
+            RequestKey::Law(id) => (id.generation, Some(id.slot), Some(id.repetition), None),
+            RequestKey::Reference { generation, run } => (generation, None, None, Some(run)),
+        };
+        (self.on_event)(EventKind::EvaluationState {
+            generation,
+            slot,
+            repetition,
+            reference_run,
+            attempt,
+            state: state.clone(),
+        });
     }
 }
 

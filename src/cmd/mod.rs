@@ -16,3 +16,4 @@ pub mod rig_sim;
 pub mod robust;
 pub mod serve;
 pub mod sysid;
+pub mod worker;

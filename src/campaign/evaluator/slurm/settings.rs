@@ -3,8 +3,6 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::campaign::config::Violation;
-
 /// Upper bounds of validation.
 pub const MAX_CHUNK: usize = 100_000;
 pub const MAX_ARRAY_SIZE: usize = 1_000_000;
@@ -96,15 +94,12 @@ impl Default for SlurmSettings {
 }
 
 impl SlurmSettings {
-    /// Every violation, with field paths under `prefix` (`evaluator`).
-    pub fn violations(&self, prefix: &str) -> Vec<Violation> {
+    /// Every violation as (field path under `prefix`, what is allowed); the config's
+    /// validation reports them with the rest.
+    pub fn violations(&self, prefix: &str) -> Vec<(String, String)> {
         let mut v = Vec::new();
-        let mut fail = |field: &str, message: String| {
-            v.push(Violation {
-                field: format!("{prefix}.{field}"),
-                message,
-            })
-        };
+        let mut fail =
+            |field: &str, message: String| v.push((format!("{prefix}.{field}"), message));
         if !std::path::Path::new(&self.work_dir).is_absolute() {
             fail(
                 "work_dir",
@@ -248,7 +243,7 @@ mod tests {
         let fields: Vec<String> = bad
             .violations("evaluator")
             .into_iter()
-            .map(|v| v.field)
+            .map(|(field, _)| field)
             .collect();
         assert_eq!(
             fields,

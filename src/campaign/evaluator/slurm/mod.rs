@@ -7,6 +7,9 @@
 //! the cluster is the campaign on one machine, bit for bit.
 
 pub mod client;
+mod evaluator;
+pub mod manifest;
 pub mod settings;
 
+pub use evaluator::Slurm;
 pub use settings::SlurmSettings;
