@@ -70,6 +70,8 @@ pub enum BenchMode {
     Gp(super::bench_gp::GpBenchArgs),
     /// A campaign alone and while 50 SSE clients follow it and 100 requests/s hit the API.
     Serve(super::bench_serve::ServeBenchArgs),
+    /// Overhead per evaluation of the Slurm evaluator against in process (needs a cluster).
+    Slurm(super::bench_slurm::SlurmBenchArgs),
 }
 
 /// The 1-minute load average, for the footers (figures on a busy machine say so).
@@ -271,6 +273,7 @@ pub fn run(args: BenchArgs) -> Result<()> {
     match args.mode {
         Some(BenchMode::Serve(a)) => return super::bench_serve::run(a),
         Some(BenchMode::Gp(gp)) => return super::bench_gp::run(gp),
+        Some(BenchMode::Slurm(a)) => return super::bench_slurm::run(a),
         None => {}
     }
     let compiler = Compiler::with_options(CompilerOptions {

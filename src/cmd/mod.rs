@@ -3,6 +3,7 @@
 pub mod bench;
 pub mod bench_gp;
 pub mod bench_serve;
+pub mod bench_slurm;
 pub mod blob_check;
 pub mod calibrate;
 pub mod campaign;
