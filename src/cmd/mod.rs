@@ -3,6 +3,7 @@
 pub mod bench;
 pub mod bench_gp;
 pub mod bench_serve;
+pub mod bench_slurm;
 pub mod blob_check;
 pub mod calibrate;
 pub mod campaign;
@@ -16,3 +17,4 @@ pub mod rig_sim;
 pub mod robust;
 pub mod serve;
 pub mod sysid;
+pub mod worker;
