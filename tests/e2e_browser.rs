@@ -170,6 +170,7 @@ fn write_fixture(db: &Path) -> i64 {
                 dominant_hz: 10.0 + 40.0 * unit(k ^ 11),
                 bad,
                 wall_ns: 1_000_000,
+                bad_reason: None,
             });
             costs.push((true, bad, cost));
             if j.is_finite() && j > best_so_far.1 {

@@ -39,6 +39,9 @@ pub enum PlantKind {
     /// A mixing-layer experiment reached over UDP (docs/rig-protocol.md, `rig`): goals on K and
     /// W from the rig's probes, evaluations one at a time, references measured on the rig.
     Rig,
+    /// The user's own program, run once per evaluation (docs/external-plant.md, `command`): its
+    /// own cost, or K and W scored from the time series it writes.
+    Command,
 }
 
 impl PlantKind {
@@ -48,13 +51,15 @@ impl PlantKind {
             PlantKind::Gmfm => "gmfm",
             PlantKind::Lorenz => "lorenz",
             PlantKind::Rig => "rig",
+            PlantKind::Command => "command",
         }
     }
 
-    /// Control period of the plant's loop, in the plant's time unit.
+    /// Control period of the plant's loop, in the plant's time unit (a command plant's is its
+    /// config's `command.dt`, see [`CampaignConfig::dt`]; 1 ms here).
     pub fn dt(self) -> f64 {
         match self {
-            PlantKind::MixingLayer | PlantKind::Rig => 1e-3,
+            PlantKind::MixingLayer | PlantKind::Rig | PlantKind::Command => 1e-3,
             PlantKind::Gmfm => crate::sim::gmfm::GMFM_DT,
             PlantKind::Lorenz => crate::sim::lorenz::LORENZ_DT,
         }
@@ -330,6 +335,69 @@ impl Default for FinalStatistics {
     }
 }
 
+/// What a command plant's program writes as its result.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum CommandResult {
+    /// `{"cost": J, ...}`: the program's own cost (goal `plant_cost`).
+    #[default]
+    Cost,
+    /// `{"sensors": [[...], ...], "actuation": [[...], ...]}`: one row per control period; the
+    /// campaign scores K and W of the sensors with its own cost code (a K or W goal).
+    TimeSeries,
+}
+
+/// The user's plant program (`plant: "command"`; docs/external-plant.md).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct CommandSettings {
+    /// The program (a path, or a name looked up in PATH).
+    pub program: String,
+    /// Its arguments; it also finds its request through `MLC_REQUEST` and its work directory as
+    /// its current directory.
+    pub args: Vec<String>,
+    /// Longest run of one evaluation, seconds; the program's process group is killed after it.
+    pub timeout_s: f64,
+    /// Sensors the program feeds the law (`S0..`).
+    pub sensors: usize,
+    /// Actuation commands it reads from the law (campaigns breed one output).
+    pub actuators: usize,
+    /// The program's control period, in its time unit.
+    pub dt: f64,
+    pub result: CommandResult,
+    /// Where the per-evaluation work directories go; `None`: `mlc-command` in the system's
+    /// temporary directory.
+    pub work_dir: Option<String>,
+    /// Keep each work directory after a successful evaluation (a failed one is always kept).
+    pub keep_work_dirs: bool,
+}
+
+/// Upper bounds of a command plant's settings.
+pub const MAX_COMMAND_TIMEOUT_S: f64 = 86_400.0;
+pub const MAX_COMMAND_SENSORS: usize = 64;
+
+impl Default for CommandSettings {
+    fn default() -> Self {
+        CommandSettings {
+            program: String::new(),
+            args: Vec::new(),
+            timeout_s: 60.0,
+            sensors: 1,
+            actuators: 1,
+            dt: 1e-3,
+            result: CommandResult::Cost,
+            work_dir: None,
+            keep_work_dirs: false,
+        }
+    }
+}
+
+impl CommandSettings {
+    pub fn is_default(&self) -> bool {
+        *self == CommandSettings::default()
+    }
+}
+
 /// Which evaluator a campaign uses (`evaluator` in the config). It changes where the work runs,
 /// never a result.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
@@ -383,6 +451,10 @@ pub struct CampaignConfig {
     pub mixing_layer: MixingLayerConfig,
     /// The rig (`plant: "rig"`; ignored otherwise).
     pub rig: RigSettings,
+    /// The plant program (`plant: "command"`; ignored otherwise, and left out of the stored
+    /// config when default).
+    #[serde(skip_serializing_if = "CommandSettings::is_default")]
+    pub command: CommandSettings,
     pub goal: Objective,
     /// Law inputs besides the plant's feedback sensors (S are always present).
     pub inputs: InputConfig,
@@ -423,6 +495,7 @@ impl Default for CampaignConfig {
             plant: PlantKind::MixingLayer,
             mixing_layer: MixingLayerConfig::default(),
             rig: RigSettings::default(),
+            command: CommandSettings::default(),
             goal: Objective::MaxW,
             inputs: InputConfig::default(),
             t: None,
@@ -506,14 +579,29 @@ impl CampaignConfig {
             PlantKind::Lorenz => {
                 crate::sim::lorenz::LORENZ_STEPS as f64 * crate::sim::lorenz::LORENZ_DT
             }
+            // Validation requires `t` for a command plant.
+            PlantKind::Command => 1000.0 * self.command.dt,
         })
+    }
+
+    /// The control period: the plant's, or a command plant's `command.dt`.
+    pub fn dt(&self) -> f64 {
+        match self.plant {
+            PlantKind::Command => self.command.dt,
+            p => p.dt(),
+        }
+    }
+
+    /// Whether signals are stored for figures (a command plant's run has no traces here).
+    pub fn stores_traces(&self) -> bool {
+        self.trace_seconds > 0.0 && self.plant != PlantKind::Command
     }
 
     /// Settle time actually used.
     pub fn settle_time(&self) -> f64 {
         self.settle.unwrap_or(match self.plant {
             PlantKind::MixingLayer | PlantKind::Rig => crate::analysis::costs::PAPER_SETTLE,
-            PlantKind::Gmfm | PlantKind::Lorenz => 0.0,
+            PlantKind::Gmfm | PlantKind::Lorenz | PlantKind::Command => 0.0,
         })
     }
 
@@ -526,8 +614,11 @@ impl CampaignConfig {
                 format!("at most 200 bytes, got {}", self.name.len()),
             );
         }
-        let dt = self.plant.dt();
+        let dt = self.dt();
         let ml = self.plant == PlantKind::MixingLayer;
+        if self.plant == PlantKind::Command {
+            self.validate_command(&mut c);
+        }
         if !(1..=MAX_ATTEMPTS).contains(&self.retry.max_attempts) {
             c.fail(
                 "retry.max_attempts",
@@ -609,6 +700,19 @@ impl CampaignConfig {
                 "goal",
                 "the mixing layer has no own cost: one of max_k, max_w, min_k, min_w",
             ),
+            (PlantKind::Command, g) => match (self.command.result, g) {
+                (CommandResult::Cost, Objective::PlantCost) => {}
+                (CommandResult::Cost, _) => c.fail(
+                    "goal",
+                    "a command plant that returns a cost is scored by it: plant_cost",
+                ),
+                (CommandResult::TimeSeries, Objective::PlantCost) => c.fail(
+                    "goal",
+                    "a command plant that returns a time series is scored on K and W: one of \
+                     max_k, max_w, min_k, min_w",
+                ),
+                (CommandResult::TimeSeries, _) => {}
+            },
             (PlantKind::Gmfm | PlantKind::Lorenz, g) if g != Objective::PlantCost => c.fail(
                 "goal",
                 format!(
@@ -828,6 +932,58 @@ impl CampaignConfig {
             PlantKind::MixingLayer | PlantKind::Rig => 7,
             PlantKind::Gmfm => 4,
             PlantKind::Lorenz => 3,
+            PlantKind::Command => self.command.sensors,
+        }
+    }
+
+    fn validate_command(&self, c: &mut Check) {
+        let s = &self.command;
+        if s.program.trim().is_empty() {
+            c.fail(
+                "command.program",
+                "the plant program to run: a path or a name in PATH",
+            );
+        }
+        if s.args.len() > 256 {
+            c.fail(
+                "command.args",
+                format!("at most 256 arguments, got {}", s.args.len()),
+            );
+        }
+        c.real(
+            "command.timeout_s",
+            s.timeout_s,
+            0.0,
+            MAX_COMMAND_TIMEOUT_S,
+            true,
+        );
+        if !(1..=MAX_COMMAND_SENSORS).contains(&s.sensors) {
+            c.fail(
+                "command.sensors",
+                format!("must be in [1, {MAX_COMMAND_SENSORS}], got {}", s.sensors),
+            );
+        }
+        if s.actuators != 1 {
+            c.fail(
+                "command.actuators",
+                format!(
+                    "must be 1 (a campaign breeds one output), got {}",
+                    s.actuators
+                ),
+            );
+        }
+        c.real("command.dt", s.dt, 0.0, 3600.0, true);
+        if self.t.is_none() {
+            c.fail(
+                "t",
+                "required for a command plant (the evaluation time in its time unit)",
+            );
+        }
+        if self.references.open_loop != OpenLoopSource::None {
+            c.fail(
+                "references.open_loop",
+                "a command plant has no open-loop reference: none",
+            );
         }
     }
 

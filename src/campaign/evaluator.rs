@@ -18,71 +18,17 @@ use std::sync::{Arc, Mutex, mpsc};
 use std::time::{Duration, Instant};
 
 use rayon::prelude::*;
-use serde::{Deserialize, Serialize};
 
-use crate::gp::{Expr, RequestId};
+use crate::gp::Expr;
 use crate::jit::{CompiledLaw, Compiler};
 use crate::law::InputLayout;
 
 use super::CampaignError;
-use super::config::{CampaignConfig, EvaluatorConfig, RetryPolicy};
+use super::command::CommandPlant;
+use super::config::{CampaignConfig, EvaluatorConfig, PlantKind, RetryPolicy};
 use super::evaluate::{Raw, Worker};
 
-/// Which run a request is, as the campaign keys its results.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case", tag = "kind")]
-pub enum RequestKey {
-    /// An evaluation of an individual (or of a final-statistics candidate).
-    Law(RequestId),
-    /// Unforced reference run `run` of generation `generation` (the zero law), measured through
-    /// the evaluator when the plant is not in this process.
-    Reference { generation: u32, run: u32 },
-}
-
-impl std::fmt::Display for RequestKey {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        match self {
-            RequestKey::Law(id) => write!(f, "{id}"),
-            RequestKey::Reference { generation, run } => write!(f, "g{generation}/ref{run}"),
-        }
-    }
-}
-
-/// One run to measure: the law as text (what crosses a process or machine boundary; it parses
-/// back to `expr` exactly) and parsed, and the seed of the plant's noise, already derived from
-/// (campaign seed, generation, slot, repetition) by the engine or the campaign.
-#[derive(Clone, Debug, PartialEq)]
-pub struct Request {
-    pub key: RequestKey,
-    /// The law in the OpenMLC LISP dialect (`Expr::to_lisp`).
-    pub lisp: String,
-    pub expr: Expr,
-    pub seed: u64,
-    /// 1 for the first try; a retry of a failure counts up.
-    pub attempt: u32,
-}
-
-impl Request {
-    pub fn new(key: RequestKey, expr: Expr, seed: u64) -> Request {
-        Request {
-            key,
-            lisp: expr.to_lisp(),
-            expr,
-            seed,
-            attempt: 1,
-        }
-    }
-}
-
-/// Why a request produced no measurement: stored as the bad value's reason.
-#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
-pub struct Failure {
-    /// One line for a person: "timed out after 30 s", "exit status 3: <stderr tail>", ...
-    pub reason: String,
-    /// True when another attempt may succeed (a lost node, a crash); false when it cannot (a
-    /// result that does not parse is a bug of the plant program, not bad luck).
-    pub retryable: bool,
-}
+pub use super::request::{Failure, Request, RequestKey};
 
 /// What one request gave: each flow condition's raw numbers, or a failure.
 #[derive(Clone, Debug, PartialEq)]
@@ -229,10 +175,16 @@ impl Drop for Lease<'_> {
     }
 }
 
+/// One request's measurement, a failure, or what stops the campaign.
+type Measured = Result<Result<Vec<Raw>, Failure>, CampaignError>;
+
 /// The default evaluator: the batch JIT-compiled, then one task per request on a rayon pool,
 /// each on a plant of its thread's worker.
 pub struct InProcess {
     pool: Arc<rayon::ThreadPool>,
+    /// With `plant: "command"`: the user's program, run per request instead of a law and plant
+    /// of this process.
+    command: Option<CommandPlant>,
     compiler: Compiler,
     layout: InputLayout,
     workers: Workers,
@@ -245,6 +197,7 @@ impl InProcess {
     ) -> Result<InProcess, CampaignError> {
         Ok(InProcess {
             pool,
+            command: (cfg.plant == PlantKind::Command).then(|| CommandPlant::new(cfg)),
             compiler: Compiler::new()?,
             layout: cfg.gp_config().inputs,
             workers: Workers {
@@ -293,13 +246,19 @@ impl Evaluator for InProcess {
             return Ok(());
         }
         let t0 = Instant::now();
-        let exprs: Vec<&Expr> = batch.iter().map(|r| &r.expr).collect();
-        let laws = self.compile(&exprs)?;
+        let laws = match self.command {
+            Some(_) => Vec::new(),
+            None => {
+                let exprs: Vec<&Expr> = batch.iter().map(|r| &r.expr).collect();
+                self.compile(&exprs)?
+            }
+        };
         let compile = t0.elapsed();
         let abort = AtomicBool::new(false);
-        let (tx, rx) = mpsc::channel::<(usize, u64, Result<Vec<Raw>, CampaignError>)>();
+        let (tx, rx) = mpsc::channel::<(usize, u64, Measured)>();
         let interval = sink.poll_interval();
         let (pool, workers, laws, abort_ref) = (&self.pool, &self.workers, &laws, &abort);
+        let command = self.command.as_ref();
         std::thread::scope(|s| -> Result<(), CampaignError> {
             s.spawn(move || {
                 pool.install(|| {
@@ -310,10 +269,11 @@ impl Evaluator for InProcess {
                                 return;
                             }
                             let start = Instant::now();
-                            let out = match lease.worker.as_mut() {
-                                Some(Ok(w)) => w.measure(&laws[i], batch[i].seed),
-                                Some(Err(e)) => Err(CampaignError::Worker(e.to_string())),
-                                None => Err(CampaignError::Internal("empty lease")),
+                            let out = match (command, lease.worker.as_mut()) {
+                                (Some(c), _) => Ok(c.run(&batch[i])),
+                                (None, Some(Ok(w))) => w.measure(&laws[i], batch[i].seed).map(Ok),
+                                (None, Some(Err(e))) => Err(CampaignError::Worker(e.to_string())),
+                                (None, None) => Err(CampaignError::Internal("empty lease")),
                             };
                             let wall = start.elapsed().as_nanos().min(u128::from(u64::MAX)) as u64;
                             // The receiver only goes away on abort.
@@ -331,7 +291,7 @@ impl Evaluator for InProcess {
                                 key: r.key,
                                 attempt: r.attempt,
                                 wall_ns,
-                                result: Ok(out?),
+                                result: out?,
                             })?;
                         }
                         Err(mpsc::RecvTimeoutError::Timeout) => sink.idle()?,
@@ -357,6 +317,7 @@ impl Evaluator for InProcess {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::gp::RequestId;
 
     /// Fails each request's first `fail_first` attempts (retryable unless the seed is odd).
     struct Flaky {

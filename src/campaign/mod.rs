@@ -4,6 +4,7 @@
 //! and a killed campaign resumes from its last committed evaluation with identical results.
 //! Imports every layer below; nothing below imports it.
 
+pub mod command;
 pub mod config;
 mod evaluate;
 pub mod evaluator;
@@ -16,6 +17,7 @@ pub mod overrides;
 mod plants;
 pub mod presets;
 mod references;
+mod request;
 pub mod robust;
 mod run;
 pub mod summary;

@@ -23,7 +23,7 @@ pub struct BuiltPlant {
 pub fn n_conditions(cfg: &CampaignConfig) -> usize {
     match cfg.plant {
         PlantKind::MixingLayer => cfg.mixing_layer.flow.len(),
-        PlantKind::Gmfm | PlantKind::Lorenz | PlantKind::Rig => 1,
+        PlantKind::Gmfm | PlantKind::Lorenz | PlantKind::Rig | PlantKind::Command => 1,
     }
 }
 
@@ -72,6 +72,13 @@ pub fn build(cfg: &CampaignConfig, condition: usize) -> Result<BuiltPlant, Campa
             // No aux signals over the protocol: C_mu is not known (stored as null).
             c_mu_per_kg_s: None,
         },
+        PlantKind::Command => {
+            return Err(CampaignError::Plant(
+                "a command plant is the user's program, run once per evaluation by the \
+                 campaign's evaluator: it cannot be stepped from here"
+                    .into(),
+            ));
+        }
         PlantKind::MixingLayer => {
             let p = mixing_layer(cfg, condition)?;
             BuiltPlant {

@@ -245,7 +245,7 @@ struct Runner<'s> {
     compiler: Compiler,
     layout: InputLayout,
     /// A worker with traces on, for references and the figures of each generation's best.
-    tracer: Worker,
+    tracer: Option<Worker>,
     /// The plants the open-loop reference is measured on (built at its first measurement).
     open_loop_plants: Option<openloop::OpenLoopPlants>,
     /// Workers for the unforced reference runs after the first (which runs on `tracer`).
@@ -278,7 +278,11 @@ impl<'s> Runner<'s> {
             _ => Some(evaluator::build(&cfg, pool.clone())?),
         };
         // On a rig this is the one connection every run of the campaign goes through.
-        let tracer = Worker::new(&cfg, true)?;
+        // A command plant runs in the user's program: nothing to trace here.
+        let tracer = match cfg.plant {
+            PlantKind::Command => None,
+            _ => Some(Worker::new(&cfg, true)?),
+        };
         let layout = cfg.gp_config().inputs;
         Ok(Runner {
             store,
@@ -536,7 +540,7 @@ impl<'s> Runner<'s> {
         if self.cfg.plant == PlantKind::Rig {
             return self.rig_references(g, stored, on_event);
         }
-        let keep_traces = g == 1 && self.cfg.trace_seconds > 0.0;
+        let command = self.cfg.plant == PlantKind::Command;
         let zero = ConstantLaw {
             n_inputs: self.layout.len(),
             value: 0.0,
@@ -559,8 +563,15 @@ impl<'s> Runner<'s> {
         }
         // The unforced runs and the open-loop run are independent: all in parallel (the
         // open-loop one is normalised by the unforced estimate afterwards).
-        let (tracer, extra, plants, cfg, forcing) = (
-            &mut self.tracer,
+        if command {
+            let measured = self.measure_references(g, &seeds)?;
+            return self.settle_references(g, stored, previous, &seeds, measured, None, on_event);
+        }
+        let tracer = self
+            .tracer
+            .as_mut()
+            .ok_or(CampaignError::Internal("no tracer"))?;
+        let (extra, plants, cfg, forcing) = (
             &mut self.reference_workers,
             &mut self.open_loop_plants,
             &self.cfg,
@@ -595,16 +606,121 @@ impl<'s> Runner<'s> {
             )
         });
         let (measured, open_loop_raw) = (measured?, open_loop_raw?);
+        self.settle_references(
+            g,
+            stored,
+            previous,
+            &seeds,
+            measured,
+            open_loop_raw.map(|raw| (raw, seed_o)),
+            on_event,
+        )
+    }
+
+    /// The unforced runs of generation `g` with `seeds` through the evaluator (a command plant:
+    /// the zero law in the user's program), in the order of the seeds.
+    fn measure_references(
+        &mut self,
+        g: u32,
+        seeds: &[u64],
+    ) -> Result<Vec<UnforcedRun>, CampaignError> {
+        struct Collect(Vec<EvalOutcome>, Duration);
+        impl Sink for Collect {
+            fn outcome(&mut self, o: EvalOutcome) -> Result<(), CampaignError> {
+                self.0.push(o);
+                Ok(())
+            }
+            fn idle(&mut self) -> Result<(), CampaignError> {
+                Ok(())
+            }
+            fn poll_interval(&self) -> Duration {
+                self.1
+            }
+        }
+        let zero = Expr::parse_with_layout("0", &self.layout)?;
+        let batch: Vec<Request> = seeds
+            .iter()
+            .enumerate()
+            .map(|(i, &seed)| {
+                let key = RequestKey::Reference {
+                    generation: g,
+                    run: i as u32,
+                };
+                Request::new(key, zero.clone(), seed)
+            })
+            .collect();
+        let evaluator = self
+            .evaluator
+            .as_mut()
+            .ok_or(CampaignError::Internal("no evaluator"))?;
+        let never = AtomicBool::new(false);
+        let mut sink = Collect(Vec::new(), self.opts.commit_interval);
+        evaluator::evaluate_with_retry(
+            evaluator.as_mut(),
+            self.cfg.retry,
+            &batch,
+            &never,
+            &mut sink,
+        )?;
+        let mut runs = Vec::with_capacity(seeds.len());
+        for r in &batch {
+            let o = sink
+                .0
+                .iter()
+                .find(|o| o.key == r.key)
+                .ok_or(CampaignError::Internal(
+                    "a reference run without an outcome",
+                ))?;
+            match &o.result {
+                Ok(raws) => runs.push(
+                    raws.iter()
+                        .map(|x| Unforced {
+                            k: x.k,
+                            w: x.w,
+                            own: x.own,
+                        })
+                        .collect(),
+                ),
+                // Without its reference a generation cannot be normalised.
+                Err(f) => {
+                    return Err(CampaignError::Plant(format!(
+                        "the unforced reference run {} failed after {} attempt(s): {}",
+                        r.key, o.attempt, f.reason
+                    )));
+                }
+            }
+        }
+        Ok(runs)
+    }
+
+    /// Estimate, store (or check against the stored row) and adopt generation `g`'s references
+    /// from its measured unforced runs and the open-loop run's raw numbers with its seed.
+    #[allow(clippy::too_many_arguments)]
+    fn settle_references(
+        &mut self,
+        g: u32,
+        stored: bool,
+        previous: Option<GenRefs>,
+        seeds: &[u64],
+        measured: Vec<UnforcedRun>,
+        open_loop_raw: Option<(Vec<super::evaluate::Raw>, u64)>,
+        on_event: &mut dyn FnMut(EventKind),
+    ) -> Result<(), CampaignError> {
+        let keep_traces = g == 1 && self.cfg.stores_traces();
+        let zero = ConstantLaw {
+            n_inputs: self.layout.len(),
+            value: 0.0,
+        };
         let (unforced, unforced_row, uncertainty, run_rows) = match previous {
             Some(p) => (p.unforced, p.row, p.uncertainty, Vec::new()),
-            None => self.estimate(g, &seeds, measured)?,
+            None => self.estimate(g, seeds, measured)?,
         };
         if keep_traces && !stored {
             self.store_trace(1, TraceRole::Unforced, &zero, seeds[0], &unforced)?;
         }
         let open_loop = match (self.open_loop, open_loop_raw) {
             (None, _) | (_, None) => None,
-            (Some((f, dc)), Some(raw)) => {
+            (Some((f, dc)), Some((raw, seed_o))) => {
                 let o = openloop::normalise(&self.cfg, &raw, &unforced);
                 if keep_traces && !stored {
                     openloop::store_trace(self.store, self.id, &self.cfg, f, dc, seed_o)?;
@@ -742,16 +858,13 @@ impl<'s> Runner<'s> {
         seed: u64,
         unforced: &[Unforced],
     ) -> Result<(), CampaignError> {
-        let (_, traces, settle) = self.tracer.traced(law, seed, unforced)?;
-        let row = trace_row(
-            g,
-            role,
-            seed,
-            self.tracer.dt(),
-            self.cfg.trace_seconds,
-            &traces,
-            settle,
-        );
+        let tracer = self
+            .tracer
+            .as_mut()
+            .ok_or(CampaignError::Internal("no tracer"))?;
+        let (_, traces, settle) = tracer.traced(law, seed, unforced)?;
+        let dt = tracer.dt();
+        let row = trace_row(g, role, seed, dt, self.cfg.trace_seconds, &traces, settle);
         self.store.put_trace(self.id, &row)?;
         Ok(())
     }
@@ -818,7 +931,7 @@ impl<'s> Runner<'s> {
         let replayed = row.as_ref().is_some_and(|r| r.complete);
         let stats = GenerationStatistics::new(self.cfg.goal, &snap.stats, &snap.breeding);
         if !replayed {
-            if self.cfg.trace_seconds > 0.0 {
+            if self.cfg.stores_traces() {
                 // A resume may land here with every evaluation of `g` committed and nothing
                 // measured yet: the references (checked against the stored row) come first.
                 self.ensure_references(g, row.is_some(), on_event)?;
@@ -984,14 +1097,24 @@ impl Sink for Committer<'_, '_> {
             tracing::warn!(request = %rid, "a second outcome of one request ignored");
             return Ok(());
         };
-        let out = match &o.result {
-            Ok(raws) => Outcome {
-                wall_ns: o.wall_ns,
-                ..combine(self.objective, raws, self.unforced)
-            },
-            Err(_) => Outcome::failed(o.wall_ns),
+        let (out, reason) = match o.result {
+            Ok(raws) => (
+                Outcome {
+                    wall_ns: o.wall_ns,
+                    ..combine(self.objective, &raws, self.unforced)
+                },
+                None,
+            ),
+            Err(f) => (Outcome::failed(o.wall_ns), Some(f.reason)),
         };
-        record(r, &out, &mut self.pending, &mut self.results, self.on_event);
+        record(
+            r,
+            &out,
+            reason,
+            &mut self.pending,
+            &mut self.results,
+            self.on_event,
+        );
         if self.pending.len() >= self.commit_every || self.last_commit.elapsed() >= self.interval {
             self.flush()?;
         }
@@ -1012,11 +1135,12 @@ impl Sink for Committer<'_, '_> {
 fn record(
     r: &EvalRequest,
     o: &Outcome,
+    bad_reason: Option<String>,
     pending: &mut Vec<EvaluationRow>,
     results: &mut Vec<(RequestId, f64)>,
     on_event: &mut dyn FnMut(EventKind),
 ) {
-    pending.push(evaluation_row(r, o));
+    pending.push(evaluation_row(r, o, bad_reason));
     results.push((r.id, o.cost));
     on_event(EventKind::Evaluation {
         generation: r.id.generation,
@@ -1030,7 +1154,7 @@ fn record(
     });
 }
 
-fn evaluation_row(r: &EvalRequest, o: &Outcome) -> EvaluationRow {
+fn evaluation_row(r: &EvalRequest, o: &Outcome, bad_reason: Option<String>) -> EvaluationRow {
     EvaluationRow {
         individual: r.individual.0,
         generation: r.id.generation,
@@ -1046,6 +1170,7 @@ fn evaluation_row(r: &EvalRequest, o: &Outcome) -> EvaluationRow {
         dominant_hz: o.dominant_hz,
         bad: o.bad,
         wall_ns: o.wall_ns,
+        bad_reason,
     }
 }
 

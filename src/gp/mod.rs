@@ -16,7 +16,7 @@ pub mod variation;
 
 pub use config::{GpConfig, Violation, Violations};
 pub use engine::{Engine, EvalRequest, Progress, TellError};
-pub use expr::{Expr, Node, NodeKind, ParseError, ParseErrorKind, Tree};
+pub use expr::{Expr, Lang, Node, NodeKind, ParseError, ParseErrorKind, Tree};
 pub use interp::Interpreter;
 pub use ops::Op;
 pub use population::{

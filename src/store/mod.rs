@@ -152,6 +152,10 @@ pub struct EvaluationRow {
     pub dominant_hz: f64,
     pub bad: bool,
     pub wall_ns: u64,
+    /// Why the evaluation is a bad value, when its evaluator said (a plant program's timeout,
+    /// crash, missing or malformed result); `None` otherwise.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub bad_reason: Option<String>,
 }
 
 /// A reference measurement (unforced or open-loop) of a generation.
@@ -487,9 +491,9 @@ impl Store {
         {
             let mut st = tx.prepare_cached(
                 "INSERT INTO evaluations (campaign_id, individual_id, generation, slot, repetition, \
-                 seed, cost, j, k, w, c_mu, duty, dominant_hz, bad, wall_ns) VALUES (?1, \
+                 seed, cost, j, k, w, c_mu, duty, dominant_hz, bad, wall_ns, bad_reason) VALUES (?1, \
                  (SELECT id FROM individuals WHERE campaign_id = ?1 AND hash = ?2), \
-                 ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11, ?12, ?13, ?14, ?15)",
+                 ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11, ?12, ?13, ?14, ?15, ?16)",
             )?;
             for r in rows {
                 st.execute(params![
@@ -507,7 +511,8 @@ impl Store {
                     null_nan(r.duty),
                     null_nan(r.dominant_hz),
                     r.bad,
-                    r.wall_ns.min(i64::MAX as u64) as i64
+                    r.wall_ns.min(i64::MAX as u64) as i64,
+                    r.bad_reason
                 ])?;
             }
         }
@@ -549,7 +554,7 @@ impl Store {
     ) -> Result<()> {
         let mut st = self.conn.prepare_cached(
             "SELECT i.hash, e.generation, e.slot, e.repetition, e.seed, e.cost, e.j, e.k, e.w, \
-             e.c_mu, e.duty, e.dominant_hz, e.bad, e.wall_ns FROM evaluations e JOIN individuals i \
+             e.c_mu, e.duty, e.dominant_hz, e.bad, e.wall_ns, e.bad_reason FROM evaluations e JOIN individuals i \
              ON i.id = e.individual_id WHERE e.campaign_id = ?1 \
              ORDER BY e.generation, e.slot, e.repetition",
         )?;
@@ -576,7 +581,7 @@ impl Store {
     ) -> Result<Vec<EvaluationRow>> {
         let sql = format!(
             "SELECT i.hash, e.generation, e.slot, e.repetition, e.seed, e.cost, e.j, e.k, e.w, \
-             e.c_mu, e.duty, e.dominant_hz, e.bad, e.wall_ns FROM evaluations e JOIN individuals i \
+             e.c_mu, e.duty, e.dominant_hz, e.bad, e.wall_ns, e.bad_reason FROM evaluations e JOIN individuals i \
              ON i.id = e.individual_id {tail}"
         );
         let mut st = self.conn.prepare_cached(&sql)?;
@@ -940,13 +945,13 @@ impl Store {
             .collect();
         writeln!(
             out,
-            "generation,slot,repetition,individual,seed,cost,j,k,w,c_mu,duty,dominant_hz,bad,wall_ns,lisp"
+            "generation,slot,repetition,individual,seed,cost,j,k,w,c_mu,duty,dominant_hz,bad,wall_ns,lisp,bad_reason"
         )?;
         self.for_each_evaluation(campaign, &mut |e| {
             let law = lisp.get(&e.individual).map(String::as_str).unwrap_or("");
             writeln!(
                 out,
-                "{},{},{},{:016x},{:016x},{},{},{},{},{},{},{},{},{},{}",
+                "{},{},{},{:016x},{:016x},{},{},{},{},{},{},{},{},{},{},{}",
                 e.generation,
                 e.slot,
                 e.repetition,
@@ -961,7 +966,8 @@ impl Store {
                 csv_num(e.dominant_hz),
                 u8::from(e.bad),
                 e.wall_ns,
-                csv_quote(law)
+                csv_quote(law),
+                e.bad_reason.as_deref().map(csv_quote).unwrap_or_default()
             )?;
             Ok(())
         })
@@ -1012,6 +1018,10 @@ impl Store {
                 h.f64(x);
             }
             h.u64(u64::from(e.bad));
+            // Only when there is one, so campaigns without reasons keep their hash.
+            if let Some(why) = &e.bad_reason {
+                h.str(why);
+            }
         }
         for g in self.generations(campaign)? {
             h.u64(u64::from(g.generation));
@@ -1105,6 +1115,7 @@ fn evaluation_from_row(r: &Row<'_>) -> rusqlite::Result<EvaluationRow> {
         dominant_hz: nan_null(r, 11)?,
         bad: r.get(12)?,
         wall_ns: r.get::<_, i64>(13)?.max(0) as u64,
+        bad_reason: r.get(14)?,
     })
 }
 

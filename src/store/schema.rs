@@ -121,4 +121,9 @@ CREATE TABLE reference_runs (
     PRIMARY KEY (campaign_id, generation, run, condition)
 );
 "#,
+    // 3: why an evaluation is a bad value when its evaluator could say (a plant program that
+    // timed out, crashed or wrote no result); NULL for every other evaluation.
+    r#"
+ALTER TABLE evaluations ADD COLUMN bad_reason TEXT;
+"#,
 ];

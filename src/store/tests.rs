@@ -29,6 +29,7 @@ fn eval(hash: u64, g: u32, rep: u32, j: f64) -> EvaluationRow {
         dominant_hz: 21.0,
         bad: false,
         wall_ns: 1234,
+        bad_reason: None,
     }
 }
 
@@ -247,7 +248,8 @@ fn export_json_and_csv() {
         .iter()
         .find(|l| l.starts_with("0,1,0,0000000000000001,"))
         .unwrap();
-    assert!(one.ends_with(",(+ S0 1)"), "{one}");
+    // The last field is the bad value's reason, empty when there is none.
+    assert!(one.ends_with(",(+ S0 1),"), "{one}");
     assert!(one.contains(",1.8,,0.25,"), "{one}");
     assert_eq!(csv_quote("a,\"b\""), "\"a,\"\"b\"\"\"");
     assert!(matches!(s.export_json(99), Err(StoreError::NoCampaign(99))));
@@ -354,7 +356,7 @@ fn a_version_1_database_migrates_and_keeps_its_generations() {
         .unwrap();
     }
     let s = Store::open(&path, Durability::Normal).unwrap();
-    assert_eq!(s.schema_version().unwrap(), 2);
+    assert_eq!(s.schema_version().unwrap(), Store::schema_version_known());
     let g = s.generation(1, 1).unwrap().unwrap();
     assert_eq!((g.unforced.seed, g.unforced.w), (7, 10.0));
     assert_eq!(g.unforced_uncertainty.runs, 1);

@@ -123,7 +123,7 @@ impl Runner<'_> {
             None => None,
             Some((f, dc)) => {
                 let seed_o = self.reference_seed(g, 1);
-                let dt = self.tracer.dt();
+                let dt = self.rig_tracer()?.dt();
                 let forcing = || PeriodicLaw::new(n, f, dc, dt);
                 let raw = self.rig_reference(g, TraceRole::OpenLoop, &forcing, seed_o, keep)?;
                 let o = combine(self.cfg.goal, &[raw], unforced);
@@ -164,13 +164,13 @@ impl Runner<'_> {
         let mut last = String::new();
         for _ in 0..REFERENCE_ATTEMPTS {
             let law = make();
-            let (raw, status, traces) = self.tracer.run_raw(&law, seed)?;
+            let (raw, status, traces) = self.rig_tracer()?.run_raw(&law, seed)?;
             if raw.bad || !(raw.k.is_finite() && raw.w.is_finite()) {
                 last = status;
                 continue;
             }
             if keep_trace && let Some((t, settle)) = traces {
-                let dt = self.tracer.dt();
+                let dt = self.rig_tracer()?.dt();
                 let row = trace_row(1, role, seed, dt, self.cfg.trace_seconds, &t, settle);
                 self.store.put_trace(self.id, &row)?;
             }
@@ -180,6 +180,13 @@ impl Runner<'_> {
             "the {} reference of generation {g} failed {REFERENCE_ATTEMPTS} times (last: {last})",
             role.as_str()
         )))
+    }
+
+    /// The runner's one connection to the rig.
+    fn rig_tracer(&mut self) -> Result<&mut crate::campaign::Worker, CampaignError> {
+        self.tracer
+            .as_mut()
+            .ok_or(CampaignError::Internal("no rig connection"))
     }
 
     /// Evaluate `todo` one after the other on the rig, committing as results arrive. Returns
@@ -200,7 +207,7 @@ impl Runner<'_> {
             if self.stopping() {
                 break;
             }
-            let o = match self.tracer.evaluate(law, r.seed, &refs.unforced) {
+            let o = match self.rig_tracer()?.evaluate(law, r.seed, &refs.unforced) {
                 Ok(o) => o,
                 Err(e) => {
                     // What the rig measured before it went away is kept.
@@ -208,7 +215,7 @@ impl Runner<'_> {
                     return Err(e);
                 }
             };
-            record(r, &o, &mut pending, &mut results, on_event);
+            record(r, &o, None, &mut pending, &mut results, on_event);
             if pending.len() >= commit_every || last_commit.elapsed() >= interval {
                 self.store.insert_evaluations(self.id, &pending)?;
                 pending.clear();

@@ -14,12 +14,14 @@ use thiserror::Error;
 use crate::gp::ops::Op;
 use crate::law::{InputKind, InputLayout};
 
+mod code;
 mod hash;
 mod parse;
 mod print;
 #[cfg(test)]
 mod tests;
 
+pub use code::{Lang, prelude as code_prelude};
 pub use hash::round_to;
 pub use parse::{MAX_PARSE_NESTING, ParseError, ParseErrorKind};
 pub use print::format_constant;
