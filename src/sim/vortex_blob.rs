@@ -215,14 +215,7 @@ pub fn blob_run(
     spec: CostSpec,
 ) -> Result<BlobRun, OpenLoopError> {
     forcing.validate()?;
-    if spec.dt != DT {
-        // The layer advances one shedding interval per sample.
-        return Err(OpenLoopError::OutOfRange {
-            field: "dt",
-            value: spec.dt,
-            allowed: "0.001 s (the blob layer sheds and samples once per millisecond)",
-        });
-    }
+    check_dt(spec)?;
     if forcing == Forcing::Steady {
         // The jets only displace the sheet about its mean here: steady blowing would be
         // indistinguishable from no forcing.
@@ -242,6 +235,18 @@ pub fn blob_run(
         (frac.iter().sum::<f64>() / SUBSTEPS as f64, dc)
     })?;
     Ok(run)
+}
+
+/// The layer advances one shedding interval per sample, so it runs at its own `DT` only.
+fn check_dt(spec: CostSpec) -> Result<(), OpenLoopError> {
+    if spec.dt != DT {
+        return Err(OpenLoopError::OutOfRange {
+            field: "dt",
+            value: spec.dt,
+            allowed: "0.001 s (the blob layer sheds and samples once per millisecond)",
+        });
+    }
+    Ok(())
 }
 
 /// One run of the layer whose jets take, each period, the on-fraction and the mean it is
@@ -322,13 +327,7 @@ pub fn blob_driven(
     seed: u64,
     spec: CostSpec,
 ) -> Result<BlobDriven, OpenLoopError> {
-    if spec.dt != DT {
-        return Err(OpenLoopError::OutOfRange {
-            field: "dt",
-            value: spec.dt,
-            allowed: "0.001 s (the blob layer sheds and samples once per millisecond)",
-        });
-    }
+    check_dt(spec)?;
     if let BlobDrive::Relay { probe, .. } = drive
         && probe >= NP
     {
