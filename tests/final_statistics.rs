@@ -83,7 +83,10 @@ fn the_best_law_has_the_minimum_evaluations_and_the_best_mean() {
 #[test]
 fn the_final_re_evaluations_resume_to_the_same_rows() {
     let mut cfg = small_gmfm(9);
-    cfg.final_statistics.min_evaluations = 12;
+    // Many final evaluations on one worker thread: the worker checks the stop flag before each
+    // one, so the stop set at the first final event leaves most of them undone (with the
+    // default threads and a dozen evaluations, a fast machine finished the batch first).
+    cfg.final_statistics.min_evaluations = 40;
     let mut whole = Store::open_in_memory().unwrap();
     let a = campaign::create(&whole, &cfg).unwrap();
     run_to_end(&mut whole, a, &RunOptions::default());
@@ -96,6 +99,7 @@ fn the_final_re_evaluations_resume_to_the_same_rows() {
     let opts = RunOptions {
         stop: stop.clone(),
         commit_every: 1,
+        parallelism: Some(1),
         ..RunOptions::default()
     };
     let flag = stop.clone();
