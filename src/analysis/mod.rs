@@ -19,4 +19,6 @@ pub use costs::{
     j_w,
 };
 pub use figures::{FigureWindow, Figures, PseudoVis, RunRecord, SpectrumFigure, TraceFigure};
-pub use stats::{Spectrum, c_mu, dominant_frequency, duty_cycle, mean, rms, spectrum, std_dev};
+pub use stats::{
+    Spectrum, c_mu, dominant_frequency, duty_cycle, mean, rms, spectrum, std_dev, switch_rate,
+};

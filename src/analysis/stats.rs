@@ -14,6 +14,20 @@ pub fn mean(x: &[f64]) -> f64 {
     x.iter().sum::<f64>() / x.len() as f64
 }
 
+/// Switch-ons per second of an on/off command: its rises through 0.5 (NaN for an empty slice).
+/// Next to the dominant frequency it says how cleanly a law switches: a square wave rises once
+/// per period, a relay on a noisy sensor chatters several times.
+pub fn switch_rate(command: &[f64], dt: f64) -> f64 {
+    if command.is_empty() {
+        return f64::NAN;
+    }
+    let rises = command
+        .windows(2)
+        .filter(|w| w[0] <= 0.5 && w[1] > 0.5)
+        .count();
+    rises as f64 / (command.len() as f64 * dt)
+}
+
 /// Root mean square `sqrt(<x^2>)` (NaN for an empty slice).
 pub fn rms(x: &[f64]) -> f64 {
     if x.is_empty() {
@@ -158,6 +172,24 @@ pub fn dominant_frequency(signal: &[f64], dt: f64) -> Option<f64> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A square wave rises once a period; a chattering command counts every rise.
+    #[test]
+    fn switch_rate_counts_rises_per_second() {
+        let dt = 1e-3;
+        // 10 Hz, 50 %, over 2 s: starts on, so the first period's rise is before the window.
+        let square: Vec<f64> = (0..2000)
+            .map(|k| f64::from(u8::from(k % 100 < 50)))
+            .collect();
+        assert!((switch_rate(&square, dt) - 9.5).abs() < 1e-12);
+        // The same wave with one extra off-on flicker inside every on phase.
+        let chatter: Vec<f64> = (0..2000)
+            .map(|k| f64::from(u8::from(k % 100 < 50 && k % 100 != 20)))
+            .collect();
+        assert!((switch_rate(&chatter, dt) - 19.5).abs() < 1e-12);
+        assert_eq!(switch_rate(&[1.0; 100], dt), 0.0);
+        assert!(switch_rate(&[], dt).is_nan());
+    }
 
     /// The cached planner and window give the bits of a fresh planner and window (the
     /// uncached form this replaced), for several lengths in any order.

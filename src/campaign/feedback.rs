@@ -24,7 +24,7 @@ use std::sync::atomic::{AtomicU64, Ordering};
 use serde::Serialize;
 
 use crate::analysis::coherence::{Coherence, coherence_at};
-use crate::analysis::{j_k, j_w};
+use crate::analysis::{j_k, j_w, switch_rate};
 use crate::gp::Expr;
 use crate::jit::Compiler;
 use crate::law::Law;
@@ -66,6 +66,9 @@ pub struct RunFigures {
     pub duty: f64,
     /// Dominant actuation frequency (Hz); NaN for a constant command.
     pub dominant_hz: f64,
+    /// Switch-ons per second ([`crate::analysis::switch_rate`]): the dominant frequency for a
+    /// clean square wave, more for a law that chatters.
+    pub switch_hz: f64,
 }
 
 /// One feedback sensor's coherence with the periodic actuation.
@@ -145,6 +148,7 @@ pub struct BlobFigures {
     pub j_w: f64,
     pub duty: f64,
     pub dominant_hz: f64,
+    pub switch_hz: f64,
 }
 
 /// A relay `b = H(sign u'_k)` on the blob layer's rake.
@@ -258,6 +262,7 @@ fn run(
     unforced: &[Unforced],
     feedback: &[usize],
 ) -> Result<Run, CampaignError> {
+    let dt = worker.dt();
     let (o, recorded) = worker.evaluate_recorded(law, seed, unforced)?;
     let r = recorded
         .first()
@@ -293,7 +298,7 @@ fn run(
         })
         .unwrap_or_default();
     Ok(Run {
-        figures: figures_of(&o, unforced),
+        figures: figures_of(&o, unforced, &r.episode.actuation, dt),
         commands: r.episode.actuation.clone(),
         feedback,
         plenum,
@@ -301,7 +306,7 @@ fn run(
     })
 }
 
-fn figures_of(o: &Outcome, unforced: &[Unforced]) -> RunFigures {
+fn figures_of(o: &Outcome, unforced: &[Unforced], commands: &[f64], dt: f64) -> RunFigures {
     let u = unforced.first().copied().unwrap_or(Unforced {
         k: f64::NAN,
         w: f64::NAN,
@@ -313,6 +318,7 @@ fn figures_of(o: &Outcome, unforced: &[Unforced]) -> RunFigures {
         c_mu: o.c_mu,
         duty: o.duty,
         dominant_hz: o.dominant_hz,
+        switch_hz: switch_rate(commands, dt),
     }
 }
 
@@ -464,6 +470,7 @@ fn blob_check(
         j_w: j_w(d.run.w, u.run.w),
         duty: d.duty,
         dominant_hz: d.dominant_hz,
+        switch_hz: d.switch_hz,
     };
 
     // Regularity: the band model through the campaign's loop, one unforced run per seed.
@@ -691,6 +698,8 @@ mod tests {
                 "{i}: {c:?} vs {expected}"
             );
             assert!((c.duty - 0.5).abs() < 0.01, "{c:?}");
+            // A noiseless loop switches once a period: no chattering.
+            assert!((c.switch_hz - expected).abs() < 0.15, "{c:?} vs {expected}");
             let p = minus.periodic.as_ref().unwrap();
             assert!((p.dominant_hz - c.dominant_hz).abs() < 0.05, "{p:?}");
             assert!((p.duty - c.duty).abs() < 0.01, "{p:?}");

@@ -75,8 +75,8 @@ pub fn run(a: FeedbackCheckArgs) -> Result<()> {
 
 fn figures(r: &RunFigures) -> String {
     format!(
-        "J_K {:.3}  J_W {:.3}  C_mu {:.3}  duty {:.2}  f {:.2} Hz",
-        r.j_k, r.j_w, r.c_mu, r.duty, r.dominant_hz
+        "J_K {:.3}  J_W {:.3}  C_mu {:.3}  duty {:.2}  f {:.2} Hz  switch-ons {:.1}/s",
+        r.j_k, r.j_w, r.c_mu, r.duty, r.dominant_hz, r.switch_hz
     )
 }
 
@@ -147,8 +147,8 @@ fn print_report(r: &FeedbackCheck) {
 
 fn blob_figures(b: &BlobFigures) -> String {
     format!(
-        "J_K {:.3}  J_W {:.3}  duty {:.2}  f {:.2} Hz",
-        b.j_k, b.j_w, b.duty, b.dominant_hz
+        "J_K {:.3}  J_W {:.3}  duty {:.2}  f {:.2} Hz  switch-ons {:.1}/s",
+        b.j_k, b.j_w, b.duty, b.dominant_hz, b.switch_hz
     )
 }
 

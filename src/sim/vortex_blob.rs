@@ -9,7 +9,9 @@
 
 use super::mixing_layer::{Flow, NP, SUBSTEPS};
 use super::openloop::{Forcing, OpenLoopError, jw_weighted_optimum};
-use crate::analysis::{CostAccumulator, CostSpec, MovingMean, dominant_frequency, mean};
+use crate::analysis::{
+    CostAccumulator, CostSpec, MovingMean, dominant_frequency, mean, switch_rate,
+};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
@@ -317,6 +319,8 @@ pub struct BlobDriven {
     pub duty: f64,
     /// NaN for a constant command.
     pub dominant_hz: f64,
+    /// Switch-ons per second ([`switch_rate`]).
+    pub switch_hz: f64,
 }
 
 /// One run of the layer under `drive` (see [`BlobDrive`]), `spec` timing.
@@ -360,6 +364,7 @@ pub fn blob_driven(
         run,
         duty: mean(scored),
         dominant_hz: dominant_frequency(scored, DT).unwrap_or(f64::NAN),
+        switch_hz: switch_rate(scored, DT),
     })
 }
 
