@@ -102,6 +102,7 @@ fn a_relay_closes_on_the_blob_layer() {
         BlobDrive::Relay {
             probe: 10,
             sign: 1.0,
+            noise: 0.0,
         },
         2,
         spec,
@@ -111,12 +112,49 @@ fn a_relay_closes_on_the_blob_layer() {
     assert!((0.2..0.8).contains(&relay.duty), "{relay:?}");
     assert!((3.0..60.0).contains(&relay.dominant_hz), "{relay:?}");
     assert!(relay.run.w > none.run.w, "{relay:?} vs {none:?}");
+    // The noiseless probe's relay switches about once a period; white noise on what it reads
+    // makes it chatter (several switch-ons a period), and the noise is drawn from its own
+    // stream, so the same seed gives the same run.
+    assert!(relay.switch_hz < 1.5 * relay.dominant_hz, "{relay:?}");
+    let noisy = |noise| {
+        blob_driven(
+            flow,
+            x,
+            BlobDrive::Relay {
+                probe: 10,
+                sign: 1.0,
+                noise,
+            },
+            2,
+            spec,
+        )
+        .unwrap()
+    };
+    let chatter = noisy(0.5);
+    eprintln!("{chatter:?}");
+    assert!(chatter.switch_hz > 3.0 * relay.switch_hz, "{chatter:?}");
+    assert_eq!(chatter, noisy(0.5));
+    let e = blob_driven(
+        flow,
+        x,
+        BlobDrive::Relay {
+            probe: 10,
+            sign: 1.0,
+            noise: -0.1,
+        },
+        2,
+        spec,
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(e.contains("noise"), "{e}");
     let e = blob_driven(
         flow,
         x,
         BlobDrive::Relay {
             probe: 21,
             sign: 1.0,
+            noise: 0.0,
         },
         2,
         spec,

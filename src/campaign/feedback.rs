@@ -129,14 +129,30 @@ pub struct ActuatorCheck {
 }
 
 /// Clean against jittered periods at one jitter level, in both models: J means over the seeds.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
 pub struct RegularityPoint {
     /// Rms of the period's relative jitter.
     pub sigma: f64,
     /// The campaign's model (the band model), through the campaign's loop.
     pub j_k: f64,
     pub j_w: f64,
+    /// Switch-ons per second of the command (the band model's run).
+    pub switch_hz: f64,
     /// The vortex-blob layer.
+    pub blob_j_k: f64,
+    pub blob_j_w: f64,
+    pub blob_switch_hz: f64,
+}
+
+/// The clean square wave with each on-tick turned off with probability `flicker`
+/// ([`crate::sim::openloop::flicker`]), in both models (means over the same seeds).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
+pub struct ChatterPoint {
+    pub flicker: f64,
+    pub j_k: f64,
+    pub j_w: f64,
+    /// Switch-ons per second of the command (the band model's run).
+    pub switch_hz: f64,
     pub blob_j_k: f64,
     pub blob_j_w: f64,
 }
@@ -173,7 +189,14 @@ pub struct BlobCheck {
     /// Seeds averaged per regularity point (the request's seed and the next ones).
     pub seeds: u64,
     pub regularity: Vec<RegularityPoint>,
+    /// The clean wave chattered at [`CHATTER_FLICKERS`].
+    pub chatter: Vec<ChatterPoint>,
     pub relays: Vec<BlobRelayCheck>,
+    /// The relative rms of the white noise the noisy relays read on top of u'
+    /// ([`BLOB_RELAY_NOISE`]).
+    pub relay_noise: f64,
+    /// The same relays reading `u' + noise`, as a hot wire's signal with its fine scales would.
+    pub noisy_relays: Vec<BlobRelayCheck>,
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize)]
@@ -435,6 +458,14 @@ pub fn feedback_check(req: &FeedbackCheckRequest) -> Result<FeedbackCheck, Campa
 pub const JITTER_SIGMAS: [f64; 4] = [0.0, 0.1, 0.2, 0.3];
 /// Seeds per regularity point.
 const REGULARITY_SEEDS: u64 = 3;
+/// Probabilities of an off-tick inside the clean wave's on phases (0 is the clean wave; 0.2 at
+/// 19 Hz, dc 50 %, is about the hundred switch-ons a second of the band model's relays).
+pub const CHATTER_FLICKERS: [f64; 4] = [0.0, 0.1, 0.2, 0.3];
+/// The flicker draws' own stream.
+const CHATTER_STREAM: u64 = 0x6a17_7e12_5eed_0002;
+/// The noisy blob relays' relative noise rms: 0.5 is a fifth of the variance white, as the band
+/// model's feedback probes carry 12-26 % of theirs above 100 Hz (docs/plant.md, section 3.6).
+pub const BLOB_RELAY_NOISE: f64 = 0.5;
 /// The jitter draws' stream is the run's seed with these bits flipped, so the schedule's
 /// randomness is not the plant's.
 const JITTER_STREAM: u64 = 0x6a17_7e12_5eed_0001;
@@ -447,7 +478,7 @@ fn blob_check(
     unforced: &[Unforced],
     req: &FeedbackCheckRequest,
 ) -> Result<BlobCheck, CampaignError> {
-    use crate::sim::openloop::jittered_square;
+    use crate::sim::openloop::{OpenLoopError, flicker, jittered_square};
     use crate::sim::vortex_blob::{BlobDrive, BlobDriven, blob_driven, blob_spec};
     use rayon::prelude::*;
 
@@ -459,7 +490,7 @@ fn blob_check(
     let dt = cfg.plant.dt();
     let band_ticks = ((cfg.settle_time() + cfg.t_eval()) / dt).ceil() as usize + 2;
     let seeds: Vec<u64> = (0..REGULARITY_SEEDS).map(|i| req.seed + i).collect();
-    let plant_err = |e: crate::sim::openloop::OpenLoopError| CampaignError::Plant(e.to_string());
+    let plant_err = |e: OpenLoopError| CampaignError::Plant(e.to_string());
     let blob_unforced: Vec<BlobDriven> = seeds
         .par_iter()
         .map(|&s| blob_driven(flow, x, BlobDrive::Schedule(&[]), s, spec))
@@ -483,76 +514,107 @@ fn blob_check(
     for &s in &seeds[1..] {
         band_unforced.push(worker.unforced(&zero, s)?);
     }
-    for &sigma in &JITTER_SIGMAS {
-        let (mut jk, mut jw) = (0.0, 0.0);
+    // One schedule per (model's length, seed), put to both models: band and blob means.
+    type Schedule<'s> = &'s (dyn Fn(usize, f64, u64) -> Result<Vec<f64>, OpenLoopError> + Sync);
+    let mut both = |schedule: Schedule<'_>| -> Result<RegularityPoint, CampaignError> {
+        let k = seeds.len() as f64;
+        let mut p = RegularityPoint::default();
         for (i, &s) in seeds.iter().enumerate() {
-            let schedule = jittered_square(f, dc, sigma, band_ticks, dt, s ^ JITTER_STREAM)
-                .map_err(plant_err)?;
             let law = ScheduleLaw {
                 n_inputs: n,
-                schedule,
+                schedule: schedule(band_ticks, dt, s).map_err(plant_err)?,
                 tick: AtomicU64::new(0),
             };
             let r = run(worker, &law, s, &band_unforced[i], &FEEDBACK)?.figures;
-            jk += r.j_k;
-            jw += r.j_w;
+            p.j_k += r.j_k / k;
+            p.j_w += r.j_w / k;
+            p.switch_hz += r.switch_hz / k;
         }
         let blob: Vec<BlobFigures> = seeds
             .par_iter()
             .zip(&blob_unforced)
             .map(|(&s, u)| {
-                let schedule =
-                    jittered_square(f, dc, sigma, spec.total_ticks(), spec.dt, s ^ JITTER_STREAM)?;
+                let schedule = schedule(spec.total_ticks(), spec.dt, s)?;
                 let d = blob_driven(flow, x, BlobDrive::Schedule(&schedule), s, spec)?;
                 Ok(blob_figures(&d, u))
             })
-            .collect::<Result<_, crate::sim::openloop::OpenLoopError>>()
+            .collect::<Result<_, OpenLoopError>>()
             .map_err(plant_err)?;
-        let k = seeds.len() as f64;
-        regularity.push(RegularityPoint {
-            sigma,
-            j_k: jk / k,
-            j_w: jw / k,
-            blob_j_k: blob.iter().map(|b| b.j_k).sum::<f64>() / k,
-            blob_j_w: blob.iter().map(|b| b.j_w).sum::<f64>() / k,
+        p.blob_j_k = blob.iter().map(|b| b.j_k).sum::<f64>() / k;
+        p.blob_j_w = blob.iter().map(|b| b.j_w).sum::<f64>() / k;
+        p.blob_switch_hz = blob.iter().map(|b| b.switch_hz).sum::<f64>() / k;
+        Ok(p)
+    };
+    for &sigma in &JITTER_SIGMAS {
+        let p = both(&|ticks, dt, s| jittered_square(f, dc, sigma, ticks, dt, s ^ JITTER_STREAM))?;
+        regularity.push(RegularityPoint { sigma, ..p });
+    }
+    // Chatter: the clean wave with random off-ticks inside its on phases, the pulse train a
+    // relay on a noisy sensor sends.
+    let mut chatter = Vec::new();
+    for &q in &CHATTER_FLICKERS {
+        let p = both(&|ticks, dt, s| {
+            let mut w = jittered_square(f, dc, 0.0, ticks, dt, 0)?;
+            flicker(&mut w, q, s ^ CHATTER_STREAM)?;
+            Ok(w)
+        })?;
+        chatter.push(ChatterPoint {
+            flicker: q,
+            j_k: p.j_k,
+            j_w: p.j_w,
+            switch_hz: p.switch_hz,
+            blob_j_k: p.blob_j_k,
+            blob_j_w: p.blob_j_w,
         });
     }
 
     // Relays on the blob layer's feedback probes, each against the clean wave at its own point.
     let u0 = &blob_unforced[0];
-    let relays = FEEDBACK
-        .par_iter()
-        .flat_map(|&probe| [(probe, 1.0), (probe, -1.0)])
-        .map(|(probe, sign)| {
-            let d = blob_driven(flow, x, BlobDrive::Relay { probe, sign }, req.seed, spec)?;
-            let closed_loop = blob_figures(&d, u0);
-            let oscillates = d.dominant_hz.is_finite()
-                && (RELAY_MIN_DUTY..=1.0 - RELAY_MIN_DUTY).contains(&d.duty)
-                && d.dominant_hz < 0.5 / spec.dt;
-            let periodic = if oscillates {
-                let schedule =
-                    jittered_square(d.dominant_hz, d.duty, 0.0, spec.total_ticks(), spec.dt, 0)?;
-                let p = blob_driven(flow, x, BlobDrive::Schedule(&schedule), req.seed, spec)?;
-                Some(blob_figures(&p, u0))
-            } else {
-                None
-            };
-            Ok(BlobRelayCheck {
-                probe,
-                sign,
-                oscillates,
-                closed_loop,
-                periodic,
+    let blob_relays = |noise: f64| {
+        FEEDBACK
+            .par_iter()
+            .flat_map(|&probe| [(probe, 1.0), (probe, -1.0)])
+            .map(|(probe, sign)| {
+                let drive = BlobDrive::Relay { probe, sign, noise };
+                let d = blob_driven(flow, x, drive, req.seed, spec)?;
+                let closed_loop = blob_figures(&d, u0);
+                let oscillates = d.dominant_hz.is_finite()
+                    && (RELAY_MIN_DUTY..=1.0 - RELAY_MIN_DUTY).contains(&d.duty)
+                    && d.dominant_hz < 0.5 / spec.dt;
+                let periodic = if oscillates {
+                    let schedule = jittered_square(
+                        d.dominant_hz,
+                        d.duty,
+                        0.0,
+                        spec.total_ticks(),
+                        spec.dt,
+                        0,
+                    )?;
+                    let p = blob_driven(flow, x, BlobDrive::Schedule(&schedule), req.seed, spec)?;
+                    Some(blob_figures(&p, u0))
+                } else {
+                    None
+                };
+                Ok(BlobRelayCheck {
+                    probe,
+                    sign,
+                    oscillates,
+                    closed_loop,
+                    periodic,
+                })
             })
-        })
-        .collect::<Result<Vec<_>, crate::sim::openloop::OpenLoopError>>()
-        .map_err(plant_err)?;
+            .collect::<Result<Vec<_>, OpenLoopError>>()
+            .map_err(plant_err)
+    };
     Ok(BlobCheck {
         f,
         dc,
         seeds: REGULARITY_SEEDS,
         regularity,
-        relays,
+        chatter,
+        relays: blob_relays(0.0)?,
+        relay_noise: BLOB_RELAY_NOISE,
+        noisy_relays: blob_relays(BLOB_RELAY_NOISE)?,
     })
 }
 

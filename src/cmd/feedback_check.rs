@@ -5,7 +5,8 @@ use anyhow::{Context, Result, bail};
 use clap::Args;
 
 use mlc::campaign::feedback::{
-    BlobCheck, BlobFigures, FeedbackCheck, FeedbackCheckRequest, RunFigures, feedback_check,
+    BlobCheck, BlobFigures, BlobRelayCheck, FeedbackCheck, FeedbackCheckRequest, RunFigures,
+    feedback_check,
 };
 use mlc::campaign::presets;
 
@@ -168,8 +169,25 @@ the vortex-blob layer (Biot-Savart alone) against the band model; jittered perio
             p.sigma, p.j_k, p.j_w, p.blob_j_k, p.blob_j_w
         );
     }
+    println!("  the clean wave chattered: each on-tick off with probability q");
+    println!("  q       switch-ons/s  band J_K  band J_W   blob J_K  blob J_W");
+    for p in &b.chatter {
+        println!(
+            "  {:5.2}  {:12.1}  {:8.3}  {:8.3}  {:9.3}  {:8.3}",
+            p.flicker, p.switch_hz, p.j_k, p.j_w, p.blob_j_k, p.blob_j_w
+        );
+    }
     println!("  relays b = H(sign u'_k) on the blob layer's rake, and the clean wave there");
-    for l in &b.relays {
+    print_blob_relays(&b.relays);
+    println!(
+        "  the same relays reading u' + white noise of {} times its rms (a hot wire's fine scales)",
+        b.relay_noise
+    );
+    print_blob_relays(&b.noisy_relays);
+}
+
+fn print_blob_relays(relays: &[BlobRelayCheck]) {
+    for l in relays {
         let name = format!(
             "probe {:2} {}",
             l.probe,

@@ -129,6 +129,27 @@ pub fn jittered_square(
     Ok(out)
 }
 
+/// Chatter `schedule` (on-fractions per period) as a relay on a noisy sensor does: each on
+/// period is turned off with probability `q` (drawn from `seed`), which breaks an on phase into
+/// pulses. `q` in [0, 1); 0 leaves the schedule as it is.
+pub fn flicker(schedule: &mut [f64], q: f64, seed: u64) -> Result<(), OpenLoopError> {
+    use rand::{RngExt, SeedableRng};
+    if !(0.0..1.0).contains(&q) {
+        return Err(OpenLoopError::OutOfRange {
+            field: "flicker",
+            value: q,
+            allowed: "a probability in [0, 1)",
+        });
+    }
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    for b in schedule.iter_mut().filter(|b| **b > 0.5) {
+        if rng.random::<f64>() < q {
+            *b = 0.0;
+        }
+    }
+    Ok(())
+}
+
 /// Result of one open-loop run.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct OpenLoopRun {
@@ -404,6 +425,28 @@ pub fn mean_open_loop_map(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Flicker only turns on periods off, at its rate, reproducibly; 0 changes nothing.
+    #[test]
+    fn flicker_breaks_on_phases_into_pulses() {
+        let clean = jittered_square(20.0, 0.5, 0.0, 20_000, 1e-3, 0).unwrap();
+        let mut same = clean.clone();
+        flicker(&mut same, 0.0, 1).unwrap();
+        assert_eq!(same, clean);
+        let mut w = clean.clone();
+        flicker(&mut w, 0.25, 1).unwrap();
+        let on = clean.iter().filter(|b| **b > 0.5).count() as f64;
+        let kept = w.iter().filter(|b| **b > 0.5).count() as f64;
+        assert!((kept / on - 0.75).abs() < 0.02, "{}", kept / on);
+        assert!(w.iter().zip(&clean).all(|(a, c)| *a <= *c));
+        let mut again = clean.clone();
+        flicker(&mut again, 0.25, 1).unwrap();
+        assert_eq!(again, w);
+        let rises = |s: &[f64]| s.windows(2).filter(|p| p[0] <= 0.5 && p[1] > 0.5).count();
+        assert!(rises(&w) > 3 * rises(&clean));
+        let e = flicker(&mut w, 1.0, 1).unwrap_err().to_string();
+        assert!(e.contains("flicker"), "{e}");
+    }
 
     #[test]
     fn jittered_periods_keep_the_mean_frequency_and_duty() {

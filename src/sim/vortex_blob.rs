@@ -307,9 +307,18 @@ pub enum BlobDrive<'a> {
     Schedule(&'a [f64]),
     /// The relay `b = H(sign u'_k)` on rake probe `probe`: its streamwise velocity less the
     /// causal moving mean over `tau`, read after the previous period, as the campaign's loop
-    /// gives a law `S = u'`.
-    Relay { probe: usize, sign: f64 },
+    /// gives a law `S = u'`. With `noise` > 0 the relay reads `u' + noise rms(u') z`, z white
+    /// (one near-Gaussian draw per period from its own stream of the seed) and rms(u') the
+    /// causal rms over `tau`: the layer has no fine scales and no wire noise of its own, and
+    /// this gives its probes the share of white content a hot wire's signal has (a variance
+    /// share `noise^2 / (1 + noise^2)`).
+    Relay { probe: usize, sign: f64, noise: f64 },
 }
+
+/// Largest relative rms of [`BlobDrive::Relay`]'s added noise.
+pub const MAX_RELAY_NOISE: f64 = 10.0;
+/// The relay noise's stream of the seed (the layer's own draws use stream 0).
+const RELAY_NOISE_STREAM: u64 = 2;
 
 /// A driven run: the costs, and the command's duty cycle and dominant frequency over the
 /// scoring window.
@@ -332,28 +341,45 @@ pub fn blob_driven(
     spec: CostSpec,
 ) -> Result<BlobDriven, OpenLoopError> {
     check_dt(spec)?;
-    if let BlobDrive::Relay { probe, .. } = drive
-        && probe >= NP
-    {
-        return Err(OpenLoopError::OutOfRange {
-            field: "probe",
-            value: probe as f64,
-            allowed: "a rake probe, 0..=20",
-        });
+    if let BlobDrive::Relay { probe, noise, .. } = drive {
+        if probe >= NP {
+            return Err(OpenLoopError::OutOfRange {
+                field: "probe",
+                value: probe as f64,
+                allowed: "a rake probe, 0..=20",
+            });
+        }
+        if !(0.0..=MAX_RELAY_NOISE).contains(&noise) {
+            return Err(OpenLoopError::OutOfRange {
+                field: "noise",
+                value: noise,
+                allowed: "a relative rms in [0, 10]",
+            });
+        }
     }
     let window = (spec.tau / spec.dt).round() as usize;
     let mut probe_mean = MovingMean::new(1, window);
+    let mut probe_power = MovingMean::new(1, window);
+    let mut noise_rng = ChaCha8Rng::seed_from_u64(seed);
+    noise_rng.set_stream(RELAY_NOISE_STREAM);
     let mut command_mean = MovingMean::new(1, window);
     let (run, commands) = blob_episode(flow, x, seed, spec, |tick, rake| {
         let on = match drive {
             BlobDrive::Schedule(s) => s.get(tick).copied().unwrap_or(0.0),
-            BlobDrive::Relay { probe, sign } => {
+            BlobDrive::Relay { probe, sign, noise } => {
                 if tick == 0 {
                     0.0
                 } else {
                     let u = rake[probe];
-                    let m = probe_mean.push(&[u])[0];
-                    if sign * (u - m) > 0.0 { 1.0 } else { 0.0 }
+                    let mut fluct = u - probe_mean.push(&[u])[0];
+                    if noise > 0.0 {
+                        let rms = probe_power.push(&[fluct * fluct])[0].sqrt();
+                        // Four uniforms: near-Gaussian, unit variance after the sqrt(3).
+                        let z = ((0..4).map(|_| noise_rng.random::<f64>()).sum::<f64>() - 2.0)
+                            * 3f64.sqrt();
+                        fluct += noise * rms * z;
+                    }
+                    if sign * fluct > 0.0 { 1.0 } else { 0.0 }
                 }
             }
         };
