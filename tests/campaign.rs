@@ -1,7 +1,7 @@
 //! Campaign integration tests: determinism of the stored rows, crash and resume of the `mlc run`
 //! binary under SIGKILL, and a small mean-field campaign that must beat b = 0 by far.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
@@ -9,26 +9,8 @@ use mlc::campaign::{self, CampaignConfig, RunEnd, RunOptions, presets};
 use mlc::gp::config::{FirstRest, PopulationSizes};
 use mlc::store::{Durability, Store};
 
-/// A fresh directory, removed on drop.
-struct TempDir(PathBuf);
-
-impl TempDir {
-    fn new(tag: &str) -> TempDir {
-        let d = std::env::temp_dir().join(format!("mlc-campaign-{tag}-{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&d);
-        std::fs::create_dir_all(&d).unwrap();
-        TempDir(d)
-    }
-    fn path(&self, name: &str) -> PathBuf {
-        self.0.join(name)
-    }
-}
-
-impl Drop for TempDir {
-    fn drop(&mut self) {
-        let _ = std::fs::remove_dir_all(&self.0);
-    }
-}
+mod common;
+use common::TempDir;
 
 /// A mean-field campaign of a few generations (cheap: an evaluation is 5000 RK4 steps).
 fn small_gmfm(generations: usize, first: usize, rest: usize, seed: u64) -> CampaignConfig {

@@ -16,28 +16,10 @@ use mlc::campaign::{
 use mlc::gp::config::{FirstRest, PopulationSizes};
 use mlc::store::{CampaignStatus, Durability, NewCampaign, Store};
 
+mod common;
+use common::TempDir;
+
 const WAIT: Option<Duration> = Some(Duration::from_secs(120));
-
-/// A fresh directory, removed on drop.
-struct TempDir(PathBuf);
-
-impl TempDir {
-    fn new(tag: &str) -> TempDir {
-        let d = std::env::temp_dir().join(format!("mlc-manager-{tag}-{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&d);
-        std::fs::create_dir_all(&d).unwrap();
-        TempDir(d)
-    }
-    fn db(&self) -> PathBuf {
-        self.0.join("m.db")
-    }
-}
-
-impl Drop for TempDir {
-    fn drop(&mut self) {
-        let _ = std::fs::remove_dir_all(&self.0);
-    }
-}
 
 fn small_gmfm(seed: u64) -> CampaignConfig {
     let mut c = presets::get("gmfm").unwrap();
@@ -121,7 +103,7 @@ fn evaluations(db: &PathBuf, id: i64) -> u64 {
 #[test]
 fn one_at_a_time_the_second_waits_for_the_first() {
     let dir = TempDir::new("queue");
-    let (m, rec) = manager(&dir.db(), None);
+    let (m, rec) = manager(&dir.path("m.db"), None);
     let a = m.submit(small_gmfm(1)).unwrap();
     let b = m.submit(small_gmfm(2)).unwrap();
     assert_eq!(m.state(a), RunState::Running);
@@ -133,7 +115,7 @@ fn one_at_a_time_the_second_waits_for_the_first() {
             (b, RunState::Queued { position: 0 })
         ]
     );
-    assert_eq!(status(&dir.db(), b), CampaignStatus::Created);
+    assert_eq!(status(&dir.path("m.db"), b), CampaignStatus::Created);
     assert!(m.progress(b).is_none());
     // Busy campaigns are neither deleted nor resumed twice.
     assert!(matches!(m.delete(a), Err(CampaignError::Conflict(_))));
@@ -144,7 +126,7 @@ fn one_at_a_time_the_second_waits_for_the_first() {
     assert_eq!(m.state(a), RunState::Idle);
     assert_eq!(m.state(b), RunState::Idle);
     for id in [a, b] {
-        assert_eq!(status(&dir.db(), id), CampaignStatus::Finished);
+        assert_eq!(status(&dir.path("m.db"), id), CampaignStatus::Finished);
         let ev = rec.events(id);
         assert!(matches!(
             ev[0],
@@ -169,7 +151,7 @@ fn one_at_a_time_the_second_waits_for_the_first() {
             .iter()
             .filter(|e| matches!(e, EventKind::Evaluation { .. }))
             .count() as u64;
-        assert_eq!(n, evaluations(&dir.db(), id));
+        assert_eq!(n, evaluations(&dir.path("m.db"), id));
     }
     // b started only after a had ended.
     let a_end = rec.index(a, EventKind::is_last).unwrap();
@@ -212,11 +194,11 @@ fn stop_mid_generation_then_resume_ends_like_an_uninterrupted_run() {
             assert!(m.stop(e.campaign_id).unwrap());
         }
     });
-    let (m, rec) = manager(&dir.db(), Some(hook));
+    let (m, rec) = manager(&dir.path("m.db"), Some(hook));
     let id = m.submit(small_gmfm(5)).unwrap();
     assert!(m.wait(id, WAIT));
-    assert_eq!(status(&dir.db(), id), CampaignStatus::Stopped);
-    let committed = evaluations(&dir.db(), id);
+    assert_eq!(status(&dir.path("m.db"), id), CampaignStatus::Stopped);
+    let committed = evaluations(&dir.path("m.db"), id);
     let expected = campaign::expected_evaluations(&small_gmfm(5));
     let at = at.load(Ordering::SeqCst);
     assert!(
@@ -245,7 +227,7 @@ fn stop_mid_generation_then_resume_ends_like_an_uninterrupted_run() {
 
     m.resume(id).unwrap();
     assert!(m.wait(id, WAIT));
-    assert_eq!(status(&dir.db(), id), CampaignStatus::Finished);
+    assert_eq!(status(&dir.path("m.db"), id), CampaignStatus::Finished);
     let resumed = rec.events(id);
     let started = resumed
         .iter()
@@ -255,21 +237,24 @@ fn stop_mid_generation_then_resume_ends_like_an_uninterrupted_run() {
         matches!(started, EventKind::Started { resumed: true, committed: c, .. } if *c == committed)
     );
     // The same config run without a stop, in the same database: the same rows.
-    let (m2, _) = manager(&dir.db(), None);
+    let (m2, _) = manager(&dir.path("m.db"), None);
     let reference = m2.submit(small_gmfm(5)).unwrap();
     assert!(m2.wait(reference, WAIT));
-    assert_eq!(hash(&dir.db(), id), hash(&dir.db(), reference));
+    assert_eq!(
+        hash(&dir.path("m.db"), id),
+        hash(&dir.path("m.db"), reference)
+    );
 }
 
 #[test]
 fn a_queued_campaign_stopped_before_its_turn_never_runs() {
     let dir = TempDir::new("queued-stop");
-    let (m, rec) = manager(&dir.db(), None);
+    let (m, rec) = manager(&dir.path("m.db"), None);
     let a = m.submit(small_gmfm(1)).unwrap();
     let b = m.submit(small_gmfm(2)).unwrap();
     assert!(m.stop(b).unwrap());
     assert_eq!(m.state(b), RunState::Idle);
-    assert_eq!(status(&dir.db(), b), CampaignStatus::Stopped);
+    assert_eq!(status(&dir.path("m.db"), b), CampaignStatus::Stopped);
     assert_eq!(
         rec.events(b),
         vec![EventKind::Ended {
@@ -277,8 +262,8 @@ fn a_queued_campaign_stopped_before_its_turn_never_runs() {
         }]
     );
     assert!(m.wait(a, WAIT));
-    assert_eq!(status(&dir.db(), b), CampaignStatus::Stopped);
-    assert_eq!(evaluations(&dir.db(), b), 0);
+    assert_eq!(status(&dir.path("m.db"), b), CampaignStatus::Stopped);
+    assert_eq!(evaluations(&dir.path("m.db"), b), 0);
     // It can be deleted now, and was never started.
     m.delete(b).unwrap();
     assert_eq!(rec.events(b).len(), 1);
@@ -298,7 +283,7 @@ fn shutdown_leaves_campaigns_running_for_the_next_start() {
         // shutdown lands mid-campaign.
         std::thread::sleep(Duration::from_millis(300));
     });
-    let (m, rec) = manager(&dir.db(), Some(hook));
+    let (m, rec) = manager(&dir.path("m.db"), Some(hook));
     let a = m.submit(small_gmfm(7)).unwrap();
     let b = m.submit(small_gmfm(8)).unwrap();
     rx.recv_timeout(Duration::from_secs(60)).unwrap();
@@ -312,7 +297,7 @@ fn shutdown_leaves_campaigns_running_for_the_next_start() {
         m.submit(small_gmfm(9)),
         Err(CampaignError::Conflict(_))
     ));
-    let db = dir.db();
+    let db = dir.path("m.db");
     // a stopped mid-run keeps status running (b never started: still created).
     assert_eq!(status(&db, a), CampaignStatus::Running);
     assert_eq!(status(&db, b), CampaignStatus::Created);
@@ -346,7 +331,7 @@ fn shutdown_leaves_campaigns_running_for_the_next_start() {
 #[test]
 fn a_failing_campaign_emits_failed_and_is_marked_failed() {
     let dir = TempDir::new("failed");
-    let db = dir.db();
+    let db = dir.path("m.db");
     let (m, rec) = manager(&db, None);
     // A stored config that no longer parses (written by a newer mlc, or damaged).
     let id = Store::open(&db, Durability::Normal)
@@ -399,10 +384,10 @@ fn a_panicking_sink_does_not_stop_the_campaign() {
             panic!("a buggy sink");
         }
     });
-    let m = Manager::new(ManagerOptions::new(dir.db()), sink).unwrap();
+    let m = Manager::new(ManagerOptions::new(dir.path("m.db")), sink).unwrap();
     let id = m.submit(small_gmfm(3)).unwrap();
     assert!(m.wait(id, WAIT));
-    assert_eq!(status(&dir.db(), id), CampaignStatus::Finished);
+    assert_eq!(status(&dir.path("m.db"), id), CampaignStatus::Finished);
 }
 
 #[test]
@@ -414,7 +399,7 @@ fn two_slots_run_two_campaigns_at_once_and_the_third_waits() {
     let opts = ManagerOptions {
         concurrent: 2,
         parallelism: Some(1),
-        ..ManagerOptions::new(dir.db())
+        ..ManagerOptions::new(dir.path("m.db"))
     };
     let m = Manager::new(opts, sink).unwrap();
     let ids: Vec<i64> = (1..=3).map(|s| m.submit(small_gmfm(s)).unwrap()).collect();
@@ -423,7 +408,7 @@ fn two_slots_run_two_campaigns_at_once_and_the_third_waits() {
     assert_eq!(m.state(ids[2]), RunState::Queued { position: 0 });
     for &id in &ids {
         assert!(m.wait(id, WAIT));
-        assert_eq!(status(&dir.db(), id), CampaignStatus::Finished);
+        assert_eq!(status(&dir.path("m.db"), id), CampaignStatus::Finished);
     }
     // The third started only once one of the first two had ended.
     let third = rec
@@ -438,10 +423,13 @@ fn two_slots_run_two_campaigns_at_once_and_the_third_waits() {
     // Running beside another changed nothing: the first gives the rows of a run alone.
     let alone = m.submit(small_gmfm(1)).unwrap();
     assert!(m.wait(alone, WAIT));
-    assert_eq!(hash(&dir.db(), ids[0]), hash(&dir.db(), alone));
+    assert_eq!(
+        hash(&dir.path("m.db"), ids[0]),
+        hash(&dir.path("m.db"), alone)
+    );
     // Deleting one while the others are idle works and leaves the rest alone.
     m.delete(ids[1]).unwrap();
-    assert_eq!(status(&dir.db(), ids[0]), CampaignStatus::Finished);
+    assert_eq!(status(&dir.path("m.db"), ids[0]), CampaignStatus::Finished);
     assert!(m.shutdown(Duration::from_secs(5)));
 }
 
@@ -466,7 +454,7 @@ fn a_rig_that_does_not_answer_fails_its_campaign_with_the_reason() {
     cfg.gp.generations = 1;
     cfg.gp.population = PopulationSizes::FirstRest(FirstRest { first: 6, rest: 4 });
     cfg.gp.tournament_size = 3;
-    let (m, rec) = manager(&dir.db(), None);
+    let (m, rec) = manager(&dir.path("m.db"), None);
     let id = m.submit(cfg).unwrap();
     assert!(m.wait(id, WAIT));
     let ev = rec.events(id);
@@ -474,7 +462,7 @@ fn a_rig_that_does_not_answer_fails_its_campaign_with_the_reason() {
         panic!("no failure: {ev:?}");
     };
     assert!(error.contains(&addr.to_string()), "{error}");
-    assert_eq!(status(&dir.db(), id), CampaignStatus::Failed);
+    assert_eq!(status(&dir.path("m.db"), id), CampaignStatus::Failed);
     assert_eq!(ev.iter().filter(|e| e.is_last()).count(), 1, "{ev:?}");
 }
 
@@ -492,11 +480,11 @@ fn a_user_stop_under_way_at_shutdown_stays_a_stop() {
         // Keep the campaign inside its stop while the shutdown comes.
         std::thread::sleep(Duration::from_millis(300));
     });
-    let (m, _) = manager(&dir.db(), Some(hook));
+    let (m, _) = manager(&dir.path("m.db"), Some(hook));
     let id = m.submit(small_gmfm(4)).unwrap();
     rx.recv_timeout(Duration::from_secs(60)).unwrap();
     assert!(m.shutdown(Duration::from_secs(30)));
-    assert_eq!(status(&dir.db(), id), CampaignStatus::Stopped);
-    let (m, _) = manager(&dir.db(), None);
+    assert_eq!(status(&dir.path("m.db"), id), CampaignStatus::Stopped);
+    let (m, _) = manager(&dir.path("m.db"), None);
     assert!(m.resume_interrupted().unwrap().is_empty());
 }

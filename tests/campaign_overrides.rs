@@ -2,27 +2,12 @@
 //! (the same path as the server's `{"preset": ..., "set": {...}}`), and a bad path or value is
 //! refused by name before anything is stored.
 
-use std::path::PathBuf;
 use std::process::Command;
 
 use mlc::store::{Durability, Store};
 
-struct TempDir(PathBuf);
-
-impl TempDir {
-    fn new(tag: &str) -> TempDir {
-        let d = std::env::temp_dir().join(format!("mlc-overrides-{tag}-{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&d);
-        std::fs::create_dir_all(&d).unwrap();
-        TempDir(d)
-    }
-}
-
-impl Drop for TempDir {
-    fn drop(&mut self) {
-        let _ = std::fs::remove_dir_all(&self.0);
-    }
-}
+mod common;
+use common::TempDir;
 
 fn mlc(args: &[&str]) -> std::process::Output {
     Command::new(env!("CARGO_BIN_EXE_mlc"))
@@ -116,4 +101,69 @@ fn run_refuses_a_bad_override_by_name() {
         store.campaigns().unwrap().is_empty(),
         "a refused config was stored"
     );
+}
+
+#[test]
+fn run_with_set_can_create_a_section_the_preset_omits() {
+    // The preset's JSON has no `command` (it is the default); `--set command.program=...` makes
+    // it. The program writes a constant cost, so the campaign runs through the external plant.
+    let dir = TempDir::new("section");
+    let program = dir.path("plant.sh");
+    std::fs::write(
+        &program,
+        "#!/bin/sh\necho '{\"cost\": 0.25}' > \"$MLC_RESULT\"\n",
+    )
+    .unwrap();
+    use std::os::unix::fs::PermissionsExt as _;
+    std::fs::set_permissions(&program, std::fs::Permissions::from_mode(0o755)).unwrap();
+    let db = dir.path("s.db");
+    let db = db.to_str().unwrap();
+    let set_program = format!("command.program={}", program.display());
+    let work = format!("command.work_dir={}", dir.path("work").display());
+    let out = mlc(&[
+        "run",
+        "--preset",
+        "gmfm",
+        "--db",
+        db,
+        "--json",
+        "--quiet",
+        "--set",
+        "plant=command",
+        "--set",
+        "references.open_loop=none",
+        "--set",
+        &set_program,
+        "--set",
+        &work,
+        "--set",
+        "command.sensors=4",
+        "--set",
+        "t=1.0",
+        "--set",
+        "gp.generations=1",
+        "--set",
+        "gp.population=[8]",
+        "--set",
+        "retry.max_attempts=1",
+    ]);
+    assert!(out.status.success(), "{out:?}");
+    let store = Store::open(db, Durability::Normal).unwrap();
+    let c = &store.campaigns().unwrap()[0];
+    let evals = store.evaluations(c.id).unwrap();
+    assert!(!evals.is_empty());
+    assert!(evals.iter().all(|e| e.cost == 0.25 && !e.bad), "{evals:?}");
+    // A misspelt field of the created section is refused by its name.
+    let out = mlc(&[
+        "run",
+        "--preset",
+        "gmfm",
+        "--db",
+        db,
+        "--set",
+        "command.programm=x",
+    ]);
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("command.programm"), "{err}");
 }

@@ -6,7 +6,7 @@
 //! Without Slurm (`sinfo` does not answer) it fails when `CI=true` (a CI without the cluster would
 //! be green for nothing) and otherwise says loudly that it did not run.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::Command;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
@@ -18,25 +18,8 @@ use mlc::campaign::{
 use mlc::gp::config::{FirstRest, PopulationSizes};
 use mlc::store::{Durability, Store};
 
-struct TempDir(PathBuf);
-
-impl TempDir {
-    fn new(tag: &str) -> TempDir {
-        let d = std::env::temp_dir().join(format!("mlc-slurm-{tag}-{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&d);
-        std::fs::create_dir_all(&d).unwrap();
-        TempDir(d)
-    }
-    fn path(&self, name: &str) -> PathBuf {
-        self.0.join(name)
-    }
-}
-
-impl Drop for TempDir {
-    fn drop(&mut self) {
-        let _ = std::fs::remove_dir_all(&self.0);
-    }
-}
+mod common;
+use common::TempDir;
 
 /// True when a Slurm controller answers; false (after saying so) when it does not and this is
 /// not CI; a failure under `CI=true`.

@@ -140,8 +140,8 @@ fn config_from_value(v: Value) -> Result<CampaignConfig, ConfigRequestError> {
     Ok(cfg)
 }
 
-/// Set `path` (dotted; a segment may index a list) in `root` to `value`. Every segment must
-/// exist. Where both the old and the new value are objects and the new one's keys all exist in
+/// Set `path` (dotted; a segment may index a list) in `root` to `value`. A missing object key
+/// is created (the schema's check is the deserialisation that follows). Where both the old and the new value are objects and the new one's keys all exist in
 /// the old, they merge key by key (an edit of part of it); otherwise the new value replaces the
 /// old one (for instance another variant of an enum).
 fn apply(root: &mut Value, path: &str, value: Value) -> Result<(), ConfigRequestError> {
@@ -160,9 +160,12 @@ fn apply(root: &mut Value, path: &str, value: Value) -> Result<(), ConfigRequest
             format!("{walked}.{seg}")
         };
         at = match at {
+            // A key the JSON lacks may be a section or field the config omits while it has its
+            // default (`command`, `evaluator`, `retry`, ...): create it; deserialising names it
+            // if the schema has no such field.
             Value::Object(m) => m
-                .get_mut(seg)
-                .ok_or(ConfigRequestError::UnknownField { path: here.clone() })?,
+                .entry(seg.to_string())
+                .or_insert_with(|| Value::Object(Map::new())),
             Value::Array(a) => {
                 let len = a.len();
                 seg.parse::<usize>()
@@ -319,6 +322,35 @@ mod tests {
                 .field(),
             Some("set")
         );
+    }
+
+    #[test]
+    fn a_set_may_create_a_section_the_preset_omits() {
+        // The presets serialise without their default optional sections.
+        let base = serde_json::to_value(presets::get("gmfm").unwrap()).unwrap();
+        let omitted = ["command", "evaluator", "retry"];
+        for k in omitted {
+            assert!(base.get(k).is_none(), "{k} is serialised: pick another");
+        }
+        let c = req(json!({"preset": "gmfm", "set": {
+            "plant": "command", "goal": "plant_cost", "t": 6.0,
+            "references.open_loop": "none",
+            "command.program": "/bin/true", "command.sensors": 4,
+            "retry.max_attempts": 3, "evaluator.kind": "in_process"}}))
+        .unwrap();
+        assert_eq!(c.command.program, "/bin/true");
+        assert_eq!(c.command.sensors, 4);
+        assert_eq!(c.retry.max_attempts, 3);
+        // A truly unknown field is still named, in a created section or a new one.
+        let e = req(json!({"preset": "gmfm", "set": {"command.programm": "x"}})).unwrap_err();
+        assert!(
+            matches!(&e, ConfigRequestError::UnknownField { path } if path == "command.programm"),
+            "{e:?}"
+        );
+        let e = req(json!({"preset": "gmfm", "set": {"commandx.program": "x"}})).unwrap_err();
+        assert_eq!(e.field(), Some("commandx"), "{e:?}");
+        let e = req(json!({"preset": "gmfm", "set": {"retry.max_attempts": 0}})).unwrap_err();
+        assert_eq!(e.field(), Some("retry.max_attempts"), "{e:?}");
     }
 
     #[test]

@@ -116,3 +116,51 @@ pub fn input_strategy() -> impl Strategy<Value = f64> {
         1 => any::<f64>(),
     ]
 }
+
+/// A fresh directory in the system's temporary directory, removed on drop. Its name holds the
+/// test binary's name, `tag` and the process id, so test binaries running at once never share
+/// one.
+pub struct TempDir(pub std::path::PathBuf);
+
+impl TempDir {
+    pub fn new(tag: &str) -> TempDir {
+        let binary = std::env::current_exe()
+            .ok()
+            .and_then(|p| p.file_stem().map(|s| s.to_string_lossy().into_owned()))
+            .unwrap_or_else(|| "test".to_string());
+        let d = std::env::temp_dir().join(format!("mlc-{binary}-{tag}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&d);
+        std::fs::create_dir_all(&d).unwrap();
+        TempDir(d)
+    }
+
+    /// `name` inside the directory.
+    pub fn path(&self, name: &str) -> std::path::PathBuf {
+        self.0.join(name)
+    }
+}
+
+impl Drop for TempDir {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.0);
+    }
+}
+
+/// Whether the system tool `name` (cc, python3) can run. On CI (`CI=true`) a missing tool fails
+/// the test instead: there, its absence is a broken setup, not a skip.
+pub fn have_tool(name: &str) -> bool {
+    let ok = std::process::Command::new(name)
+        .arg("--version")
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .status()
+        .is_ok_and(|s| s.success());
+    if !ok {
+        assert!(
+            std::env::var("CI").as_deref() != Ok("true"),
+            "{name} is missing on CI (.ci/run installs it)"
+        );
+        eprintln!("skipped: {name} is not installed");
+    }
+    ok
+}
