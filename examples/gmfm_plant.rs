@@ -8,6 +8,9 @@
 //! replaces all of `run`: read `law.c` / `law.python` (or the LISP), call it with your sensors
 //! each control period, integrate, and write your cost.
 //!
+//! With `command.shared_object` it calls the compiled `law.so` of its work directory instead
+//! of interpreting the LISP (the campaign is the same to the bit either way).
+//!
 //! Build: `cargo build --release --example gmfm_plant`; config:
 //! `"plant": "command", "command": {"program": "target/release/examples/gmfm_plant",
 //! "sensors": 4, "dt": 0.0314159..., "result": "cost"}, "goal": "plant_cost"`.
@@ -15,16 +18,68 @@
 use std::process::ExitCode;
 
 use mlc::analysis::dominant_frequency;
-use mlc::campaign::command::{CommandRequest, CostResult};
+use mlc::campaign::command::{CommandRequest, CompiledLawFiles, CostResult};
 use mlc::gp::{Expr, Interpreter};
+use mlc::law::Law;
 use mlc::plant::Plant;
 use mlc::rt::{EpisodeConfig, EpisodeRunner, Pacing};
 use mlc::sim::Gmfm;
 
+/// `law.so` from the work directory (`command.shared_object`), called as a [`Law`]: what a C or
+/// Fortran solver does with `dlopen`, here from Rust.
+struct SharedLaw {
+    f: unsafe extern "C" fn(*const f64, *mut f64),
+    n_inputs: usize,
+    n_outputs: usize,
+    _lib: libloading::Library,
+}
+
+impl SharedLaw {
+    fn load(c: &CompiledLawFiles) -> Result<SharedLaw, String> {
+        // SAFETY: the library is the one the campaign linked for this request; its `symbol`
+        // has the documented signature `void law(const double *in, double *out)`.
+        unsafe {
+            let lib = libloading::Library::new(std::path::Path::new(".").join(&c.shared_library))
+                .map_err(|e| format!("loading {}: {e}", c.shared_library))?;
+            let f = *lib
+                .get::<unsafe extern "C" fn(*const f64, *mut f64)>(c.symbol.as_bytes())
+                .map_err(|e| format!("{} in {}: {e}", c.symbol, c.shared_library))?;
+            Ok(SharedLaw {
+                f,
+                n_inputs: c.n_inputs,
+                n_outputs: c.n_outputs,
+                _lib: lib,
+            })
+        }
+    }
+}
+
+impl Law for SharedLaw {
+    fn n_inputs(&self) -> usize {
+        self.n_inputs
+    }
+
+    fn n_outputs(&self) -> usize {
+        self.n_outputs
+    }
+
+    fn eval(&self, inputs: &[f64], outputs: &mut [f64]) {
+        assert!(inputs.len() >= self.n_inputs && outputs.len() >= self.n_outputs);
+        // SAFETY: lengths checked; the library lives as long as `self`.
+        unsafe { (self.f)(inputs.as_ptr(), outputs.as_mut_ptr()) }
+    }
+}
+
 fn run(req: &CommandRequest) -> Result<CostResult, String> {
     let layout = req.input_config.layout(req.sensors, req.outputs);
-    let expr = Expr::parse_with_layout(&req.law.lisp, &layout).map_err(|e| e.to_string())?;
-    let law = Interpreter::new(&expr, &layout).map_err(|e| e.to_string())?;
+    let law: Box<dyn Law> = match &req.law.compiled {
+        Some(c) => Box::new(SharedLaw::load(c)?),
+        None => {
+            let expr =
+                Expr::parse_with_layout(&req.law.lisp, &layout).map_err(|e| e.to_string())?;
+            Box::new(Interpreter::new(&expr, &layout).map_err(|e| e.to_string())?)
+        }
+    };
     let mut plant = Gmfm::new();
     if (plant.dt() - req.dt).abs() > 1e-15 {
         return Err(format!(
@@ -44,7 +99,7 @@ fn run(req: &CommandRequest) -> Result<CostResult, String> {
     };
     let mut runner = EpisodeRunner::new(&plant, cfg).map_err(|e| e.to_string())?;
     let ep = runner
-        .run(&law, &mut plant, req.seed)
+        .run(law.as_ref(), &mut plant, req.seed)
         .map_err(|e| e.to_string())?;
     Ok(CostResult {
         cost: ep.own_cost,

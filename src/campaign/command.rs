@@ -36,7 +36,29 @@ pub struct LawText {
     pub c_prelude: String,
     pub python: Vec<String>,
     pub python_prelude: String,
+    /// With `command.shared_object`: the law compiled, in the work directory.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub compiled: Option<CompiledLawFiles>,
 }
+
+/// The compiled law's files (names relative to the work directory) and its ABI.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct CompiledLawFiles {
+    /// The relocatable object (`law.o`) for the program's own link line.
+    pub object: String,
+    /// The shared library (`law.so`) linked from it, for `dlopen`.
+    pub shared_library: String,
+    /// The exported function: `void law(const double *in, double *out)`.
+    pub symbol: String,
+    /// Doubles read from `in` (the `inputs`, in order) and written to `out`.
+    pub n_inputs: usize,
+    pub n_outputs: usize,
+    /// Symbols the object leaves undefined, all from the C math library (`-lm`).
+    pub imports: Vec<String>,
+}
+
+pub const OBJECT_FILE: &str = "law.o";
+pub const SHARED_LIBRARY_FILE: &str = "law.so";
 
 /// `request.json`.
 #[derive(Clone, Debug, Serialize, Deserialize)]
@@ -111,7 +133,16 @@ pub struct CommandPlant {
 }
 
 impl CommandPlant {
-    pub fn new(cfg: &CampaignConfig) -> CommandPlant {
+    /// Fails when `command.shared_object` is on and `command.linker` is not an executable (a
+    /// path, or a name in PATH): every evaluation would fail, so the campaign does not start.
+    pub fn new(cfg: &CampaignConfig) -> Result<CommandPlant, String> {
+        if cfg.command.shared_object && find_program(&cfg.command.linker).is_none() {
+            return Err(format!(
+                "command.linker: {:?} is not an executable path or a program in PATH; install a \
+                 C compiler, set command.linker to one, or turn command.shared_object off",
+                cfg.command.linker
+            ));
+        }
         let layout = cfg.gp_config().inputs;
         use crate::law::InputKind;
         let input_names = [
@@ -128,7 +159,7 @@ impl CommandPlant {
             .work_dir
             .as_ref()
             .map_or_else(|| std::env::temp_dir().join("mlc-command"), PathBuf::from);
-        CommandPlant {
+        Ok(CommandPlant {
             settings: cfg.command.clone(),
             layout,
             input_names,
@@ -138,7 +169,7 @@ impl CommandPlant {
             t: cfg.t_eval(),
             tau: cfg.inputs.tau,
             root,
-        }
+        })
     }
 
     /// The request file's contents for `r`.
@@ -154,6 +185,7 @@ impl CommandPlant {
                 c_prelude: crate::gp::expr::code_prelude(Lang::C),
                 python: r.expr.to_code(&self.layout),
                 python_prelude: crate::gp::expr::code_prelude(Lang::Python),
+                compiled: None,
             },
             inputs: self.input_names.clone(),
             outputs: r.expr.outputs().len(),
@@ -186,7 +218,11 @@ impl CommandPlant {
             .map_err(|e| fail(format!("cannot create {}: {e}", dir.display()), true))?;
         let result_file = dir.join(RESULT_FILE);
         let request_file = dir.join(REQUEST_FILE);
-        let text = serde_json::to_vec_pretty(&self.request(r, &result_file))
+        let mut request = self.request(r, &result_file);
+        if self.settings.shared_object {
+            request.law.compiled = Some(self.compile_law(r, &dir)?);
+        }
+        let text = serde_json::to_vec_pretty(&request)
             .map_err(|e| fail(format!("encoding the request: {e}"), false))?;
         std::fs::write(&request_file, text).map_err(|e| {
             fail(
@@ -199,6 +235,28 @@ impl CommandPlant {
             let _ = std::fs::remove_dir_all(&dir);
         }
         out
+    }
+
+    /// `law.o` and `law.so` in `dir`. A failure is not retried: the same law fails again.
+    fn compile_law(&self, r: &Request, dir: &Path) -> Result<CompiledLawFiles, Failure> {
+        let fail = |reason: String| Failure {
+            reason,
+            retryable: false,
+        };
+        let object = crate::jit::emit_object(&r.expr, &self.layout)
+            .map_err(|e| fail(format!("compiling the law to an object: {e}")))?;
+        std::fs::write(dir.join(OBJECT_FILE), &object.bytes)
+            .map_err(|e| fail(format!("cannot write {OBJECT_FILE}: {e}")))?;
+        link_shared_library(&self.settings.linker, dir, OBJECT_FILE, SHARED_LIBRARY_FILE)
+            .map_err(fail)?;
+        Ok(CompiledLawFiles {
+            object: OBJECT_FILE.to_string(),
+            shared_library: SHARED_LIBRARY_FILE.to_string(),
+            symbol: crate::jit::LAW_SYMBOL.to_string(),
+            n_inputs: self.layout.len(),
+            n_outputs: r.expr.outputs().len(),
+            imports: object.imports,
+        })
     }
 
     fn execute(&self, dir: &Path, request: &Path, result: &Path) -> Result<Vec<Raw>, Failure> {
@@ -341,6 +399,54 @@ impl CommandPlant {
             bad: r.bad,
         })
     }
+}
+
+/// `<linker> -shared -o <library> <object> -lm` in `dir`; the linker's stderr on failure.
+pub fn link_shared_library(
+    linker: &str,
+    dir: &Path,
+    object: &str,
+    library: &str,
+) -> Result<(), String> {
+    let out = Command::new(linker)
+        .args(["-shared", "-o", library, object, "-lm"])
+        .current_dir(dir)
+        .stdin(Stdio::null())
+        .output()
+        .map_err(|e| format!("cannot start the linker {linker:?} (command.linker): {e}"))?;
+    if out.status.success() {
+        return Ok(());
+    }
+    let err = String::from_utf8_lossy(&out.stderr);
+    let tail: String = err
+        .chars()
+        .rev()
+        .take(300)
+        .collect::<Vec<_>>()
+        .into_iter()
+        .rev()
+        .collect();
+    Err(format!(
+        "linking {library} with {linker:?} failed ({}): {}",
+        out.status,
+        tail.split_whitespace().collect::<Vec<_>>().join(" ")
+    ))
+}
+
+/// `program` as an executable file: a path (with a `/`) that exists, or a name in `PATH`.
+pub fn find_program(program: &str) -> Option<PathBuf> {
+    use std::os::unix::fs::PermissionsExt as _;
+    let executable = |p: &Path| {
+        p.metadata()
+            .is_ok_and(|m| m.is_file() && m.permissions().mode() & 0o111 != 0)
+    };
+    if program.contains('/') {
+        let p = PathBuf::from(program);
+        return executable(&p).then_some(p);
+    }
+    std::env::split_paths(&std::env::var_os("PATH")?)
+        .map(|d| d.join(program))
+        .find(|p| executable(p))
 }
 
 /// The last `n` bytes of a file as one line of text.

@@ -370,6 +370,21 @@ pub struct CommandSettings {
     pub work_dir: Option<String>,
     /// Keep each work directory after a successful evaluation (a failed one is always kept).
     pub keep_work_dirs: bool,
+    /// Also give the program the law compiled: `law.o` (a relocatable object exporting
+    /// `void law(const double *in, double *out)`) and `law.so` linked from it by `linker`.
+    #[serde(skip_serializing_if = "std::ops::Not::not")]
+    pub shared_object: bool,
+    /// The C compiler driver that links `law.so` (`<linker> -shared -o law.so law.o -lm`): a
+    /// path or a name in PATH. Checked when a campaign with `shared_object` starts.
+    #[serde(skip_serializing_if = "is_default_linker")]
+    pub linker: String,
+}
+
+/// The default of `command.linker`.
+pub const DEFAULT_LINKER: &str = "cc";
+
+fn is_default_linker(s: &str) -> bool {
+    s == DEFAULT_LINKER
 }
 
 /// Upper bounds of a command plant's settings.
@@ -388,6 +403,8 @@ impl Default for CommandSettings {
             result: CommandResult::Cost,
             work_dir: None,
             keep_work_dirs: false,
+            shared_object: false,
+            linker: DEFAULT_LINKER.to_string(),
         }
     }
 }
@@ -983,6 +1000,12 @@ impl CampaignConfig {
             );
         }
         c.real("command.dt", s.dt, 0.0, 3600.0, true);
+        if s.shared_object && s.linker.trim().is_empty() {
+            c.fail(
+                "command.linker",
+                "the C compiler that links law.so (e.g. cc), since shared_object is on",
+            );
+        }
         if self.t.is_none() {
             c.fail(
                 "t",

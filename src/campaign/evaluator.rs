@@ -189,6 +189,18 @@ impl Drop for Lease<'_> {
 /// One request's measurement, a failure, or what stops the campaign.
 type Measured = Result<Result<Vec<Raw>, Failure>, CampaignError>;
 
+/// The job name of an evaluation run by this process (a command plant's program).
+const LOCAL_JOB: &str = "local";
+
+/// This machine's name, for the `running on` of a command plant's evaluations.
+fn hostname() -> String {
+    std::fs::read_to_string("/proc/sys/kernel/hostname")
+        .map(|s| s.trim().to_string())
+        .ok()
+        .filter(|s| !s.is_empty())
+        .unwrap_or_else(|| "localhost".to_string())
+}
+
 /// The default evaluator: the batch JIT-compiled, then one task per request on a rayon pool,
 /// each on a plant of its thread's worker.
 pub struct InProcess {
@@ -206,9 +218,13 @@ impl InProcess {
         cfg: &CampaignConfig,
         pool: Arc<rayon::ThreadPool>,
     ) -> Result<InProcess, CampaignError> {
+        let command = match cfg.plant {
+            PlantKind::Command => Some(CommandPlant::new(cfg).map_err(CampaignError::Plant)?),
+            _ => None,
+        };
         Ok(InProcess {
             pool,
-            command: (cfg.plant == PlantKind::Command).then(|| CommandPlant::new(cfg)),
+            command,
             compiler: Compiler::new()?,
             layout: cfg.gp_config().inputs,
             workers: Workers {
@@ -266,7 +282,21 @@ impl Evaluator for InProcess {
         };
         let compile = t0.elapsed();
         let abort = AtomicBool::new(false);
-        let (tx, rx) = mpsc::channel::<(usize, u64, Measured)>();
+        // (request, None) when a command run starts; (request, Some((wall, result))) when done.
+        let (tx, rx) = mpsc::channel::<(usize, Option<(u64, Measured)>)>();
+        if self.command.is_some() {
+            // The user's program may run for minutes: say where each request is.
+            for r in batch {
+                sink.state(
+                    r.key,
+                    r.attempt,
+                    &EvaluationState::Queued {
+                        job: LOCAL_JOB.to_string(),
+                        reason: "waiting for a thread".to_string(),
+                    },
+                );
+            }
+        }
         let interval = sink.poll_interval();
         let (pool, workers, laws, abort_ref) = (&self.pool, &self.workers, &laws, &abort);
         let command = self.command.as_ref();
@@ -280,6 +310,9 @@ impl Evaluator for InProcess {
                                 return;
                             }
                             let start = Instant::now();
+                            if command.is_some() {
+                                let _ = tx.send((i, None));
+                            }
                             let out = match (command, lease.worker.as_mut()) {
                                 (Some(c), _) => Ok(c.run(&batch[i])),
                                 (None, Some(Ok(w))) => w.measure(&laws[i], batch[i].seed).map(Ok),
@@ -288,7 +321,7 @@ impl Evaluator for InProcess {
                             };
                             let wall = start.elapsed().as_nanos().min(u128::from(u64::MAX)) as u64;
                             // The receiver only goes away on abort.
-                            let _ = tx.send((i, wall, out));
+                            let _ = tx.send((i, Some((wall, out))));
                         },
                     );
                 });
@@ -296,7 +329,19 @@ impl Evaluator for InProcess {
             let outcome = (|| -> Result<(), CampaignError> {
                 loop {
                     match rx.recv_timeout(interval) {
-                        Ok((i, wall_ns, out)) => {
+                        Ok((i, None)) => {
+                            let r = &batch[i];
+                            let node = hostname();
+                            sink.state(
+                                r.key,
+                                r.attempt,
+                                &EvaluationState::Running {
+                                    job: LOCAL_JOB.to_string(),
+                                    node,
+                                },
+                            );
+                        }
+                        Ok((i, Some((wall_ns, out)))) => {
                             let r = &batch[i];
                             sink.outcome(EvalOutcome {
                                 key: r.key,

@@ -256,6 +256,27 @@ impl Law for CompiledLaw {
     }
 }
 
+/// The host's ISA with the flags of `options`; `pic` for code that goes into a shared library
+/// (`jit::emit_object`), not for the JIT.
+pub(crate) fn host_isa(options: &CompilerOptions, pic: bool) -> Result<OwnedTargetIsa, JitError> {
+    let mut flags = settings::builder();
+    flags.set("opt_level", if options.optimize { "speed" } else { "none" })?;
+    flags.set("is_pic", if pic { "true" } else { "false" })?;
+    // Absolute calls (libm may be far from the code).
+    flags.set("use_colocated_libcalls", "false")?;
+    flags.set(
+        "enable_verifier",
+        if options.verifier { "true" } else { "false" },
+    )?;
+    flags.set("regalloc_algorithm", options.regalloc.setting())?;
+    // Nothing ever unwinds through a law (libm does not throw), so skip unwind tables.
+    flags.set("unwind_info", "false")?;
+    cranelift_native::builder()
+        .map_err(|m| JitError::Host(m.to_string()))?
+        .finish(settings::Flags::new(flags))
+        .map_err(|e| JitError::Host(e.to_string()))
+}
+
 /// Compiles expressions to native code. Build it once (ISA detection and flag parsing happen
 /// here) and share it: it is `Send + Sync`, and compiles on several threads at once.
 pub struct Compiler {
@@ -287,22 +308,8 @@ impl Compiler {
     }
 
     pub fn with_options(options: CompilerOptions) -> Result<Compiler, JitError> {
-        let mut flags = settings::builder();
-        flags.set("opt_level", if options.optimize { "speed" } else { "none" })?;
-        // JITModule requires non-PIC code and absolute calls (libm may be far from the code).
-        flags.set("is_pic", "false")?;
-        flags.set("use_colocated_libcalls", "false")?;
-        flags.set(
-            "enable_verifier",
-            if options.verifier { "true" } else { "false" },
-        )?;
-        flags.set("regalloc_algorithm", options.regalloc.setting())?;
-        // Nothing ever unwinds through a law (libm does not throw), so skip unwind tables.
-        flags.set("unwind_info", "false")?;
-        let isa = cranelift_native::builder()
-            .map_err(|m| JitError::Host(m.to_string()))?
-            .finish(settings::Flags::new(flags))
-            .map_err(|e| JitError::Host(e.to_string()))?;
+        // JITModule requires non-PIC code.
+        let isa = host_isa(&options, false)?;
         Ok(Compiler {
             isa,
             options,

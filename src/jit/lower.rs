@@ -9,7 +9,6 @@
 use cranelift_codegen::ir::condcodes::FloatCC;
 use cranelift_codegen::ir::{self, FuncRef, InstBuilder, MemFlagsData, Value, types::F64};
 use cranelift_frontend::{FunctionBuilder, FunctionBuilderContext};
-use cranelift_jit::JITModule;
 use cranelift_module::{FuncId, Linkage, Module};
 
 use crate::gp::expr::{Expr, NodeKind};
@@ -26,7 +25,7 @@ pub(crate) struct LibmImports {
 }
 
 impl LibmImports {
-    pub(crate) fn new(module: &JITModule) -> LibmImports {
+    pub(crate) fn new(module: &dyn Module) -> LibmImports {
         let mut signature = module.make_signature();
         signature.params.push(ir::AbiParam::new(F64));
         signature.returns.push(ir::AbiParam::new(F64));
@@ -36,7 +35,7 @@ impl LibmImports {
         }
     }
 
-    fn id(&mut self, module: &mut JITModule, f: LibmFn) -> Result<FuncId, JitError> {
+    fn id(&mut self, module: &mut dyn Module, f: LibmFn) -> Result<FuncId, JitError> {
         if let Some(&(_, id)) = self.ids.iter().find(|(g, _)| *g == f) {
             return Ok(id);
         }
@@ -57,7 +56,7 @@ enum Operand {
 
 struct Emitter<'a, 'b> {
     b: FunctionBuilder<'b>,
-    module: &'a mut JITModule,
+    module: &'a mut dyn Module,
     imports: &'a mut LibmImports,
     /// Functions imported into the current function (at most one reference each).
     refs: Vec<(LibmFn, FuncRef)>,
@@ -173,7 +172,7 @@ pub(crate) struct LawSource<'a> {
 pub(crate) fn build_function(
     func: &mut ir::Function,
     fctx: &mut FunctionBuilderContext,
-    module: &mut JITModule,
+    module: &mut dyn Module,
     imports: &mut LibmImports,
     law: LawSource<'_>,
 ) -> Result<(), JitError> {
@@ -258,7 +257,7 @@ fn entry<'a>(
 pub(crate) fn build_kernel_function(
     func: &mut ir::Function,
     fctx: &mut FunctionBuilderContext,
-    module: &mut JITModule,
+    module: &mut dyn Module,
     imports: &mut LibmImports,
     f: LibmFn,
     inline_kernels: bool,

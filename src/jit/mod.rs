@@ -14,8 +14,10 @@
 mod compile;
 mod kernels;
 mod lower;
+mod object;
 pub mod sample;
 
 pub use compile::{
     CompileStats, CompiledKernel, CompiledLaw, Compiler, CompilerOptions, JitError, LawFn, RegAlloc,
 };
+pub use object::{LAW_SYMBOL, LawObject, emit_object};
