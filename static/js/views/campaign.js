@@ -39,7 +39,7 @@ export async function mount(root, route) {
   const bar = h('div', { class: 'progress', role: 'progressbar', 'aria-label': 'evaluations done' }, h('span', {}));
   const facts = h('dl', { class: 'kv', id: 'facts' });
   const actions = h('div', { class: 'ops-actions' });
-  // Evaluations in flight on a cluster (Slurm): counts as badges, each evaluation in a table.
+  // Evaluations in flight (Slurm, or a command plant on this machine): counts as badges, each evaluation in a table.
   const flightEl = h('div', { class: 'in-flight', id: 'in-flight', hidden: true });
   const header = h('div', { class: 'panel' }, h('div', { class: 'row' }, title, statusEl), bar, flightEl, h('div', { class: 'row', style: { marginTop: '6px' } }, facts), actions);
   const tablist = h('div', { class: 'tabs', role: 'tablist', 'aria-label': 'Campaign views' });
@@ -112,7 +112,7 @@ export async function mount(root, route) {
       h('td', {}, r.attempt), h('td', {}, h('span', { class: `flight ${r.state}` }, r.state)), h('td', {}, r.job),
       h('td', {}, r.node ?? ''), h('td', { class: 'muted' }, r.reason ?? '')));
     const open = flightEl.querySelector('details')?.open ?? false;
-    flightEl.replaceChildren(h('span', { class: 'muted' }, 'cluster: '), ...badges,
+    flightEl.replaceChildren(h('span', { class: 'muted' }, 'in flight: '), ...badges,
       h('details', { open },
         h('summary', {}, `evaluations in flight (${int(flight.rows.length)}${flight.rows.length > MAX ? `, first ${MAX}` : ''})`),
         h('table', { class: 'flight-table' },
