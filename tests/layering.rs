@@ -7,9 +7,9 @@
 //!   that defines them);
 //! - a path that climbs with `super::super::` (write it from `crate::`).
 //!
-//! Known violations in files that other work is changing are in [`ALLOWED`], each with why; a
-//! stale entry fails too, so an entry is removed with the fix. The checker itself is tested on
-//! small made-up trees, so it cannot pass by finding nothing.
+//! Known violations in files that other work is changing are in [`ALLOWED`] (none today), each
+//! with why; a stale entry fails too, so an entry is removed with the fix. The checker itself is
+//! tested on small made-up trees, so it cannot pass by finding nothing.
 
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::Path;
@@ -47,29 +47,7 @@ struct Allowed {
     why: &'static str,
 }
 
-const ALLOWED: &[Allowed] = &[
-    // jit/ is being reworked for speed at the time of writing; the fix is to move `JitError` into
-    // its own file (or jit/mod.rs) so that lower.rs no longer imports compile.rs.
-    Allowed {
-        file: "src/jit/lower.rs",
-        what: "src/jit/compile.rs",
-        why: "circle jit/compile.rs <-> jit/lower.rs (JitError)",
-    },
-    // The bench commands are being reworked; `load_average` belongs in a file both use.
-    Allowed {
-        file: "src/cmd/bench_gp.rs",
-        what: "src/cmd/bench.rs",
-        why: "circle cmd/bench.rs <-> cmd/bench_gp.rs (load_average)",
-    },
-    // web/ is being reworked. The unit test of routes/mod.rs builds a whole app through
-    // server.rs, which builds its router from routes/mod.rs: the test belongs in server.rs or
-    // tests/.
-    Allowed {
-        file: "src/web/routes/mod.rs",
-        what: "src/web/server.rs",
-        why: "circle web/routes/mod.rs <-> web/server.rs (a unit test builds the app)",
-    },
-];
+const ALLOWED: &[Allowed] = &[];
 
 #[test]
 fn src_follows_the_layering_rule() {

@@ -84,14 +84,6 @@ pub enum BenchMode {
     Slurm(super::bench_slurm::SlurmBenchArgs),
 }
 
-/// The 1-minute load average, for the footers (figures on a busy machine say so).
-pub fn load_average() -> String {
-    std::fs::read_to_string("/proc/loadavg")
-        .ok()
-        .and_then(|l| l.split_whitespace().next().map(str::to_string))
-        .unwrap_or_else(|| "unknown".to_string())
-}
-
 /// One line of the table.
 #[derive(Debug, Serialize)]
 pub struct Row {
@@ -386,7 +378,7 @@ pub fn run(args: BenchArgs) -> Result<()> {
             args.regalloc,
             args.kernels,
             args.opt_level,
-            load_average()
+            super::load_average()
         );
     }
     Ok(())

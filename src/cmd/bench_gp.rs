@@ -122,7 +122,7 @@ pub fn run(args: GpBenchArgs) -> Result<()> {
     }
     println!(
         "(breeding one generation from an evaluated one of the same size, paper defaults, 3 sensors; load average {})",
-        super::bench::load_average()
+        super::load_average()
     );
     if let Some(r) = &report.recovery {
         println!(

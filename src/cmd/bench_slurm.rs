@@ -60,13 +60,7 @@ pub fn run(a: SlurmBenchArgs) -> Result<()> {
     cfg.gp.population = PopulationSizes::FirstRest(FirstRest { first: n, rest: n });
     let (wall0, evals, hash0) = run_one(&work.join("bench-in-process.db"), &cfg)?;
     let per0 = wall0 / evals.max(1) as f64;
-    // The 1-minute load average: figures on a busy machine say so.
-    let load = std::fs::read_to_string("/proc/loadavg").unwrap_or_default();
-    let load = load
-        .split_whitespace()
-        .next()
-        .unwrap_or("unknown")
-        .to_string();
+    let load = super::load_average();
     println!(
         "{} generations of {n}, {evals} evaluations, load average {load}",
         a.generations

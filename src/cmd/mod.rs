@@ -18,3 +18,11 @@ pub mod robust;
 pub mod serve;
 pub mod sysid;
 pub mod worker;
+
+/// The 1-minute load average, for the footers (figures on a busy machine say so).
+pub fn load_average() -> String {
+    std::fs::read_to_string("/proc/loadavg")
+        .ok()
+        .and_then(|l| l.split_whitespace().next().map(str::to_string))
+        .unwrap_or_else(|| "unknown".to_string())
+}

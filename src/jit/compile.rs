@@ -13,14 +13,13 @@ use cranelift_codegen::isa::OwnedTargetIsa;
 use cranelift_codegen::settings::{self, Configurable};
 use cranelift_frontend::FunctionBuilderContext;
 use cranelift_jit::{JITBuilder, JITModule};
-use cranelift_module::{FuncId, Module, ModuleError, default_libcall_names};
-use thiserror::Error;
+use cranelift_module::{FuncId, Module, default_libcall_names};
 
 use crate::gp::expr::Expr;
-use crate::gp::interp::LayoutError;
-use crate::gp::ops::{LIBM, LibmFn, Lowering};
-use crate::law::{InputKind, InputLayout, Law};
+use crate::gp::ops::{LIBM, LibmFn};
+use crate::law::{InputLayout, Law};
 
+use super::error::JitError;
 use super::lower::{LawSource, LibmImports, build_function, build_kernel_function};
 
 /// The native signature of a compiled law: reads `n_inputs` doubles from `inputs`, writes
@@ -75,43 +74,6 @@ impl Default for CompilerOptions {
             fold_constants: true,
             inline_kernels: false,
             optimize: true,
-        }
-    }
-}
-
-/// Why a law could not be compiled.
-#[derive(Debug, Error)]
-pub enum JitError {
-    #[error("law {law}: {source}")]
-    Layout {
-        /// Index of the law in the batch (0 for [`Compiler::compile`]).
-        law: usize,
-        #[source]
-        source: LayoutError,
-    },
-    #[error("the host is not supported by Cranelift: {0}")]
-    Host(String),
-    #[error("invalid Cranelift setting: {0}")]
-    Setting(#[from] settings::SetError),
-    #[error("cranelift: {0}")]
-    Module(#[from] Box<ModuleError>),
-    #[error("lowering {lowering:?} met the wrong number of operands")]
-    ArityMismatch { lowering: Lowering },
-    #[error("law {law}: malformed expression tree")]
-    Malformed { law: usize },
-    #[error("slot {slot} is beyond the 32-bit offset range")]
-    TooLarge { slot: usize },
-}
-
-impl JitError {
-    pub(crate) fn module(e: ModuleError) -> JitError {
-        JitError::Module(Box::new(e))
-    }
-
-    pub(crate) fn layout(law: usize, kind: InputKind, index: u16, layout: &InputLayout) -> Self {
-        JitError::Layout {
-            law,
-            source: LayoutError::new(kind, index, layout),
         }
     }
 }

@@ -16,7 +16,7 @@ use crate::gp::expr::{Expr, NodeKind};
 use crate::gp::ops::{LIBM, LibmFn, Lowering, Op};
 use crate::law::InputLayout;
 
-use super::compile::JitError;
+use super::error::JitError;
 use super::kernels::KernelEmitter;
 
 /// The out-of-line kernel entry points of one module: each declared at most once, on first use.

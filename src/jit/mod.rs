@@ -12,10 +12,12 @@
 //! reassociate or fuse float operations, and never allocate in a compiled law.
 
 mod compile;
+mod error;
 mod kernels;
 mod lower;
 pub mod sample;
 
 pub use compile::{
-    CompileStats, CompiledKernel, CompiledLaw, Compiler, CompilerOptions, JitError, LawFn, RegAlloc,
+    CompileStats, CompiledKernel, CompiledLaw, Compiler, CompilerOptions, LawFn, RegAlloc,
 };
+pub use error::JitError;

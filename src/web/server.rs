@@ -253,3 +253,58 @@ pub async fn signal() {
         _ = term => {}
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use axum::Router;
+    use axum::body::Body;
+    use axum::routing::get;
+    use http_body_util::BodyExt;
+    use tower::ServiceExt;
+
+    /// A panicking handler answers 500 with the error shape, and the server keeps serving.
+    #[tokio::test]
+    async fn a_panic_is_a_500_with_the_error_shape() {
+        let dir = std::env::temp_dir().join(format!("mlc-web-panic-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let opts = ServeOptions {
+            db: dir.join("mlc.db"),
+            ..Default::default()
+        };
+        let (app, _tx) = build_app(&opts).unwrap();
+        let api = Router::new().route(
+            "/panic",
+            get(|| async {
+                if std::hint::black_box(true) {
+                    panic!("boom");
+                }
+                "unreachable"
+            }),
+        );
+        let router = crate::web::routes::layered(api, app);
+        let call = |uri: &'static str| {
+            let r = router.clone();
+            async move {
+                let resp = r
+                    .oneshot(axum::http::Request::get(uri).body(Body::empty()).unwrap())
+                    .await
+                    .unwrap();
+                let status = resp.status();
+                let body = resp.into_body().collect().await.unwrap().to_bytes();
+                (
+                    status,
+                    serde_json::from_slice::<serde_json::Value>(&body).unwrap(),
+                )
+            }
+        };
+        let (status, v) = call("/api/v1/panic").await;
+        assert_eq!(status, 500);
+        assert_eq!(v["error"]["code"], "internal");
+        assert!(v["error"]["message"].as_str().unwrap().contains("boom"));
+        let (status, v) = call("/healthz").await;
+        assert_eq!(status, 200);
+        assert_eq!(v["ok"], true);
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+}

@@ -85,7 +85,7 @@ pub fn router(app: Arc<App>) -> Router {
 }
 
 /// The API routes with the guard, the health check, the dashboard, and the layers.
-fn layered(api: Router<Arc<App>>, app: Arc<App>) -> Router {
+pub(super) fn layered(api: Router<Arc<App>>, app: Arc<App>) -> Router {
     let api = api
         .method_not_allowed_fallback(method_not_allowed)
         .route_layer(axum::middleware::from_fn_with_state(
@@ -106,57 +106,4 @@ fn layered(api: Router<Arc<App>>, app: Arc<App>) -> Router {
         )
         .layer(CatchPanicLayer::custom(panic_response))
         .with_state(app)
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use axum::body::Body;
-    use http_body_util::BodyExt;
-    use tower::ServiceExt;
-
-    /// A panicking handler answers 500 with the error shape, and the server keeps serving.
-    #[tokio::test]
-    async fn a_panic_is_a_500_with_the_error_shape() {
-        let dir = std::env::temp_dir().join(format!("mlc-web-panic-{}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
-        let opts = crate::web::ServeOptions {
-            db: dir.join("mlc.db"),
-            ..Default::default()
-        };
-        let (app, _tx) = crate::web::build_app(&opts).unwrap();
-        let api = Router::new().route(
-            "/panic",
-            get(|| async {
-                if std::hint::black_box(true) {
-                    panic!("boom");
-                }
-                "unreachable"
-            }),
-        );
-        let router = layered(api, app);
-        let call = |uri: &'static str| {
-            let r = router.clone();
-            async move {
-                let resp = r
-                    .oneshot(axum::http::Request::get(uri).body(Body::empty()).unwrap())
-                    .await
-                    .unwrap();
-                let status = resp.status();
-                let body = resp.into_body().collect().await.unwrap().to_bytes();
-                (
-                    status,
-                    serde_json::from_slice::<serde_json::Value>(&body).unwrap(),
-                )
-            }
-        };
-        let (status, v) = call("/api/v1/panic").await;
-        assert_eq!(status, 500);
-        assert_eq!(v["error"]["code"], "internal");
-        assert!(v["error"]["message"].as_str().unwrap().contains("boom"));
-        let (status, v) = call("/healthz").await;
-        assert_eq!(status, 200);
-        assert_eq!(v["ok"], true);
-        let _ = std::fs::remove_dir_all(&dir);
-    }
 }
