@@ -1,8 +1,8 @@
-//! `campaign::openloop::map_points`, the open-loop map as the server's map route runs it, is
+//! `campaign::open_loop_reference::map_points`, the open-loop map as the server's map route runs it, is
 //! exactly the map a campaign measures and stores for its reference (same points, same bits).
 
 use mlc::campaign::config::OpenLoopSource;
-use mlc::campaign::{self, RunOptions, openloop, presets};
+use mlc::campaign::{self, RunOptions, open_loop_reference, presets};
 use mlc::store::Store;
 
 #[test]
@@ -15,7 +15,8 @@ fn map_points_is_the_map_a_campaign_stores() {
     let id = campaign::create(&store, &cfg).unwrap();
     campaign::run(&mut store, id, &RunOptions::default(), &mut |_| {}).unwrap();
     let stored = store.open_loop_map(id).unwrap();
-    let points = openloop::map_points(&cfg, grid, openloop::map_seed(&cfg)).unwrap();
+    let points =
+        open_loop_reference::map_points(&cfg, grid, open_loop_reference::map_seed(&cfg)).unwrap();
     assert_eq!(
         points.len(),
         grid.frequency_list().len() * grid.duty_cycles.len()
@@ -29,5 +30,5 @@ fn map_points_is_the_map_a_campaign_stores() {
     }
     // A goal without K or W has no map.
     let gmfm = presets::get("gmfm").unwrap();
-    assert!(openloop::map_points(&gmfm, grid, 1).is_err());
+    assert!(open_loop_reference::map_points(&gmfm, grid, 1).is_err());
 }

@@ -20,16 +20,17 @@ const RULE: &[(&str, &[&str])] = &[
     ("law", &[]),
     ("plant", &[]),
     ("cost", &[]),
+    ("validate", &[]),
     ("store", &[]),
     ("analysis", &["cost"]),
-    ("gp", &["law", "cost"]),
+    ("gp", &["law", "cost", "validate"]),
     ("jit", &["gp", "law"]),
     ("sim", &["plant", "analysis", "cost"]),
     ("rt", &["law", "plant", "analysis"]),
     (
         "campaign",
         &[
-            "law", "plant", "cost", "analysis", "gp", "jit", "sim", "rt", "store",
+            "law", "plant", "cost", "validate", "analysis", "gp", "jit", "sim", "rt", "store",
         ],
     ),
     (

@@ -12,6 +12,7 @@ use thiserror::Error;
 
 use crate::gp::GpConfig;
 use crate::rt::InputConfig;
+use crate::validate::Check;
 
 /// Upper bounds of validation.
 pub const MAX_T: f64 = 3600.0;
@@ -512,59 +513,22 @@ impl Default for CampaignConfig {
     }
 }
 
-/// One violation: the field path and what is allowed.
-#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
-pub struct Violation {
-    pub field: String,
-    pub message: String,
-}
+pub use crate::validate::Violation;
 
-impl fmt::Display for Violation {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        write!(f, "{}: {}", self.field, self.message)
-    }
-}
-
-/// Every violation of a config (never empty when returned as an error).
+/// Every violation of a campaign config (never empty when returned as an error).
 #[derive(Clone, Debug, PartialEq, Eq, Error, Serialize, Deserialize)]
 pub struct Violations(pub Vec<Violation>);
 
 impl fmt::Display for Violations {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.write_str("invalid campaign configuration: ")?;
-        for (i, v) in self.0.iter().enumerate() {
-            if i > 0 {
-                f.write_str("; ")?;
-            }
-            write!(f, "{v}")?;
-        }
-        Ok(())
+        crate::validate::write_list(f, "invalid campaign configuration", &self.0)
     }
 }
 
 impl Violations {
+    /// The field paths, in order (handy for forms and tests).
     pub fn fields(&self) -> Vec<&str> {
-        self.0.iter().map(|v| v.field.as_str()).collect()
-    }
-}
-
-struct Check(Vec<Violation>);
-
-impl Check {
-    fn fail(&mut self, field: impl Into<String>, message: impl Into<String>) {
-        self.0.push(Violation {
-            field: field.into(),
-            message: message.into(),
-        });
-    }
-
-    /// `lo < v <= hi` (open below) or `lo <= v <= hi`.
-    fn real(&mut self, field: &str, v: f64, lo: f64, hi: f64, open_below: bool) {
-        let ok = v.is_finite() && v <= hi && if open_below { v > lo } else { v >= lo };
-        if !ok {
-            let left = if open_below { "(" } else { "[" };
-            self.fail(field, format!("must be in {left}{lo}, {hi}], got {v}"));
-        }
+        crate::validate::fields(&self.0)
     }
 }
 
@@ -605,7 +569,7 @@ impl CampaignConfig {
 
     /// Every violation, each with its field path and the allowed range.
     pub fn validate(&self) -> Result<(), Violations> {
-        let mut c = Check(Vec::new());
+        let mut c = Check::new();
         if self.name.len() > 200 {
             c.fail(
                 "name",
@@ -772,9 +736,7 @@ impl CampaignConfig {
             c.fail("gp.outputs", "the plants have one actuator: must be 1");
         }
         if let Err(e) = self.gp_config().validate() {
-            for v in e.0 {
-                c.fail(v.field, v.message);
-            }
+            c.extend(e.0);
         }
 
         let runs = self.references.runs;
@@ -900,11 +862,7 @@ impl CampaignConfig {
             );
         }
 
-        if c.0.is_empty() {
-            Ok(())
-        } else {
-            Err(Violations(c.0))
-        }
+        c.finish().map_err(Violations)
     }
 
     /// The reference policy this campaign runs with: the configured one, else the plant's

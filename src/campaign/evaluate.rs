@@ -30,9 +30,10 @@ pub fn j_of_cost(goal: Objective, cost: f64) -> f64 {
     }
 }
 
-/// What one flow condition's unforced run measured: the normalisation of J.
+/// What one flow condition's unforced run (the law `rt::UnforcedLaw`) measured: the
+/// normalisation of J.
 #[derive(Clone, Copy, Debug, PartialEq)]
-pub struct Unforced {
+pub struct UnforcedCosts {
     pub k: f64,
     pub w: f64,
     /// The plant's own cost (verification plants), NaN otherwise.
@@ -181,11 +182,15 @@ impl Worker {
     }
 
     /// Measure the unforced flow (or any reference law) of every condition.
-    pub fn unforced(&mut self, law: &dyn Law, seed: u64) -> Result<Vec<Unforced>, CampaignError> {
+    pub fn unforced(
+        &mut self,
+        law: &dyn Law,
+        seed: u64,
+    ) -> Result<Vec<UnforcedCosts>, CampaignError> {
         Ok(self
             .measure(law, seed)?
             .into_iter()
-            .map(|r| Unforced {
+            .map(|r| UnforcedCosts {
                 k: r.k,
                 w: r.w,
                 own: r.own,
@@ -198,7 +203,7 @@ impl Worker {
         &mut self,
         law: &dyn Law,
         seed: u64,
-        unforced: &[Unforced],
+        unforced: &[UnforcedCosts],
     ) -> Result<Outcome, CampaignError> {
         let start = Instant::now();
         let raws = self.measure(law, seed)?;
@@ -213,7 +218,7 @@ impl Worker {
         &mut self,
         law: &dyn Law,
         seed: u64,
-        unforced: &[Unforced],
+        unforced: &[UnforcedCosts],
     ) -> Result<(Outcome, Traces, usize), CampaignError> {
         let c = self
             .conditions
@@ -240,7 +245,7 @@ impl Worker {
         &mut self,
         law: &dyn Law,
         seed: u64,
-        unforced: &[Unforced],
+        unforced: &[UnforcedCosts],
     ) -> Result<(Outcome, Vec<Recorded>), CampaignError> {
         let mut raws = Vec::with_capacity(self.conditions.len());
         let mut runs = Vec::with_capacity(self.conditions.len());
@@ -330,7 +335,7 @@ fn mean(xs: impl Iterator<Item = f64>) -> f64 {
 }
 
 /// Normalise each condition by its own unforced flow, then average over conditions.
-pub(super) fn combine(objective: Objective, raws: &[Raw], unforced: &[Unforced]) -> Outcome {
+pub(super) fn combine(objective: Objective, raws: &[Raw], unforced: &[UnforcedCosts]) -> Outcome {
     let j = match objective.goal() {
         Some(goal) => mean(raws.iter().zip(unforced).map(|(r, u)| {
             goal.j(

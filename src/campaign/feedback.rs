@@ -32,7 +32,7 @@ use crate::sim::mixing_layer::FEEDBACK;
 
 use super::CampaignError;
 use super::config::{CampaignConfig, PiGain, PlantKind};
-use super::evaluate::{ConstantLaw, Outcome, PeriodicLaw, Unforced, Worker};
+use super::evaluate::{ConstantLaw, Outcome, PeriodicLaw, UnforcedCosts, Worker};
 use super::plants;
 
 /// Shortest Welch segment of the coherence estimate (s).
@@ -255,7 +255,7 @@ fn run(
     worker: &mut Worker,
     law: &dyn Law,
     seed: u64,
-    unforced: &[Unforced],
+    unforced: &[UnforcedCosts],
     feedback: &[usize],
 ) -> Result<Run, CampaignError> {
     let (o, recorded) = worker.evaluate_recorded(law, seed, unforced)?;
@@ -301,8 +301,8 @@ fn run(
     })
 }
 
-fn figures_of(o: &Outcome, unforced: &[Unforced]) -> RunFigures {
-    let u = unforced.first().copied().unwrap_or(Unforced {
+fn figures_of(o: &Outcome, unforced: &[UnforcedCosts]) -> RunFigures {
+    let u = unforced.first().copied().unwrap_or(UnforcedCosts {
         k: f64::NAN,
         w: f64::NAN,
         own: f64::NAN,
@@ -438,7 +438,7 @@ const JITTER_STREAM: u64 = 0x6a17_7e12_5eed_0001;
 fn blob_check(
     cfg: &CampaignConfig,
     worker: &mut Worker,
-    unforced: &[Unforced],
+    unforced: &[UnforcedCosts],
     req: &FeedbackCheckRequest,
 ) -> Result<BlobCheck, CampaignError> {
     use crate::sim::openloop::jittered_square;
@@ -579,7 +579,7 @@ fn relay_checks(
     layout: &crate::law::InputLayout,
     feedback: &[usize],
     seed: u64,
-    unforced: &[Unforced],
+    unforced: &[UnforcedCosts],
 ) -> Result<Vec<RelayCheck>, CampaignError> {
     let compiler = Compiler::new()?;
     let (n, dt) = (layout.len(), worker.dt());

@@ -22,7 +22,7 @@ use crate::store::{EvaluationRow, Store};
 
 use super::CampaignError;
 use super::config::{CampaignConfig, FlowCondition, Objective, PlantKind};
-use super::evaluate::{ConstantLaw, Outcome, Recorded, Unforced, Worker};
+use super::evaluate::{ConstantLaw, Outcome, Recorded, UnforcedCosts, Worker};
 use super::plants;
 
 /// One law on a campaign's plant.
@@ -137,7 +137,7 @@ fn condition_report(
     cfg: &CampaignConfig,
     condition: usize,
     r: &Recorded,
-    u: &Unforced,
+    u: &UnforcedCosts,
 ) -> ConditionReport {
     let costs = r.episode.costs.as_ref();
     ConditionReport {

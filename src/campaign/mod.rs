@@ -13,7 +13,7 @@ pub mod feedback;
 pub mod in_flight;
 pub mod law_run;
 pub mod manager;
-pub mod openloop;
+pub mod open_loop_reference;
 pub mod overrides;
 mod plants;
 pub mod presets;
@@ -30,7 +30,7 @@ pub use config::{
     CampaignConfig, ConfigError, EvaluatorConfig, Objective, PlantKind, RetryPolicy, SlurmSettings,
     Violation, Violations,
 };
-pub use evaluate::{ConstantLaw, Outcome, PeriodicLaw, Raw, Unforced, Worker, j_of_cost};
+pub use evaluate::{ConstantLaw, Outcome, PeriodicLaw, Raw, UnforcedCosts, Worker, j_of_cost};
 pub use event::{
     BreedingStatistics, CostStatistics, EndReason, Event, EventKind, GenerationStatistics,
     JQuartiles,

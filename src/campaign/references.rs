@@ -7,10 +7,10 @@ use std::ops::RangeBounds;
 use crate::store::{ReferenceRunRow, ReferenceUncertainty};
 
 use crate::campaign::config::ReferencePolicy;
-use crate::campaign::evaluate::Unforced;
+use crate::campaign::evaluate::UnforcedCosts;
 
 /// One unforced run: one entry per flow condition.
-pub(super) type UnforcedRun = Vec<Unforced>;
+pub(super) type UnforcedRun = Vec<UnforcedCosts>;
 
 /// Index, among a generation's reference seeds, of its `i`-th unforced run. Index 1 is the
 /// open-loop run's, so the first unforced run keeps the index it had before there were several.
@@ -26,20 +26,20 @@ pub(super) fn unforced_seed_index(i: usize) -> u64 {
 pub(super) fn estimate(
     runs: &[UnforcedRun],
     history: &[UnforcedRun],
-) -> (Vec<Unforced>, ReferenceUncertainty) {
+) -> (Vec<UnforcedCosts>, ReferenceUncertainty) {
     let conditions = runs.first().map_or(0, Vec::len);
     let m = runs.len() as f64;
     let unforced = (0..conditions)
         .map(|c| {
-            let sum = |f: fn(&Unforced) -> f64| runs.iter().map(|r| f(&r[c])).sum::<f64>() / m;
-            Unforced {
+            let sum = |f: fn(&UnforcedCosts) -> f64| runs.iter().map(|r| f(&r[c])).sum::<f64>() / m;
+            UnforcedCosts {
                 k: sum(|u| u.k),
                 w: sum(|u| u.w),
                 own: sum(|u| u.own),
             }
         })
         .collect();
-    let scatter = |f: fn(&Unforced) -> f64| {
+    let scatter = |f: fn(&UnforcedCosts) -> f64| {
         let own = sample_std_dev(&condition_means(runs, f));
         if runs.len() >= 2 {
             own
@@ -56,7 +56,7 @@ pub(super) fn estimate(
 }
 
 /// Each run's mean over its flow conditions of `f`.
-fn condition_means(runs: &[UnforcedRun], f: impl Fn(&Unforced) -> f64) -> Vec<f64> {
+fn condition_means(runs: &[UnforcedRun], f: impl Fn(&UnforcedCosts) -> f64) -> Vec<f64> {
     runs.iter()
         .map(|r| r.iter().map(&f).sum::<f64>() / r.len().max(1) as f64)
         .collect()
@@ -74,7 +74,10 @@ fn sample_std_dev(x: &[f64]) -> f64 {
 
 /// The relative sample standard deviation of `f` over every stored run (per run its mean over
 /// the flow conditions): what one reference run is worth. NaN below two runs.
-pub(super) fn single_run_rel_sd(rows: &[ReferenceRunRow], f: impl Fn(&Unforced) -> f64) -> f64 {
+pub(super) fn single_run_rel_sd(
+    rows: &[ReferenceRunRow],
+    f: impl Fn(&UnforcedCosts) -> f64,
+) -> f64 {
     let xs = condition_means(&runs_in(rows, ..), f);
     sample_std_dev(&xs) / (xs.iter().sum::<f64>() / xs.len() as f64)
 }
@@ -95,7 +98,7 @@ fn runs_in(rows: &[ReferenceRunRow], gens: impl RangeBounds<u32>) -> Vec<Unforce
             runs.push(Vec::new());
         }
         if let Some(run) = runs.last_mut() {
-            run.push(Unforced {
+            run.push(UnforcedCosts {
                 k: r.k,
                 w: r.w,
                 own: r.own,
@@ -144,7 +147,7 @@ mod tests {
 
     fn run(w: &[f64]) -> UnforcedRun {
         w.iter()
-            .map(|&w| Unforced {
+            .map(|&w| UnforcedCosts {
                 k: 2.0 * w,
                 w,
                 own: 0.0,

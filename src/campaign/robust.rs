@@ -21,8 +21,8 @@ use crate::store::Store;
 
 use super::CampaignError;
 use super::config::{CampaignConfig, FlowCondition, OpenLoopSource, PlantKind};
-use super::evaluate::{ConstantLaw, Outcome, Unforced, Worker};
-use super::openloop;
+use super::evaluate::{ConstantLaw, Outcome, UnforcedCosts, Worker};
+use super::open_loop_reference;
 use super::summary::{mean_rms, summary};
 
 /// Seed tags of the robustness runs (disjoint from the campaign's own tags).
@@ -196,11 +196,11 @@ pub fn robustness_observed(
         };
         // Unforced runs and evaluations of this condition, in parallel (one worker per task
         // chunk: a worker builds its plant once).
-        let unforced: Vec<Unforced> = seeds
+        let unforced: Vec<UnforcedCosts> = seeds
             .par_iter()
             .map_init(
                 || Worker::new(&one, false),
-                |w, &(s, _)| -> Result<Unforced, CampaignError> {
+                |w, &(s, _)| -> Result<UnforcedCosts, CampaignError> {
                     step()?;
                     let w = w
                         .as_mut()
@@ -216,7 +216,7 @@ pub fn robustness_observed(
             )
             .collect::<Result<_, _>>()?;
         let reference = pool(&unforced);
-        let pooled = [Unforced {
+        let pooled = [UnforcedCosts {
             k: reference.k_u,
             w: reference.w_u,
             own: f64::NAN,
@@ -248,7 +248,7 @@ pub fn robustness_observed(
                 .par_iter()
                 .map(|&(_, s)| -> Result<Outcome, CampaignError> {
                     step()?;
-                    let o = openloop::measure(&one, f, dc, s, &pooled)?;
+                    let o = open_loop_reference::measure(&one, f, dc, s, &pooled)?;
                     ran();
                     Ok(o)
                 })
@@ -289,7 +289,7 @@ pub fn robustness_observed(
 }
 
 /// Mean K and W of the unforced runs with their standard errors.
-fn pool(runs: &[Unforced]) -> PooledReference {
+fn pool(runs: &[UnforcedCosts]) -> PooledReference {
     let (k, k_rms) = mean_rms(runs.iter().map(|u| u.k));
     let (w, w_rms) = mean_rms(runs.iter().map(|u| u.w));
     let n = runs.len().max(1) as f64;
@@ -376,7 +376,7 @@ mod tests {
 
     #[test]
     fn pooling_averages_and_states_the_standard_error() {
-        let u = |k, w| Unforced {
+        let u = |k, w| UnforcedCosts {
             k,
             w,
             own: f64::NAN,

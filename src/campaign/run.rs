@@ -34,10 +34,12 @@ use super::references::{self, UnforcedRun};
 
 use super::CampaignError;
 use super::config::{CampaignConfig, Objective, PlantKind, ReferencePolicy, StopRule};
-use super::evaluate::{ConstantLaw, FINAL_SLOT, Outcome, Unforced, Worker, combine, j_of_cost};
+use super::evaluate::{
+    ConstantLaw, FINAL_SLOT, Outcome, UnforcedCosts, Worker, combine, j_of_cost,
+};
 use super::evaluator::{self, EvalOutcome, Evaluator, Request, RequestKey, Sink};
 use super::event::{EndReason, EvaluationState, Event, EventKind, GenerationStatistics};
-use super::openloop;
+use super::open_loop_reference;
 use super::summary::{Summary, summary};
 
 /// Index tags of the seeds the campaign derives itself (the engine's evaluation seeds use
@@ -227,7 +229,7 @@ fn run_stored(
 struct GenRefs {
     generation: u32,
     /// The estimate J is normalised by, one entry per flow condition.
-    unforced: Vec<Unforced>,
+    unforced: Vec<UnforcedCosts>,
     /// The estimate as stored, and its uncertainty.
     row: ReferenceRow,
     uncertainty: ReferenceUncertainty,
@@ -247,7 +249,7 @@ struct Runner<'s> {
     /// A worker with traces on, for references and the figures of each generation's best.
     tracer: Option<Worker>,
     /// The plants the open-loop reference is measured on (built at its first measurement).
-    open_loop_plants: Option<openloop::OpenLoopPlants>,
+    open_loop_plants: Option<open_loop_reference::OpenLoopPlants>,
     /// Workers for the unforced reference runs after the first (which runs on `tracer`).
     reference_workers: Vec<Worker>,
     refs: Option<GenRefs>,
@@ -314,7 +316,7 @@ impl<'s> Runner<'s> {
             expected: expected_evaluations(&self.cfg),
             generations: self.cfg.gp.generations,
         });
-        self.open_loop = openloop::reference_forcing(
+        self.open_loop = open_loop_reference::reference_forcing(
             self.store,
             self.id,
             &self.cfg,
@@ -556,7 +558,7 @@ impl<'s> Runner<'s> {
         };
         let seed_o = self.reference_seed(g, 1);
         if self.open_loop.is_some() && self.open_loop_plants.is_none() {
-            self.open_loop_plants = Some(openloop::OpenLoopPlants::new(&self.cfg)?);
+            self.open_loop_plants = Some(open_loop_reference::OpenLoopPlants::new(&self.cfg)?);
         }
         while self.reference_workers.len() + 1 < seeds.len() {
             self.reference_workers.push(Worker::new(&self.cfg, false)?);
@@ -599,7 +601,7 @@ impl<'s> Runner<'s> {
                 },
                 || match (forcing, plants.as_mut()) {
                     (Some((f, dc)), Some(p)) => {
-                        openloop::measure_raw(p, cfg, f, dc, seed_o).map(Some)
+                        open_loop_reference::measure_raw(p, cfg, f, dc, seed_o).map(Some)
                     }
                     _ => Ok(None),
                 },
@@ -674,7 +676,7 @@ impl<'s> Runner<'s> {
             match &o.result {
                 Ok(raws) => runs.push(
                     raws.iter()
-                        .map(|x| Unforced {
+                        .map(|x| UnforcedCosts {
                             k: x.k,
                             w: x.w,
                             own: x.own,
@@ -721,9 +723,11 @@ impl<'s> Runner<'s> {
         let open_loop = match (self.open_loop, open_loop_raw) {
             (None, _) | (_, None) => None,
             (Some((f, dc)), Some((raw, seed_o))) => {
-                let o = openloop::normalise(&self.cfg, &raw, &unforced);
+                let o = open_loop_reference::normalise(&self.cfg, &raw, &unforced);
                 if keep_traces && !stored {
-                    openloop::store_trace(self.store, self.id, &self.cfg, f, dc, seed_o)?;
+                    open_loop_reference::store_trace(
+                        self.store, self.id, &self.cfg, f, dc, seed_o,
+                    )?;
                 }
                 Some(OpenLoopRefRow {
                     f,
@@ -796,7 +800,7 @@ impl<'s> Runner<'s> {
         measured: Vec<UnforcedRun>,
     ) -> Result<
         (
-            Vec<Unforced>,
+            Vec<UnforcedCosts>,
             ReferenceRow,
             ReferenceUncertainty,
             Vec<ReferenceRunRow>,
@@ -856,7 +860,7 @@ impl<'s> Runner<'s> {
         role: TraceRole,
         law: &dyn Law,
         seed: u64,
-        unforced: &[Unforced],
+        unforced: &[UnforcedCosts],
     ) -> Result<(), CampaignError> {
         let tracer = self
             .tracer
@@ -1004,7 +1008,7 @@ fn stop_reason(rule: &StopRule, goal: Objective, history: &[f64]) -> Option<EndR
 
 /// The unforced reference as stored: means over the flow conditions; J is the goal's figure of
 /// the unforced flow itself (1 for K/W goals, the own cost for verification plants).
-fn reference_row(goal: Objective, seed: u64, unforced: &[Unforced]) -> ReferenceRow {
+fn reference_row(goal: Objective, seed: u64, unforced: &[UnforcedCosts]) -> ReferenceRow {
     let n = unforced.len().max(1) as f64;
     let k = unforced.iter().map(|u| u.k).sum::<f64>() / n;
     let w = unforced.iter().map(|u| u.w).sum::<f64>() / n;
@@ -1046,7 +1050,7 @@ pub(crate) fn stored_unforced_estimate(
     id: i64,
     cfg: &CampaignConfig,
     g: u32,
-) -> Result<Option<Vec<Unforced>>, CampaignError> {
+) -> Result<Option<Vec<UnforcedCosts>>, CampaignError> {
     let rows = store.reference_runs(id)?;
     let runs = references::averaged_runs(&rows, cfg.reference_policy(), g);
     if runs.is_empty() {
@@ -1062,7 +1066,7 @@ struct Committer<'a, 'e> {
     store: &'a mut Store,
     id: i64,
     objective: Objective,
-    unforced: &'a [Unforced],
+    unforced: &'a [UnforcedCosts],
     /// The batch's requests by key; an outcome removes its request, so a duplicate is noticed.
     todo: HashMap<RequestId, &'a EvalRequest>,
     pending: Vec<EvaluationRow>,

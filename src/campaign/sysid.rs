@@ -31,7 +31,7 @@ use crate::sim::openloop::{MAP_DUTY, OpenLoopMap, map_frequencies, open_loop_map
 
 use super::config::CampaignConfig;
 
-/// Seed tag of system identification (see `run::TAG_REFERENCE`, `openloop::TAG_MAP`).
+/// Seed tag of system identification (see `run::TAG_REFERENCE`, `open_loop_reference::TAG_MAP`).
 const TAG_SYSID: u64 = u64::MAX - 5;
 /// Sub-tags: the actuation sequence, the noise seed of a repeat.
 const SUB_SEQUENCE: u64 = 1;

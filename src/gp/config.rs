@@ -14,6 +14,7 @@ use thiserror::Error;
 use crate::cost::BAD_COST;
 use crate::gp::ops::{Op, op_set};
 use crate::law::InputLayout;
+use crate::validate::Check;
 
 /// Upper bounds of the validation (a web form cannot ask for more).
 pub const MAX_POPULATION: usize = 100_000;
@@ -353,81 +354,22 @@ impl Default for GpConfig {
     }
 }
 
-/// One violation: the field path and what is allowed.
-#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
-pub struct Violation {
-    pub field: String,
-    pub message: String,
-}
+pub use crate::validate::Violation;
 
-impl fmt::Display for Violation {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        write!(f, "{}: {}", self.field, self.message)
-    }
-}
-
-/// Every violation of a config (never empty when returned as an error).
+/// Every violation of a GP config (never empty when returned as an error).
 #[derive(Clone, Debug, PartialEq, Eq, Error, Serialize, Deserialize)]
 pub struct Violations(pub Vec<Violation>);
 
 impl fmt::Display for Violations {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        write!(f, "invalid GP configuration: ")?;
-        for (i, e) in self.0.iter().enumerate() {
-            if i > 0 {
-                f.write_str("; ")?;
-            }
-            write!(f, "{e}")?;
-        }
-        Ok(())
+        crate::validate::write_list(f, "invalid GP configuration", &self.0)
     }
 }
 
 impl Violations {
     /// The field paths, in order (handy for forms and tests).
     pub fn fields(&self) -> Vec<&str> {
-        self.0.iter().map(|e| e.field.as_str()).collect()
-    }
-}
-
-struct Check(Vec<Violation>);
-
-impl Check {
-    fn fail(&mut self, field: impl Into<String>, message: impl Into<String>) {
-        self.0.push(Violation {
-            field: field.into(),
-            message: message.into(),
-        });
-    }
-
-    fn range_usize(&mut self, field: &str, v: usize, lo: usize, hi: usize) -> bool {
-        let ok = (lo..=hi).contains(&v);
-        if !ok {
-            self.fail(field, format!("must be between {lo} and {hi}, got {v}"));
-        }
-        ok
-    }
-
-    fn probability(&mut self, field: &str, v: f64) -> bool {
-        let ok = (0.0..=1.0).contains(&v);
-        if !ok {
-            self.fail(
-                field,
-                format!("must be a probability between 0 and 1, got {v}"),
-            );
-        }
-        ok
-    }
-
-    fn weight(&mut self, field: &str, v: f64) -> bool {
-        let ok = v.is_finite() && (0.0..=1e6).contains(&v);
-        if !ok {
-            self.fail(
-                field,
-                format!("must be a weight between 0 and 1e6, got {v}"),
-            );
-        }
-        ok
+        crate::validate::fields(&self.0)
     }
 }
 
@@ -444,7 +386,7 @@ impl GpConfig {
 
     /// Every violation, each with its field path and the allowed range.
     pub fn validate(&self) -> Result<(), Violations> {
-        let mut c = Check(Vec::new());
+        let mut c = Check::new();
         c.range_usize("gp.generations", self.generations, 1, MAX_GENERATIONS);
 
         let entries = self.population.entries();
@@ -657,11 +599,7 @@ impl GpConfig {
             );
         }
 
-        if c.0.is_empty() {
-            Ok(())
-        } else {
-            Err(Violations(c.0))
-        }
+        c.finish().map_err(Violations)
     }
 }
 

@@ -10,7 +10,7 @@ use std::time::Instant;
 
 use crate::campaign::CampaignError;
 use crate::campaign::config::{CampaignConfig, PlantKind, ReferencePolicy};
-use crate::campaign::evaluate::{ConstantLaw, PeriodicLaw, Raw, Unforced, combine};
+use crate::campaign::evaluate::{ConstantLaw, PeriodicLaw, Raw, UnforcedCosts, combine};
 use crate::gp::{EvalRequest, Expr, RequestId};
 use crate::law::Law;
 use crate::rt::RtError;
@@ -58,7 +58,7 @@ impl Runner<'_> {
         };
         let (refs, open_loop) = match row {
             Some(r) => {
-                let u = vec![Unforced {
+                let u = vec![UnforcedCosts {
                     k: r.unforced.k,
                     w: r.unforced.w,
                     own: f64::NAN,
@@ -101,7 +101,7 @@ impl Runner<'_> {
                 for (i, &seed) in seeds.iter().enumerate() {
                     let keep = keep && i == 0;
                     let raw = self.rig_reference(g, TraceRole::Unforced, &|| zero, seed, keep)?;
-                    measured.push(vec![Unforced {
+                    measured.push(vec![UnforcedCosts {
                         k: raw.k,
                         w: raw.w,
                         own: f64::NAN,

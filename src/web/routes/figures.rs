@@ -215,7 +215,7 @@ pub async fn forcing(
     let store = app.open_store()?;
     let body = simulate(&app, move || {
         let cfg = stored_config(&require_campaign(&store, id)?)?;
-        let seed = crate::campaign::openloop::map_seed(&cfg);
+        let seed = crate::campaign::open_loop_reference::map_seed(&cfg);
         let (k, w, figures) =
             law_run::open_loop_figures(&cfg, q.f, q.dc, seed, FigureWindow::default())?;
         encode(&ForcingFigures {

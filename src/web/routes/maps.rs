@@ -14,7 +14,7 @@ use serde_json::{Value, json};
 use utoipa::ToSchema;
 
 use crate::campaign::config::{MapGrid, OpenLoopSource, PlantKind};
-use crate::campaign::openloop::map_points;
+use crate::campaign::open_loop_reference::map_points;
 use crate::store::OpenLoopPointRow;
 
 use super::campaigns::config_from_body;

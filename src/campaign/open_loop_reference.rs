@@ -14,7 +14,7 @@ use crate::store::{OpenLoopPointRow, Store, TraceRole, TraceRow};
 
 use super::CampaignError;
 use super::config::{CampaignConfig, MapGrid, OpenLoopSource};
-use super::evaluate::{Outcome, Raw, Unforced, combine};
+use super::evaluate::{Outcome, Raw, UnforcedCosts, combine};
 use super::event::EventKind;
 use super::plants;
 
@@ -186,7 +186,7 @@ pub(super) fn measure_raw(
 }
 
 /// The open-loop measurement normalised by `unforced` (one entry per condition).
-pub(super) fn normalise(cfg: &CampaignConfig, raws: &[Raw], unforced: &[Unforced]) -> Outcome {
+pub(super) fn normalise(cfg: &CampaignConfig, raws: &[Raw], unforced: &[UnforcedCosts]) -> Outcome {
     combine(cfg.goal, raws, unforced)
 }
 
@@ -197,7 +197,7 @@ pub fn measure(
     f: f64,
     dc: f64,
     seed: u64,
-    unforced: &[Unforced],
+    unforced: &[UnforcedCosts],
 ) -> Result<Outcome, CampaignError> {
     let raws = measure_raw(&mut OpenLoopPlants::new(cfg)?, cfg, f, dc, seed)?;
     Ok(normalise(cfg, &raws, unforced))
