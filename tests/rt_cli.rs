@@ -178,7 +178,11 @@ fn loop_against_rig_sim_process_then_the_rig_is_killed() {
     killer.join().unwrap();
     assert_eq!(ep.ticks, 1000, "the loop ran to the end");
     assert!(!ep.valid);
-    assert!(ep.status.contains("plant fault"), "{}", ep.status);
+    assert!(
+        ep.status.to_string().contains("plant fault"),
+        "{}",
+        ep.status
+    );
     assert!(ep.counters.timeouts + ep.counters.disconnects > 0);
     let cmds = &ep.traces.unwrap().commands;
     assert_eq!(cmds.first(), Some(&1.0));

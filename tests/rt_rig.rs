@@ -358,7 +358,11 @@ fn killed_rig_means_safe_command_counted_faults_and_an_invalid_evaluation() {
     let s = killer.join().unwrap();
     assert_eq!(ep.ticks, 1000, "the loop kept running to the end");
     assert!(!ep.valid);
-    assert!(ep.status.contains("plant fault"), "{}", ep.status);
+    assert!(
+        ep.status.to_string().contains("plant fault"),
+        "{}",
+        ep.status
+    );
     let faults = ep.counters.timeouts + ep.counters.disconnects;
     assert!(faults > 0, "{:?}", ep.counters);
     assert!(ep.counters.safe_ticks > 0);

@@ -10,7 +10,7 @@ use crate::analysis::dominant_frequency;
 use crate::gp::BAD_COST;
 use crate::law::Law;
 use crate::plant::{MASS_FLOW_AUX, Plant};
-use crate::rt::{Episode, EpisodeConfig, EpisodeRunner, Pacing, Traces};
+use crate::rt::{Episode, EpisodeConfig, EpisodeRunner, EpisodeStatus, Pacing, Traces};
 
 use super::CampaignError;
 use super::config::{CampaignConfig, Objective, PlantKind};
@@ -99,8 +99,14 @@ pub(super) struct Recorded {
     pub episode: Episode,
 }
 
-/// A raw run: its numbers, the episode's status, its traces and settle ticks (when kept).
-pub(super) type RawRun = (Raw, String, Option<(Traces, usize)>);
+/// One run of a law on a worker's first condition (see [`Worker::run_raw`]).
+pub(super) struct RawRun {
+    pub raw: Raw,
+    /// What happened to the plant (a rig may time out).
+    pub status: EpisodeStatus,
+    /// The full signals and the settle ticks they start with, when the worker keeps traces.
+    pub traces: Option<(Traces, usize)>,
+}
 
 /// One condition of a worker: its plant, its runner, and how to get C_mu from the aux record.
 struct Condition {
@@ -275,7 +281,11 @@ impl Worker {
         let ep = c.runner.run(law, c.plant.as_mut(), seed)?;
         let raw = raw_of(&ep, self.dt, self.nonfinite_is_bad, c.c_mu);
         let settle = ep.settle_ticks as usize;
-        Ok((raw, ep.status, ep.traces.map(|t| (t, settle))))
+        Ok(RawRun {
+            raw,
+            status: ep.status,
+            traces: ep.traces.map(|t| (t, settle)),
+        })
     }
 }
 

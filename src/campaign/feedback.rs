@@ -30,10 +30,10 @@ use crate::jit::Compiler;
 use crate::law::Law;
 use crate::sim::mixing_layer::FEEDBACK;
 
-use super::CampaignError;
 use super::config::{CampaignConfig, PiGain, PlantKind};
 use super::evaluate::{ConstantLaw, Outcome, PeriodicLaw, UnforcedCosts, Worker};
 use super::plants;
+use super::{CampaignError, PlantError};
 
 /// Shortest Welch segment of the coherence estimate (s).
 const COHERENCE_SEGMENT_S: f64 = 1.0;
@@ -327,10 +327,12 @@ pub fn feedback_check(req: &FeedbackCheckRequest) -> Result<FeedbackCheck, Campa
     }
     let (f, dc) = req.forcing;
     if !(f > 0.0 && f < 0.5 / cfg.plant.dt() && dc > 0.0 && dc < 1.0) {
-        return Err(CampaignError::Plant(format!(
-            "forcing: f must be in (0, {}) Hz and dc in (0, 1), got f = {f}, dc = {dc}",
-            0.5 / cfg.plant.dt()
-        )));
+        return Err(PlantError::Forcing {
+            f,
+            dc,
+            nyquist: 0.5 / cfg.plant.dt(),
+        }
+        .into());
     }
     let layout = cfg.gp_config().inputs;
     let n = layout.len();
@@ -453,7 +455,7 @@ fn blob_check(
     let dt = cfg.plant.dt();
     let band_ticks = ((cfg.settle_time() + cfg.t_eval()) / dt).ceil() as usize + 2;
     let seeds: Vec<u64> = (0..REGULARITY_SEEDS).map(|i| req.seed + i).collect();
-    let plant_err = |e: crate::sim::openloop::OpenLoopError| CampaignError::Plant(e.to_string());
+    let plant_err = |e: crate::sim::openloop::OpenLoopError| CampaignError::Plant(e.into());
     let blob_unforced: Vec<BlobDriven> = seeds
         .par_iter()
         .map(|&s| blob_driven(flow, x, BlobDrive::Schedule(&[]), s, spec))

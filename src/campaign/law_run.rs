@@ -16,14 +16,15 @@ use crate::gp::{Expr, Interpreter};
 use crate::jit::Compiler;
 use crate::law::Law;
 use crate::plant::{PLENUM_AUX, Plant};
+use crate::rt::EpisodeStatus;
 use crate::sim::mixing_layer::{NP, SUBSTEPS};
 use crate::sim::openloop::Forcing;
 use crate::store::{EvaluationRow, Store};
 
-use super::CampaignError;
 use super::config::{CampaignConfig, FlowCondition, Objective, PlantKind};
 use super::evaluate::{ConstantLaw, Outcome, Recorded, UnforcedCosts, Worker};
 use super::plants;
+use super::{CampaignError, PlantError};
 
 /// One law on a campaign's plant.
 #[derive(Clone, Debug)]
@@ -62,7 +63,7 @@ pub struct ConditionReport {
     /// Ticks on which the law's output was not finite (the safe command was sent).
     pub nonfinite: u64,
     pub valid: bool,
-    pub status: String,
+    pub status: EpisodeStatus,
 }
 
 /// What [`run_law`] measured: the goal's J over the conditions, as a campaign would score the
@@ -96,9 +97,7 @@ pub fn run_law(req: &LawRunRequest) -> Result<LawReport, CampaignError> {
     let layout = cfg.gp_config().inputs;
     let expr = Expr::parse_with_layout(&req.lisp, &layout)?;
     let law: Box<dyn Law> = if req.interpreter {
-        Box::new(
-            Interpreter::new(&expr, &layout).map_err(|e| CampaignError::Worker(e.to_string()))?,
-        )
+        Box::new(Interpreter::new(&expr, &layout)?)
     } else {
         Box::new(Compiler::new()?.compile(&expr, &layout)?)
     };
@@ -158,7 +157,7 @@ fn condition_report(
         own_cost: r.raw.own,
         nonfinite: r.episode.counters.nonfinite,
         valid: r.episode.valid,
-        status: r.episode.status.clone(),
+        status: r.episode.status,
     }
 }
 
@@ -423,9 +422,7 @@ pub fn open_loop_figures(
     }
     let mut plant = plants::mixing_layer(cfg, 0)?;
     let forcing = Forcing::Periodic { f, dc };
-    forcing
-        .validate()
-        .map_err(|e| CampaignError::Plant(e.to_string()))?;
+    forcing.validate().map_err(PlantError::from)?;
     let spec = crate::analysis::CostSpec {
         dt: cfg.plant.dt(),
         tau: cfg.inputs.tau,
@@ -434,9 +431,7 @@ pub fn open_loop_figures(
     };
     let (total, settle) = (spec.total_ticks(), spec.settle_ticks());
     let mut s = [0.0; NP];
-    plant
-        .reset(seed, &mut s)
-        .map_err(|e| CampaignError::Plant(e.to_string()))?;
+    plant.reset(seed, &mut s).map_err(PlantError::from)?;
     let mut sensors = Vec::with_capacity((total + 1) * NP);
     sensors.extend_from_slice(&s);
     let mut frac = [0.0; SUBSTEPS];
@@ -465,11 +460,11 @@ pub fn open_loop_figures(
         plenum: Some((&plenum, "mbar")),
         c_mu: Some(plant.c_mu_of(mdot / eval.max(1) as f64)),
     };
-    let mut fig = make_figures(&rec, window).map_err(|e| CampaignError::Plant(e.to_string()))?;
+    let mut fig = make_figures(&rec, window).map_err(PlantError::from)?;
     // The on-fraction per tick is the command here: its duty is the mean fraction.
     fig.duty = actuation.iter().sum::<f64>() / eval.max(1) as f64;
-    let costs = crate::analysis::costs_of_record(&sensors[NP..], NP, spec)
-        .map_err(|e| CampaignError::Plant(e.to_string()))?;
+    let costs =
+        crate::analysis::costs_of_record(&sensors[NP..], NP, spec).map_err(PlantError::from)?;
     Ok((costs.k, costs.w, fig))
 }
 
@@ -501,5 +496,5 @@ fn figures_of(r: &Recorded, window: FigureWindow) -> Result<Figures, CampaignErr
         plenum: plenum.as_deref().map(|p| (p, "mbar")),
         c_mu: Some(r.raw.c_mu),
     };
-    make_figures(&rec, window).map_err(|e| CampaignError::Plant(e.to_string()))
+    Ok(make_figures(&rec, window).map_err(PlantError::from)?)
 }

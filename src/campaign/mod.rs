@@ -61,10 +61,13 @@ pub enum CampaignError {
     Tell(#[from] crate::gp::TellError),
     #[error("JIT: {0}")]
     Jit(#[from] crate::jit::JitError),
+    /// A law reads an input its layout does not have.
+    #[error("evaluation worker: {0}")]
+    Layout(#[from] crate::gp::interp::LayoutError),
     #[error("control loop: {0}")]
     Rt(#[from] crate::rt::RtError),
     #[error("plant: {0}")]
-    Plant(String),
+    Plant(#[from] PlantError),
     /// The rig does not answer (or describes another plant): the campaign stops; what is
     /// committed stays, and it resumes when the rig is back.
     #[error("rig at {addr}: {what}")]
@@ -101,4 +104,37 @@ pub enum CampaignError {
     /// A stored row that was asked for does not exist.
     #[error("{0}")]
     NotFound(String),
+}
+
+/// Why a plant could not be built, driven or measured for a campaign or one of its runs.
+#[derive(Debug, Error)]
+pub enum PlantError {
+    /// The flow condition or the mixing layer's config is out of its range.
+    #[error(transparent)]
+    Flow(#[from] crate::sim::mixing_layer::FlowError),
+    /// An open-loop forcing or map could not be run.
+    #[error(transparent)]
+    OpenLoop(#[from] crate::sim::openloop::OpenLoopError),
+    /// The run's timing does not make a cost (or figures).
+    #[error(transparent)]
+    Cost(#[from] crate::analysis::CostError),
+    /// The plant did not answer or answered garbage.
+    #[error(transparent)]
+    Fault(#[from] crate::plant::PlantFault),
+    /// A command plant is run by the evaluator, never stepped in process.
+    #[error(
+        "a command plant is the user's program, run once per evaluation by the campaign's \
+         evaluator: it cannot be stepped from here"
+    )]
+    NotSteppable,
+    /// A periodic forcing outside (0, Nyquist) x (0, 1).
+    #[error("forcing: f must be in (0, {nyquist}) Hz and dc in (0, 1), got f = {f}, dc = {dc}")]
+    Forcing { f: f64, dc: f64, nyquist: f64 },
+    /// A generation cannot be normalised without its unforced reference.
+    #[error("the unforced reference run {key} failed after {attempts} attempt(s): {reason}")]
+    ReferenceFailed {
+        key: request::RequestKey,
+        attempts: u32,
+        reason: String,
+    },
 }

@@ -12,11 +12,11 @@ use crate::sim::mixing_layer::{MixingLayer, MlConstants, NP, SUBSTEPS};
 use crate::sim::openloop::{Forcing, open_loop_map, run_openloop};
 use crate::store::{OpenLoopPointRow, Store, TraceRole, TraceRow};
 
-use super::CampaignError;
 use super::config::{CampaignConfig, MapGrid, OpenLoopSource};
 use super::evaluate::{Outcome, Raw, UnforcedCosts, combine};
 use super::event::EventKind;
 use super::plants;
+use super::{CampaignError, PlantError};
 
 /// Seed tag of the open-loop map (see `run::TAG_REFERENCE`).
 const TAG_MAP: u64 = u64::MAX - 2;
@@ -30,8 +30,8 @@ fn spec(cfg: &CampaignConfig) -> CostSpec {
     }
 }
 
-fn sim_err(e: impl std::fmt::Display) -> CampaignError {
-    CampaignError::Plant(e.to_string())
+fn sim_err(e: impl Into<PlantError>) -> CampaignError {
+    CampaignError::Plant(e.into())
 }
 
 /// The forcing (f, dc) of the open-loop reference: given, or the best point of the campaign's

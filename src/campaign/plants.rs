@@ -9,8 +9,8 @@ use crate::rt::{RigConfig, RigPlant};
 use crate::sim::mixing_layer::{self as ml, MixingLayer, MlConfig, PiSetting};
 use crate::sim::{Gmfm, Lorenz};
 
-use super::CampaignError;
 use super::config::{CampaignConfig, FlowCondition, PiGain, PlantKind};
+use super::{CampaignError, PlantError};
 
 /// A plant and what the campaign needs to know about it beyond the Plant contract.
 pub struct BuiltPlant {
@@ -33,8 +33,9 @@ pub fn ml_config(cfg: &CampaignConfig, condition: usize) -> Result<MlConfig, Cam
     let flow = match m.flow.get(condition) {
         Some(FlowCondition::Ls) => ml::Flow::ls(),
         Some(FlowCondition::Hs) => ml::Flow::hs(),
-        Some(FlowCondition::Custom(c)) => ml::Flow::custom(c.u1, c.u2, c.theta_mm * 1e-3)
-            .map_err(|e| CampaignError::Plant(e.to_string()))?,
+        Some(FlowCondition::Custom(c)) => {
+            ml::Flow::custom(c.u1, c.u2, c.theta_mm * 1e-3).map_err(PlantError::from)?
+        }
         None => return Err(CampaignError::Internal("flow condition index out of range")),
     };
     let out = MlConfig {
@@ -46,14 +47,13 @@ pub fn ml_config(cfg: &CampaignConfig, condition: usize) -> Result<MlConfig, Cam
         },
         p_set: m.plenum_mbar * 100.0,
     };
-    out.validate()
-        .map_err(|e| CampaignError::Plant(e.to_string()))?;
+    out.validate().map_err(PlantError::from)?;
     Ok(out)
 }
 
 /// The mixing layer of condition `condition`.
 pub fn mixing_layer(cfg: &CampaignConfig, condition: usize) -> Result<MixingLayer, CampaignError> {
-    MixingLayer::new(ml_config(cfg, condition)?).map_err(|e| CampaignError::Plant(e.to_string()))
+    Ok(MixingLayer::new(ml_config(cfg, condition)?).map_err(PlantError::from)?)
 }
 
 /// The plant of condition `condition` (an index into the config's flow conditions).
@@ -73,11 +73,7 @@ pub fn build(cfg: &CampaignConfig, condition: usize) -> Result<BuiltPlant, Campa
             c_mu_per_kg_s: None,
         },
         PlantKind::Command => {
-            return Err(CampaignError::Plant(
-                "a command plant is the user's program, run once per evaluation by the \
-                 campaign's evaluator: it cannot be stepped from here"
-                    .into(),
-            ));
+            return Err(PlantError::NotSteppable.into());
         }
         PlantKind::MixingLayer => {
             let p = mixing_layer(cfg, condition)?;

@@ -229,8 +229,7 @@ pub fn robustness_observed(
                         let w = Worker::new(&one, false)?;
                         // Each thread its own law: the reference interpreter is the JIT's
                         // bit-identical twin and needs no code memory per thread.
-                        let law = Interpreter::new(expr, &layout)
-                            .map_err(|e| CampaignError::Worker(e.to_string()))?;
+                        let law = Interpreter::new(expr, &layout)?;
                         Ok::<_, CampaignError>((w, law))
                     },
                     |state, &(_, s)| -> Result<Outcome, CampaignError> {

@@ -32,7 +32,6 @@ mod rig;
 
 use super::references::{self, UnforcedRun};
 
-use super::CampaignError;
 use super::config::{CampaignConfig, Objective, PlantKind, ReferencePolicy, StopRule};
 use super::evaluate::{
     ConstantLaw, FINAL_SLOT, Outcome, UnforcedCosts, Worker, combine, j_of_cost,
@@ -41,6 +40,7 @@ use super::evaluator::{self, EvalOutcome, Evaluator, Request, RequestKey, Sink};
 use super::event::{EndReason, EvaluationState, Event, EventKind, GenerationStatistics};
 use super::open_loop_reference;
 use super::summary::{Summary, summary};
+use super::{CampaignError, PlantError};
 
 /// Index tags of the seeds the campaign derives itself (the engine's evaluation seeds use
 /// `[generation, slot, repetition]`, never an index this large first).
@@ -685,10 +685,12 @@ impl<'s> Runner<'s> {
                 ),
                 // Without its reference a generation cannot be normalised.
                 Err(f) => {
-                    return Err(CampaignError::Plant(format!(
-                        "the unforced reference run {} failed after {} attempt(s): {}",
-                        r.key, o.attempt, f.reason
-                    )));
+                    return Err(PlantError::ReferenceFailed {
+                        key: r.key,
+                        attempts: o.attempt,
+                        reason: f.reason.clone(),
+                    }
+                    .into());
                 }
             }
         }
@@ -944,8 +946,7 @@ impl<'s> Runner<'s> {
                     .clone()
                     .ok_or(CampaignError::Internal("references missing"))?;
                 let law = self.compiler.compile(
-                    &Expr::parse_with_layout(&best.lisp, &self.layout)
-                        .map_err(|e| CampaignError::Worker(e.to_string()))?,
+                    &Expr::parse_with_layout(&best.lisp, &self.layout)?,
                     &self.layout,
                 )?;
                 let seed = best.evaluations.first().map_or(0, |e| e.seed);

@@ -71,7 +71,7 @@ struct LawOutput<'a> {
     profile: &'a [f64],
     nonfinite: u64,
     valid: bool,
-    status: &'a str,
+    status: mlc::rt::EpisodeStatus,
     settle_s: f64,
     t_s: f64,
 }
@@ -137,7 +137,7 @@ pub fn run(a: LawArgs) -> Result<()> {
             profile: &c.profile,
             nonfinite: c.nonfinite,
             valid: c.valid,
-            status: &c.status,
+            status: c.status,
             settle_s: a.settle,
             t_s: a.t,
         };

@@ -16,6 +16,43 @@ use super::RtError;
 use super::inputs::{InputBuilder, InputConfig};
 use super::timing::{Pacer, Pacing, TimingReport, TimingStats, now_ns};
 
+/// What happened to an episode's plant. Shown and serialised as one sentence: `ok`, or the
+/// first fault with the counters.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum EpisodeStatus {
+    Ok,
+    /// The plant faulted (first at `tick`): the costs are not a measurement of the law.
+    Invalid {
+        tick: u64,
+        fault: PlantFault,
+        counters: Counters,
+    },
+}
+
+impl std::fmt::Display for EpisodeStatus {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            EpisodeStatus::Ok => f.write_str("ok"),
+            EpisodeStatus::Invalid {
+                tick,
+                fault,
+                counters: c,
+            } => write!(
+                f,
+                "invalid: plant fault at tick {tick} ({fault}); {} timeouts, {} disconnects, {} \
+                 malformed; safe command sent for {} ticks",
+                c.timeouts, c.disconnects, c.malformed, c.safe_ticks
+            ),
+        }
+    }
+}
+
+impl Serialize for EpisodeStatus {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        s.collect_str(self)
+    }
+}
+
 /// Safety and bookkeeping counters of a run.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize)]
 pub struct Counters {
@@ -395,8 +432,8 @@ pub struct Episode {
     /// False when the plant failed at least once (rig timeout, disconnect, malformed frame):
     /// the costs are then not a measurement of the law.
     pub valid: bool,
-    /// A sentence saying what happened when not valid.
-    pub status: String,
+    /// What happened to the plant: `ok`, or the first fault and the counters.
+    pub status: EpisodeStatus,
     /// K, W and the variance profile over T, when probe costs were asked for.
     pub costs: Option<Costs>,
     /// The plant's own cost (verification plants).
@@ -632,20 +669,15 @@ impl EpisodeRunner {
             }
         }
         let counters = *self.lp.counters();
-        let (valid, status) = match first_fault {
-            None => (true, "ok".to_string()),
-            Some((k, f)) => (
-                false,
-                format!(
-                    "invalid: plant fault at tick {k} ({f}); {} timeouts, {} disconnects, \
-                     {} malformed; safe command sent for {} ticks",
-                    counters.timeouts,
-                    counters.disconnects,
-                    counters.malformed,
-                    counters.safe_ticks
-                ),
-            ),
+        let status = match first_fault {
+            None => EpisodeStatus::Ok,
+            Some((tick, fault)) => EpisodeStatus::Invalid {
+                tick,
+                fault,
+                counters,
+            },
         };
+        let valid = status == EpisodeStatus::Ok;
         let duty = if n_a == 1 {
             vec![duty_cycle(&actuation)]
         } else {

@@ -22,7 +22,8 @@ use crate::analysis::CostError;
 use crate::plant::PlantFault;
 
 pub use control::{
-    Counters, Episode, EpisodeConfig, EpisodeRunner, Loop, Traces, UnforcedLaw, run_episode,
+    Counters, Episode, EpisodeConfig, EpisodeRunner, EpisodeStatus, Loop, Traces, UnforcedLaw,
+    run_episode,
 };
 pub use inputs::{InputBuilder, InputConfig};
 pub use live::{LiveConfig, LiveLoop, LiveReport, Retired, Segment, SwapError};

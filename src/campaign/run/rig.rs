@@ -10,10 +10,10 @@ use std::time::Instant;
 
 use crate::campaign::CampaignError;
 use crate::campaign::config::{CampaignConfig, PlantKind, ReferencePolicy};
-use crate::campaign::evaluate::{ConstantLaw, PeriodicLaw, Raw, UnforcedCosts, combine};
+use crate::campaign::evaluate::{ConstantLaw, PeriodicLaw, Raw, RawRun, UnforcedCosts, combine};
 use crate::gp::{EvalRequest, Expr, RequestId};
 use crate::law::Law;
-use crate::rt::RtError;
+use crate::rt::{EpisodeStatus, RtError};
 use crate::store::{EvaluationRow, OpenLoopRefRow, ReferenceRow, TraceRole};
 
 use super::{EventKind, GenRefs, Runner, record, trace_row};
@@ -161,10 +161,14 @@ impl Runner<'_> {
         seed: u64,
         keep_trace: bool,
     ) -> Result<Raw, CampaignError> {
-        let mut last = String::new();
+        let mut last = EpisodeStatus::Ok;
         for _ in 0..REFERENCE_ATTEMPTS {
             let law = make();
-            let (raw, status, traces) = self.rig_tracer()?.run_raw(&law, seed)?;
+            let RawRun {
+                raw,
+                status,
+                traces,
+            } = self.rig_tracer()?.run_raw(&law, seed)?;
             if raw.bad || !(raw.k.is_finite() && raw.w.is_finite()) {
                 last = status;
                 continue;
