@@ -10,6 +10,7 @@ use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result, bail};
 use clap::Args;
+use serde::Serialize;
 use serde_json::{Value, json};
 use tokio::io::{AsyncReadExt, AsyncWriteExt};
 
@@ -113,6 +114,34 @@ async fn run_once(
     Ok((id, t0.elapsed().as_secs_f64()))
 }
 
+/// `mlc bench serve --json` (a non-finite time is `null`).
+#[derive(Serialize)]
+struct ServeReport<'a> {
+    preset: &'a str,
+    set: &'a [String],
+    alone_s: f64,
+    loaded_s: f64,
+    slowdown: f64,
+    clients: usize,
+    rate: u32,
+    sse_events_received: u64,
+    requests: usize,
+    p50_ms: f64,
+    p99_ms: f64,
+    routes: &'a [RouteRow],
+}
+
+/// One route's latencies under load.
+#[derive(Serialize)]
+struct RouteRow {
+    route: &'static str,
+    requests: usize,
+    errors: usize,
+    p50_ms: f64,
+    p99_ms: f64,
+    max_ms: f64,
+}
+
 pub fn run(args: ServeBenchArgs) -> Result<()> {
     let mut set = serde_json::Map::new();
     for s in &args.set {
@@ -214,19 +243,31 @@ pub fn run(args: ServeBenchArgs) -> Result<()> {
         let mut v: Vec<f64> = lat.iter().filter(|x| x.0 == r).map(|x| x.1).collect();
         v.sort_by(f64::total_cmp);
         let errors = lat.iter().filter(|x| x.0 == r && x.2 != 200).count();
-        rows.push(json!({"route": name, "requests": v.len(), "errors": errors,
-                         "p50_ms": percentile(&v, 0.5), "p99_ms": percentile(&v, 0.99),
-                         "max_ms": v.last().copied().unwrap_or(f64::NAN)}));
+        rows.push(RouteRow {
+            route: name,
+            requests: v.len(),
+            errors,
+            p50_ms: percentile(&v, 0.5),
+            p99_ms: percentile(&v, 0.99),
+            max_ms: v.last().copied().unwrap_or(f64::NAN),
+        });
     }
-    let report = json!({
-        "preset": args.preset, "set": args.set,
-        "alone_s": alone, "loaded_s": loaded, "slowdown": loaded / alone,
-        "clients": args.clients, "rate": args.rate, "sse_events_received": events,
-        "requests": lat.len(), "p50_ms": percentile(&all, 0.5), "p99_ms": percentile(&all, 0.99),
-        "routes": rows,
-    });
     if args.json {
-        println!("{}", serde_json::to_string_pretty(&report)?);
+        let report = ServeReport {
+            preset: &args.preset,
+            set: &args.set,
+            alone_s: alone,
+            loaded_s: loaded,
+            slowdown: loaded / alone,
+            clients: args.clients,
+            rate: args.rate,
+            sse_events_received: events,
+            requests: lat.len(),
+            p50_ms: percentile(&all, 0.5),
+            p99_ms: percentile(&all, 0.99),
+            routes: &rows,
+        };
+        println!("{}", super::to_json(&report)?);
         return Ok(());
     }
     println!(
@@ -244,12 +285,7 @@ pub fn run(args: ServeBenchArgs) -> Result<()> {
     for r in &rows {
         println!(
             "{:<12} {:>8} {:>7} {:>9.2} {:>9.2} {:>9.2}",
-            r["route"].as_str().unwrap_or(""),
-            r["requests"].as_u64().unwrap_or(0),
-            r["errors"].as_u64().unwrap_or(0),
-            r["p50_ms"].as_f64().unwrap_or(f64::NAN),
-            r["p99_ms"].as_f64().unwrap_or(f64::NAN),
-            r["max_ms"].as_f64().unwrap_or(f64::NAN)
+            r.route, r.requests, r.errors, r.p50_ms, r.p99_ms, r.max_ms
         );
     }
     println!(

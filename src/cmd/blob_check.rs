@@ -5,7 +5,7 @@
 
 use anyhow::Result;
 use clap::Args;
-use mlc::sim::vortex_blob::{ScalingRatios, scaling_check};
+use mlc::sim::vortex_blob::{ScalingRatios, ScalingRow, scaling_check};
 
 #[derive(Args, Debug)]
 pub struct BlobCheckArgs {
@@ -17,13 +17,23 @@ pub struct BlobCheckArgs {
     pub json: bool,
 }
 
+/// `mlc blob-check --json`.
+#[derive(serde::Serialize)]
+struct BlobJson<'a> {
+    rows: &'a [ScalingRow],
+    ratios: &'a ScalingRatios,
+}
+
 pub fn run(a: BlobCheckArgs) -> Result<()> {
     let rows = scaling_check(a.seed)?;
     let r = ScalingRatios::of(&rows);
     if a.json {
         println!(
             "{}",
-            serde_json::to_string_pretty(&serde_json::json!({"rows": rows, "ratios": r}))?
+            super::to_json(&BlobJson {
+                rows: &rows,
+                ratios: &r
+            })?
         );
         return Ok(());
     }

@@ -159,6 +159,15 @@ pub fn print_report(r: &CalibrationReport) {
     println!("loss {:.4}", r.loss);
 }
 
+/// `mlc calibrate --json` after a search.
+#[derive(serde::Serialize)]
+struct SearchJson<'a> {
+    report: &'a CalibrationReport,
+    constants: &'a MlConstants,
+    /// Accepted steps of the search.
+    accepted: usize,
+}
+
 pub fn run(a: CalibrateArgs) -> Result<()> {
     let start = match &a.start {
         Some(p) => Some(load_constants(p)?),
@@ -201,12 +210,12 @@ pub fn run(a: CalibrateArgs) -> Result<()> {
     )?;
     bar.finish_and_clear();
     if a.json {
-        println!(
-            "{}",
-            serde_json::to_string_pretty(
-                &serde_json::json!({"report": r, "constants": c, "accepted": steps.len()})
-            )?
-        );
+        let out = SearchJson {
+            report: &r,
+            constants: &c,
+            accepted: steps.len(),
+        };
+        println!("{}", super::to_json(&out)?);
         return Ok(());
     }
     println!(

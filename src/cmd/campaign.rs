@@ -363,21 +363,29 @@ pub fn export(args: ExportArgs) -> Result<()> {
     Ok(())
 }
 
+/// One preset of `mlc presets --json`.
+#[derive(serde::Serialize)]
+struct PresetJson<'a> {
+    name: &'a str,
+    description: &'a str,
+    /// Evaluations the preset's campaign runs.
+    evaluations: u64,
+    config: &'a CampaignConfig,
+}
+
 pub fn presets(args: PresetsArgs) -> Result<()> {
     let all = presets::all();
     if args.json {
-        let v: Vec<_> = all
+        let v: Vec<PresetJson> = all
             .iter()
-            .map(|p| {
-                serde_json::json!({
-                    "name": p.name,
-                    "description": p.description,
-                    "evaluations": campaign::expected_evaluations(&p.config),
-                    "config": p.config,
-                })
+            .map(|p| PresetJson {
+                name: p.name,
+                description: p.description,
+                evaluations: campaign::expected_evaluations(&p.config),
+                config: &p.config,
             })
             .collect();
-        println!("{}", serde_json::to_string_pretty(&v)?);
+        println!("{}", super::to_json(&v)?);
     } else {
         let w = all.iter().map(|p| p.name.len()).max().unwrap_or(0);
         for p in &all {

@@ -4,7 +4,7 @@
 
 use anyhow::{Context, Result, bail};
 use clap::Args;
-use serde_json::{Value, json};
+use serde::Serialize;
 
 use mlc::gp::expr::{Expr, ParseError, format_constant};
 use mlc::gp::interp::Interpreter;
@@ -91,11 +91,31 @@ fn describe_layout(l: &InputLayout) -> String {
     }
 }
 
-fn json_number(x: f64) -> Value {
-    if x.is_finite() {
-        json!(x)
-    } else {
-        json!(format_constant(x))
+/// `mlc eval --json`.
+#[derive(Serialize)]
+struct EvalJson {
+    lisp: String,
+    infix: String,
+    jit: Vec<Output>,
+    interp: Vec<Output>,
+    agree: bool,
+}
+
+/// An output: a number, or "NaN", "inf", "-inf" (JSON has no such numbers).
+#[derive(Serialize)]
+#[serde(untagged)]
+enum Output {
+    Finite(f64),
+    NonFinite(String),
+}
+
+impl Output {
+    fn of(x: f64) -> Output {
+        if x.is_finite() {
+            Output::Finite(x)
+        } else {
+            Output::NonFinite(format_constant(x))
+        }
     }
 }
 
@@ -131,14 +151,14 @@ pub fn run(args: EvalArgs) -> Result<()> {
     let agree = jit_out.iter().zip(&interp_out).all(|(&a, &b)| same(a, b));
 
     if args.json {
-        let doc = json!({
-            "lisp": expr.to_lisp(),
-            "infix": expr.to_infix(),
-            "jit": jit_out.iter().map(|&x| json_number(x)).collect::<Vec<_>>(),
-            "interp": interp_out.iter().map(|&x| json_number(x)).collect::<Vec<_>>(),
-            "agree": agree,
-        });
-        println!("{}", serde_json::to_string_pretty(&doc)?);
+        let doc = EvalJson {
+            lisp: expr.to_lisp(),
+            infix: expr.to_infix(),
+            jit: jit_out.iter().map(|&x| Output::of(x)).collect(),
+            interp: interp_out.iter().map(|&x| Output::of(x)).collect(),
+            agree,
+        };
+        println!("{}", super::to_json(&doc)?);
     } else {
         println!("lisp    {}", expr.to_lisp());
         println!("infix   {}", expr.to_infix());

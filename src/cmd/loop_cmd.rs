@@ -8,13 +8,59 @@ use std::time::Duration;
 
 use anyhow::{Result, bail};
 use clap::{Args, ValueEnum};
-use serde_json::json;
+use serde::Serialize;
 
 use mlc::plant::Plant;
-use mlc::rt::timing::{drop_realtime, request_realtime};
-use mlc::rt::{EpisodeConfig, EpisodeRunner, Granted, Pacing, RigConfig, RigPlant, RtRequest};
+use mlc::rt::timing::{PeriodErrorUs, drop_realtime, request_realtime};
+use mlc::rt::{
+    Counters, EpisodeConfig, EpisodeRunner, EpisodeStatus, Granted, Pacing, RigConfig, RigPlant,
+    RigStats, RtRequest,
+};
 
-use super::plant_args::{InputArgs, SimArgs, build_law, num};
+use super::plant_args::{InputArgs, SimArgs, build_law};
+
+/// `mlc loop --json` (non-finite numbers are `null`).
+#[derive(Serialize)]
+struct LoopJson<'a> {
+    ticks: u64,
+    period_error_us: PeriodErrorUs,
+    lateness_us: Option<PeriodErrorUs>,
+    law_call_ns: LawCallJson,
+    overruns: u64,
+    wall_s: f64,
+    paced: bool,
+    granted: GrantedJson<'a>,
+    costs: CostsJson<'a>,
+    counters: Counters,
+    valid: bool,
+    status: EpisodeStatus,
+    rig: Option<RigStats>,
+    notes: &'a [String],
+}
+
+#[derive(Serialize)]
+struct LawCallJson {
+    p50: u64,
+    p99: u64,
+    max: u64,
+    clock_read_ns: u64,
+}
+
+/// The real-time privileges: whether they were asked for, and what was granted.
+#[derive(Serialize)]
+struct GrantedJson<'a> {
+    requested: bool,
+    #[serde(flatten)]
+    granted: &'a Granted,
+}
+
+#[derive(Serialize)]
+struct CostsJson<'a> {
+    k: Option<f64>,
+    w: Option<f64>,
+    own_cost: Option<f64>,
+    duty_cycle: &'a [f64],
+}
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
 pub enum PlantKind {
@@ -179,42 +225,37 @@ pub fn run(args: LoopArgs) -> Result<()> {
     });
     let ep = ep?;
     let t = &ep.timing;
-    let costs = json!({
-        "k": ep.costs.as_ref().map(|c| num(c.k)),
-        "w": ep.costs.as_ref().map(|c| num(c.w)),
-        "own_cost": ep.own_cost.map(num),
-        "duty_cycle": ep.duty_cycle.iter().map(|&d| num(d)).collect::<Vec<_>>(),
-    });
     if args.json {
-        let out = json!({
-            "ticks": ep.ticks,
-            "period_error_us": {
-                "p50": t.period_error_us.p50, "p99": t.period_error_us.p99,
-                "p999": t.period_error_us.p999, "max": t.period_error_us.max,
+        let out = LoopJson {
+            ticks: ep.ticks,
+            period_error_us: t.period_error_us,
+            lateness_us: t.lateness_us,
+            law_call_ns: LawCallJson {
+                p50: t.law_call_ns.p50,
+                p99: t.law_call_ns.p99,
+                max: t.law_call_ns.max,
+                clock_read_ns: t.law_call_ns.clock_read_ns,
             },
-            "lateness_us": t.lateness_us,
-            "law_call_ns": {
-                "p50": t.law_call_ns.p50, "p99": t.law_call_ns.p99, "max": t.law_call_ns.max,
-                "clock_read_ns": t.law_call_ns.clock_read_ns,
+            overruns: t.overruns,
+            wall_s: t.wall_s,
+            paced: matches!(pacing, Pacing::WallClock { .. }),
+            granted: GrantedJson {
+                requested: rt_requested,
+                granted: &granted,
             },
-            "overruns": t.overruns,
-            "wall_s": t.wall_s,
-            "paced": matches!(pacing, Pacing::WallClock { .. }),
-            "granted": {
-                "requested": rt_requested,
-                "sched_fifo": granted.sched_fifo,
-                "mlockall": granted.mlockall,
-                "timer_slack": granted.timer_slack,
-                "notes": granted.notes,
+            costs: CostsJson {
+                k: ep.costs.as_ref().map(|c| c.k),
+                w: ep.costs.as_ref().map(|c| c.w),
+                own_cost: ep.own_cost,
+                duty_cycle: &ep.duty_cycle,
             },
-            "costs": costs,
-            "counters": ep.counters,
-            "valid": ep.valid,
-            "status": ep.status,
-            "rig": rig_stats,
-            "notes": notes,
-        });
-        println!("{}", serde_json::to_string_pretty(&out)?);
+            counters: ep.counters,
+            valid: ep.valid,
+            status: ep.status,
+            rig: rig_stats,
+            notes: &notes,
+        };
+        println!("{}", super::to_json(&out)?);
         return Ok(());
     }
     let mode = match pacing {

@@ -3,10 +3,10 @@
 use anyhow::{Context, Result};
 use clap::Args;
 use mlc::analysis::CostSpec;
-use mlc::sim::calibrate::evaluate;
+use mlc::sim::calibrate::{CalibrationReport, evaluate};
 use mlc::sim::mixing_layer::{Flow, MlConfig, MlConstants};
 use mlc::sim::openloop::{MAP_DUTY, MapPoint, map_frequencies, mean_open_loop_map};
-use serde_json::json;
+use serde::Serialize;
 
 #[derive(Args, Debug)]
 pub struct MapArgs {
@@ -39,8 +39,25 @@ pub struct MapArgs {
     pub constants: Option<std::path::PathBuf>,
 }
 
-fn point_json(p: &MapPoint) -> serde_json::Value {
-    json!({"f": p.f, "dc": p.dc, "j_k": p.j_k, "j_w": p.j_w, "c_mu": p.c_mu})
+/// `mlc map --json`.
+#[derive(Serialize)]
+struct MapJson<'a> {
+    /// The `--flow` text, lower case.
+    flow: String,
+    /// What it resolved to.
+    flow_condition: Flow,
+    x_mm: f64,
+    seed: u64,
+    seeds: u64,
+    k_u: f64,
+    w_u: f64,
+    points: &'a [MapPoint],
+    best_k: MapPoint,
+    best_w: MapPoint,
+    min_k: MapPoint,
+    /// At the calibration's condition only.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    calibration_table: Option<&'a CalibrationReport>,
 }
 
 pub fn run(a: MapArgs) -> Result<()> {
@@ -95,16 +112,21 @@ pub fn run(a: MapArgs) -> Result<()> {
         std::fs::write(path, s).with_context(|| format!("writing {}", path.display()))?;
     }
     if a.json {
-        let mut v = json!({
-            "flow": a.flow.to_ascii_lowercase(), "flow_condition": flow, "x_mm": a.x, "seed": a.seed, "seeds": a.seeds,
-            "k_u": map.k_u, "w_u": map.w_u,
-            "points": map.points.iter().map(point_json).collect::<Vec<_>>(),
-            "best_k": point_json(&map.best_k), "best_w": point_json(&map.best_w), "min_k": point_json(&map.min_k),
-        });
-        if let Some(report) = &table {
-            v["calibration_table"] = serde_json::to_value(report)?;
-        }
-        println!("{}", serde_json::to_string_pretty(&v)?);
+        let v = MapJson {
+            flow: a.flow.to_ascii_lowercase(),
+            flow_condition: flow,
+            x_mm: a.x,
+            seed: a.seed,
+            seeds: a.seeds,
+            k_u: map.k_u,
+            w_u: map.w_u,
+            points: &map.points,
+            best_k: map.best_k,
+            best_w: map.best_w,
+            min_k: map.min_k,
+            calibration_table: table.as_ref(),
+        };
+        println!("{}", super::to_json(&v)?);
         return Ok(());
     }
     println!(

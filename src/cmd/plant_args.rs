@@ -151,12 +151,3 @@ pub fn campaign_flow(spec: &str) -> Result<mlc::campaign::config::FlowCondition>
         Cfg::Ls
     })
 }
-
-/// `null` for non-finite numbers (JSON has no NaN).
-pub fn num(x: f64) -> serde_json::Value {
-    if x.is_finite() {
-        serde_json::json!(x)
-    } else {
-        serde_json::Value::Null
-    }
-}
