@@ -277,6 +277,45 @@ impl Jobs {
     }
 }
 
+/// The read, stop and event-stream handlers of one kind of job, the same for every kind but for
+/// the registry (`app.$jobs`), the kind's name and the paths of its OpenAPI entries (which must
+/// be literals, hence a macro rather than a generic function).
+macro_rules! job_handlers {
+    ($jobs:ident, $kind:expr, $path:tt, $events_path:tt, $result:tt) => {
+        #[utoipa::path(get, path = $path, params(("id" = u64, Path)),
+            responses((status = 200, body = crate::web::routes::jobs::JobStatus, description = $result),
+                      (status = 404, body = crate::web::error::ErrorResponse)))]
+        pub async fn get(
+            axum::extract::State(app): axum::extract::State<std::sync::Arc<crate::web::App>>,
+            crate::web::extract::ApiPath(id): crate::web::extract::ApiPath<u64>,
+        ) -> Result<axum::Json<crate::web::routes::jobs::JobStatus>, crate::web::error::ApiError> {
+            crate::web::routes::jobs::get(&app.$jobs, $kind, id)
+        }
+
+        #[utoipa::path(delete, path = $path, params(("id" = u64, Path)),
+            responses((status = 202, body = crate::web::routes::jobs::JobStatus, description = "a running job is stopping"),
+                      (status = 204, description = "an ended job is forgotten"),
+                      (status = 404, body = crate::web::error::ErrorResponse)))]
+        pub async fn delete(
+            axum::extract::State(app): axum::extract::State<std::sync::Arc<crate::web::App>>,
+            crate::web::extract::ApiPath(id): crate::web::extract::ApiPath<u64>,
+        ) -> Result<axum::response::Response, crate::web::error::ApiError> {
+            crate::web::routes::jobs::delete(&app.$jobs, $kind, id)
+        }
+
+        #[utoipa::path(get, path = $events_path, params(("id" = u64, Path)),
+            responses((status = 200, description = "text/event-stream of progress snapshots, then finished, failed or cancelled"),
+                      (status = 404, body = crate::web::error::ErrorResponse)))]
+        pub async fn events(
+            axum::extract::State(app): axum::extract::State<std::sync::Arc<crate::web::App>>,
+            crate::web::extract::ApiPath(id): crate::web::extract::ApiPath<u64>,
+        ) -> Result<axum::response::Response, crate::web::error::ApiError> {
+            crate::web::routes::jobs::events(&app.$jobs, $kind, id, app.shutdown.clone())
+        }
+    };
+}
+pub(crate) use job_handlers;
+
 /// `202 Accepted` with the new job's status and its `Location`.
 pub fn accepted(job: &Job) -> Response {
     (

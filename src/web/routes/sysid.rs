@@ -5,7 +5,6 @@
 
 use std::sync::Arc;
 
-use axum::Json;
 use axum::extract::{Request, State};
 use axum::response::Response;
 use serde::{Deserialize, Serialize};
@@ -20,7 +19,7 @@ use crate::campaign::sysid::{SysidRequest, SysidRunError, run_sysid_until};
 use super::jobs::{self, JobStatus};
 use crate::web::App;
 use crate::web::error::ApiError;
-use crate::web::extract::{ApiPath, json_bytes, parse_json};
+use crate::web::extract::{json_bytes, parse_json};
 
 /// The job kind (and the route's name).
 pub const KIND: &str = "sysid";
@@ -131,33 +130,10 @@ pub async fn create(State(app): State<Arc<App>>, req: Request) -> Result<Respons
     Ok(jobs::accepted(&job))
 }
 
-#[utoipa::path(get, path = "/api/v1/sysid/{id}", params(("id" = u64, Path)),
-    responses((status = 200, body = JobStatus, description = "result: the SysidReport once finished"),
-              (status = 404, body = crate::web::error::ErrorResponse)))]
-pub async fn get(
-    State(app): State<Arc<App>>,
-    ApiPath(id): ApiPath<u64>,
-) -> Result<Json<JobStatus>, ApiError> {
-    jobs::get(&app.sysid, KIND, id)
-}
-
-#[utoipa::path(delete, path = "/api/v1/sysid/{id}", params(("id" = u64, Path)),
-    responses((status = 202, body = JobStatus, description = "a running job is stopping"),
-              (status = 204, description = "an ended job is forgotten"),
-              (status = 404, body = crate::web::error::ErrorResponse)))]
-pub async fn delete(
-    State(app): State<Arc<App>>,
-    ApiPath(id): ApiPath<u64>,
-) -> Result<Response, ApiError> {
-    jobs::delete(&app.sysid, KIND, id)
-}
-
-#[utoipa::path(get, path = "/api/v1/sysid/{id}/events", params(("id" = u64, Path)),
-    responses((status = 200, description = "text/event-stream of progress snapshots, then finished, failed or cancelled"),
-              (status = 404, body = crate::web::error::ErrorResponse)))]
-pub async fn events(
-    State(app): State<Arc<App>>,
-    ApiPath(id): ApiPath<u64>,
-) -> Result<Response, ApiError> {
-    jobs::events(&app.sysid, KIND, id, app.shutdown.clone())
-}
+jobs::job_handlers!(
+    sysid,
+    KIND,
+    "/api/v1/sysid/{id}",
+    "/api/v1/sysid/{id}/events",
+    "result: the SysidReport once finished"
+);
