@@ -1,6 +1,7 @@
-//! `mlc sysid --figures DIR`: every figure is written as a PNG chart and its data as CSV, and the
-//! CSV holds the very numbers of the `--json` report of the same run (parsed back and compared
-//! exactly; NaN in a CSV is null in the JSON).
+//! `mlc sysid --json --figures DIR`: every figure is written as a PNG chart and its data as CSV,
+//! and the CSV holds the very numbers of the `--json` report of the same run (parsed back and
+//! compared exactly; NaN in a CSV is null in the JSON); without a map J_model is null; bad flags
+//! are named. The identification itself is tested in `tests/sysid.rs`.
 
 use std::path::Path;
 
@@ -26,6 +27,50 @@ fn csv(dir: &Path, name: &str) -> (Vec<String>, Vec<Vec<f64>>) {
         })
         .collect();
     (header, rows)
+}
+
+/// The CSV figures every run writes.
+const CSVS: [&str; 7] = [
+    "hankel_singular_values.csv",
+    "impulse_response.csv",
+    "errors.csv",
+    "order_sweep.csv",
+    "bode.csv",
+    "j_model.csv",
+    "prediction.csv",
+];
+
+/// `mlc sysid` on a small, fast identification (LS, x = 200 mm, 4 repeats, order 6, an observer
+/// of order 8, 40 Markov parameters) with `extra` flags and its figures in `dir`: the JSON report.
+fn small_sysid(dir: &Path, extra: &[&str]) -> Value {
+    let _ = std::fs::remove_dir_all(dir);
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_mlc"))
+        .args([
+            "sysid",
+            "--flow",
+            "ls",
+            "--x",
+            "200",
+            "--repeats",
+            "4",
+            "--order",
+            "6",
+            "--observer-order",
+            "8",
+            "--markov",
+            "40",
+        ])
+        .args(extra)
+        .args(["--json", "--quiet", "--figures"])
+        .arg(dir)
+        .output()
+        .expect("runs");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_slice(&out.stdout).expect("JSON")
 }
 
 /// A JSON number as the CSV writes it (null: NaN).
@@ -71,39 +116,7 @@ fn png_size(path: &Path) -> (u32, u32) {
 #[test]
 fn sysid_figures_are_pngs_and_csvs_of_the_json_numbers() {
     let dir = std::env::temp_dir().join(format!("mlc-cli-sysid-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    let out = std::process::Command::new(env!("CARGO_BIN_EXE_mlc"))
-        .args([
-            "sysid",
-            "--flow",
-            "ls",
-            "--x",
-            "200",
-            "--repeats",
-            "4",
-            "--order",
-            "6",
-            "--observer-order",
-            "8",
-            "--markov",
-            "40",
-            "--map-seeds",
-            "1",
-            "--probe",
-            "7",
-            "--json",
-            "--quiet",
-            "--figures",
-        ])
-        .arg(&dir)
-        .output()
-        .expect("runs");
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let v: Value = serde_json::from_slice(&out.stdout).expect("JSON");
+    let v = small_sysid(&dir, &["--map-seeds", "1", "--probe", "7"]);
 
     for png in [
         "bode_magnitude.png",
@@ -223,5 +236,29 @@ fn sysid_figures_are_pngs_and_csvs_of_the_json_numbers() {
         .expect("runs");
     assert!(!bad.status.success());
     assert!(String::from_utf8_lossy(&bad.stderr).contains("--probe 21"));
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn without_a_map_j_model_is_null_and_bad_flags_are_named() {
+    let dir = std::env::temp_dir().join(format!("mlc-cli-sysid-nomap-{}", std::process::id()));
+    let v = small_sysid(&dir, &["--map-seeds", "0"]);
+    assert_eq!(v["order"], 6);
+    assert_eq!(v["request"]["repeats"], 4);
+    assert_eq!(v["prediction_error"].as_array().map(Vec::len), Some(21));
+    // Without a map there is no K_u: J_model is null, not a made-up number.
+    assert!(v["k_u"].is_null() && v["j_model"][0]["j_model"].is_null());
+    for f in CSVS {
+        let (_, rows) = csv(&dir, f);
+        assert!(rows.len() > 1, "{f}");
+    }
+    let (h, _) = csv(&dir, "bode.csv");
+    assert_eq!(h.len(), 1 + 2 * 21);
+    let bad = std::process::Command::new(env!("CARGO_BIN_EXE_mlc"))
+        .args(["sysid", "--repeats", "1", "--quiet"])
+        .output()
+        .expect("runs");
+    assert!(!bad.status.success());
+    assert!(String::from_utf8_lossy(&bad.stderr).contains("repeats"));
     std::fs::remove_dir_all(&dir).ok();
 }
