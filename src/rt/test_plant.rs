@@ -2,7 +2,9 @@
 //! noise-driven damped oscillator (20 Hz, 5 % damping) forced by one actuator and seen by five
 //! velocity-like probes (mean 3 m/s plus a mix of position and velocity plus measurement noise).
 //! It is not a physical model of anything and must never stand in for the mixing layer in a
-//! result; it exists so `rt` can be tested without `sim`.
+//! result; it exists so `rt` can be tested without `sim` (and `mlc loop --model osc` and the loop
+//! benches run it). `DelayLine`, a noiseless pure delay with known answers for the feedback
+//! diagnostics' unit tests, exists in test builds only.
 
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -122,9 +124,12 @@ impl Plant for Oscillator {
 }
 
 /// Sensors of [`DelayLine`].
+#[cfg(test)]
 const DELAY_SENSORS: usize = 3;
+#[cfg(test)]
 const DELAY_ALL: [usize; DELAY_SENSORS] = [0, 1, 2];
 
+#[cfg(test)]
 /// A pure delay with known answers for the feedback diagnostics: sensor `i` reads the on/off
 /// command of `delay + i` periods before (the plant's answer to command `k` is
 /// `3 + 0.5 b(k - delay - i)`), with no noise. Periodic forcing makes every sensor a delayed
@@ -142,6 +147,7 @@ pub struct DelayLine {
     pos: usize,
 }
 
+#[cfg(test)]
 impl DelayLine {
     /// A delay line at 1 kHz; `delay` periods for sensor 0.
     pub fn new(delay: usize) -> DelayLine {
@@ -160,6 +166,7 @@ impl DelayLine {
     }
 }
 
+#[cfg(test)]
 impl Plant for DelayLine {
     fn dt(&self) -> f64 {
         1e-3
