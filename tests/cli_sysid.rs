@@ -73,6 +73,19 @@ fn small_sysid(dir: &Path, extra: &[&str]) -> Value {
     serde_json::from_slice(&out.stdout).expect("JSON")
 }
 
+/// `mlc sysid` with the bad flags `args` fails, naming `what` on stderr.
+fn refused(args: &[&str], what: &str) {
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_mlc"))
+        .arg("sysid")
+        .args(args)
+        .arg("--quiet")
+        .output()
+        .expect("runs");
+    assert!(!out.status.success(), "{args:?} was accepted");
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains(what), "{args:?}: {err}");
+}
+
 /// A JSON number as the CSV writes it (null: NaN).
 fn num(v: &Value) -> f64 {
     v.as_f64().unwrap_or(f64::NAN)
@@ -230,12 +243,7 @@ fn sysid_figures_are_pngs_and_csvs_of_the_json_numbers() {
     }
 
     // A probe outside the rake is refused before anything runs.
-    let bad = std::process::Command::new(env!("CARGO_BIN_EXE_mlc"))
-        .args(["sysid", "--probe", "21", "--quiet"])
-        .output()
-        .expect("runs");
-    assert!(!bad.status.success());
-    assert!(String::from_utf8_lossy(&bad.stderr).contains("--probe 21"));
+    refused(&["--probe", "21"], "--probe 21");
     std::fs::remove_dir_all(&dir).ok();
 }
 
@@ -254,11 +262,6 @@ fn without_a_map_j_model_is_null_and_bad_flags_are_named() {
     }
     let (h, _) = csv(&dir, "bode.csv");
     assert_eq!(h.len(), 1 + 2 * 21);
-    let bad = std::process::Command::new(env!("CARGO_BIN_EXE_mlc"))
-        .args(["sysid", "--repeats", "1", "--quiet"])
-        .output()
-        .expect("runs");
-    assert!(!bad.status.success());
-    assert!(String::from_utf8_lossy(&bad.stderr).contains("repeats"));
+    refused(&["--repeats", "1"], "repeats");
     std::fs::remove_dir_all(&dir).ok();
 }
