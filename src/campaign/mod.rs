@@ -74,6 +74,8 @@ pub enum CampaignError {
     Rig { addr: String, what: String },
     #[error("thread pool: {0}")]
     Pool(#[from] rayon::ThreadPoolBuildError),
+    /// An evaluator's own message: a worker that could not be set up (its error is shared by
+    /// every task of the thread that met it, so it travels as text) or a Slurm batch that failed.
     #[error("evaluation worker: {0}")]
     Worker(String),
     #[error("no campaign with id {0}")]
