@@ -10,7 +10,7 @@ use crate::analysis::dominant_frequency;
 use crate::gp::BAD_COST;
 use crate::law::Law;
 use crate::plant::{MASS_FLOW_AUX, Plant};
-use crate::rt::{Episode, EpisodeConfig, EpisodeRunner, Pacing, Traces};
+use crate::rt::{Episode, EpisodeConfig, EpisodeRunner, EpisodeStatus, Pacing, Traces};
 
 use super::CampaignError;
 use super::config::{CampaignConfig, Objective, PlantKind};
@@ -30,9 +30,10 @@ pub fn j_of_cost(goal: Objective, cost: f64) -> f64 {
     }
 }
 
-/// What one flow condition's unforced run measured: the normalisation of J.
+/// What one flow condition's unforced run (the law `rt::UnforcedLaw`) measured: the
+/// normalisation of J.
 #[derive(Clone, Copy, Debug, PartialEq)]
-pub struct Unforced {
+pub struct UnforcedCosts {
     pub k: f64,
     pub w: f64,
     /// The plant's own cost (verification plants), NaN otherwise.
@@ -98,8 +99,14 @@ pub(super) struct Recorded {
     pub episode: Episode,
 }
 
-/// A raw run: its numbers, the episode's status, its traces and settle ticks (when kept).
-pub(super) type RawRun = (Raw, String, Option<(Traces, usize)>);
+/// One run of a law on a worker's first condition (see [`Worker::run_raw`]).
+pub(super) struct RawRun {
+    pub raw: Raw,
+    /// What happened to the plant (a rig may time out).
+    pub status: EpisodeStatus,
+    /// The full signals and the settle ticks they start with, when the worker keeps traces.
+    pub traces: Option<(Traces, usize)>,
+}
 
 /// One condition of a worker: its plant, its runner, and how to get C_mu from the aux record.
 struct Condition {
@@ -181,11 +188,15 @@ impl Worker {
     }
 
     /// Measure the unforced flow (or any reference law) of every condition.
-    pub fn unforced(&mut self, law: &dyn Law, seed: u64) -> Result<Vec<Unforced>, CampaignError> {
+    pub fn unforced(
+        &mut self,
+        law: &dyn Law,
+        seed: u64,
+    ) -> Result<Vec<UnforcedCosts>, CampaignError> {
         Ok(self
             .measure(law, seed)?
             .into_iter()
-            .map(|r| Unforced {
+            .map(|r| UnforcedCosts {
                 k: r.k,
                 w: r.w,
                 own: r.own,
@@ -198,7 +209,7 @@ impl Worker {
         &mut self,
         law: &dyn Law,
         seed: u64,
-        unforced: &[Unforced],
+        unforced: &[UnforcedCosts],
     ) -> Result<Outcome, CampaignError> {
         let start = Instant::now();
         let raws = self.measure(law, seed)?;
@@ -213,7 +224,7 @@ impl Worker {
         &mut self,
         law: &dyn Law,
         seed: u64,
-        unforced: &[Unforced],
+        unforced: &[UnforcedCosts],
     ) -> Result<(Outcome, Traces, usize), CampaignError> {
         let c = self
             .conditions
@@ -240,7 +251,7 @@ impl Worker {
         &mut self,
         law: &dyn Law,
         seed: u64,
-        unforced: &[Unforced],
+        unforced: &[UnforcedCosts],
     ) -> Result<(Outcome, Vec<Recorded>), CampaignError> {
         let mut raws = Vec::with_capacity(self.conditions.len());
         let mut runs = Vec::with_capacity(self.conditions.len());
@@ -270,7 +281,11 @@ impl Worker {
         let ep = c.runner.run(law, c.plant.as_mut(), seed)?;
         let raw = raw_of(&ep, self.dt, self.nonfinite_is_bad, c.c_mu);
         let settle = ep.settle_ticks as usize;
-        Ok((raw, ep.status, ep.traces.map(|t| (t, settle))))
+        Ok(RawRun {
+            raw,
+            status: ep.status,
+            traces: ep.traces.map(|t| (t, settle)),
+        })
     }
 }
 
@@ -330,7 +345,7 @@ fn mean(xs: impl Iterator<Item = f64>) -> f64 {
 }
 
 /// Normalise each condition by its own unforced flow, then average over conditions.
-pub(super) fn combine(objective: Objective, raws: &[Raw], unforced: &[Unforced]) -> Outcome {
+pub(super) fn combine(objective: Objective, raws: &[Raw], unforced: &[UnforcedCosts]) -> Outcome {
     let j = match objective.goal() {
         Some(goal) => mean(raws.iter().zip(unforced).map(|(r, u)| {
             goal.j(

@@ -23,11 +23,11 @@ use crate::gp::Expr;
 use crate::jit::{CompiledLaw, Compiler};
 use crate::law::InputLayout;
 
-use super::CampaignError;
 use super::command::CommandPlant;
 use super::config::{CampaignConfig, EvaluatorConfig, PlantKind, RetryPolicy};
 use super::evaluate::{Raw, Worker};
 use super::event::EvaluationState;
+use super::{CampaignError, PlantError};
 
 pub mod slurm;
 
@@ -219,7 +219,10 @@ impl InProcess {
         pool: Arc<rayon::ThreadPool>,
     ) -> Result<InProcess, CampaignError> {
         let command = match cfg.plant {
-            PlantKind::Command => Some(CommandPlant::new(cfg).map_err(CampaignError::Plant)?),
+            PlantKind::Command => Some(
+                CommandPlant::new(cfg)
+                    .map_err(|e| CampaignError::Plant(PlantError::CommandSetup(e)))?,
+            ),
             _ => None,
         };
         Ok(InProcess {

@@ -30,10 +30,10 @@ use crate::jit::Compiler;
 use crate::law::Law;
 use crate::sim::mixing_layer::FEEDBACK;
 
-use super::CampaignError;
 use super::config::{CampaignConfig, PiGain, PlantKind};
-use super::evaluate::{ConstantLaw, Outcome, PeriodicLaw, Unforced, Worker};
+use super::evaluate::{ConstantLaw, Outcome, PeriodicLaw, UnforcedCosts, Worker};
 use super::plants;
+use super::{CampaignError, PlantError};
 
 /// Shortest Welch segment of the coherence estimate (s).
 const COHERENCE_SEGMENT_S: f64 = 1.0;
@@ -282,7 +282,7 @@ fn run(
     worker: &mut Worker,
     law: &dyn Law,
     seed: u64,
-    unforced: &[Unforced],
+    unforced: &[UnforcedCosts],
     feedback: &[usize],
 ) -> Result<Run, CampaignError> {
     let dt = worker.dt();
@@ -329,8 +329,8 @@ fn run(
     })
 }
 
-fn figures_of(o: &Outcome, unforced: &[Unforced], commands: &[f64], dt: f64) -> RunFigures {
-    let u = unforced.first().copied().unwrap_or(Unforced {
+fn figures_of(o: &Outcome, unforced: &[UnforcedCosts], commands: &[f64], dt: f64) -> RunFigures {
+    let u = unforced.first().copied().unwrap_or(UnforcedCosts {
         k: f64::NAN,
         w: f64::NAN,
         own: f64::NAN,
@@ -356,10 +356,12 @@ pub fn feedback_check(req: &FeedbackCheckRequest) -> Result<FeedbackCheck, Campa
     }
     let (f, dc) = req.forcing;
     if !(f > 0.0 && f < 0.5 / cfg.plant.dt() && dc > 0.0 && dc < 1.0) {
-        return Err(CampaignError::Plant(format!(
-            "forcing: f must be in (0, {}) Hz and dc in (0, 1), got f = {f}, dc = {dc}",
-            0.5 / cfg.plant.dt()
-        )));
+        return Err(PlantError::Forcing {
+            f,
+            dc,
+            nyquist: 0.5 / cfg.plant.dt(),
+        }
+        .into());
     }
     let layout = cfg.gp_config().inputs;
     let n = layout.len();
@@ -475,7 +477,7 @@ const JITTER_STREAM: u64 = 0x6a17_7e12_5eed_0001;
 fn blob_check(
     cfg: &CampaignConfig,
     worker: &mut Worker,
-    unforced: &[Unforced],
+    unforced: &[UnforcedCosts],
     req: &FeedbackCheckRequest,
 ) -> Result<BlobCheck, CampaignError> {
     use crate::sim::openloop::{OpenLoopError, flicker, jittered_square};
@@ -490,7 +492,7 @@ fn blob_check(
     let dt = cfg.plant.dt();
     let band_ticks = ((cfg.settle_time() + cfg.t_eval()) / dt).ceil() as usize + 2;
     let seeds: Vec<u64> = (0..REGULARITY_SEEDS).map(|i| req.seed + i).collect();
-    let plant_err = |e: OpenLoopError| CampaignError::Plant(e.to_string());
+    let plant_err = |e: OpenLoopError| CampaignError::Plant(e.into());
     let blob_unforced: Vec<BlobDriven> = seeds
         .par_iter()
         .map(|&s| blob_driven(flow, x, BlobDrive::Schedule(&[]), s, spec))
@@ -648,7 +650,7 @@ fn relay_checks(
     layout: &crate::law::InputLayout,
     feedback: &[usize],
     seed: u64,
-    unforced: &[Unforced],
+    unforced: &[UnforcedCosts],
 ) -> Result<Vec<RelayCheck>, CampaignError> {
     let compiler = Compiler::new()?;
     let (n, dt) = (layout.len(), worker.dt());

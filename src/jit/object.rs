@@ -17,7 +17,8 @@ use crate::gp::expr::Expr;
 use crate::gp::ops::LibmFn;
 use crate::law::InputLayout;
 
-use super::compile::{CompilerOptions, JitError, host_isa};
+use super::compile::{CompilerOptions, host_isa};
+use super::error::JitError;
 use super::lower::{LawSource, LibmImports, build_function};
 
 /// The symbol of the law in the object.

@@ -10,10 +10,10 @@ use std::time::Instant;
 
 use crate::campaign::CampaignError;
 use crate::campaign::config::{CampaignConfig, PlantKind, ReferencePolicy};
-use crate::campaign::evaluate::{ConstantLaw, PeriodicLaw, Raw, Unforced, combine};
+use crate::campaign::evaluate::{ConstantLaw, PeriodicLaw, Raw, RawRun, UnforcedCosts, combine};
 use crate::gp::{EvalRequest, Expr, RequestId};
 use crate::law::Law;
-use crate::rt::RtError;
+use crate::rt::{EpisodeStatus, RtError};
 use crate::store::{EvaluationRow, OpenLoopRefRow, ReferenceRow, TraceRole};
 
 use super::{EventKind, GenRefs, Runner, record, trace_row};
@@ -58,7 +58,7 @@ impl Runner<'_> {
         };
         let (refs, open_loop) = match row {
             Some(r) => {
-                let u = vec![Unforced {
+                let u = vec![UnforcedCosts {
                     k: r.unforced.k,
                     w: r.unforced.w,
                     own: f64::NAN,
@@ -101,7 +101,7 @@ impl Runner<'_> {
                 for (i, &seed) in seeds.iter().enumerate() {
                     let keep = keep && i == 0;
                     let raw = self.rig_reference(g, TraceRole::Unforced, &|| zero, seed, keep)?;
-                    measured.push(vec![Unforced {
+                    measured.push(vec![UnforcedCosts {
                         k: raw.k,
                         w: raw.w,
                         own: f64::NAN,
@@ -161,10 +161,14 @@ impl Runner<'_> {
         seed: u64,
         keep_trace: bool,
     ) -> Result<Raw, CampaignError> {
-        let mut last = String::new();
+        let mut last = EpisodeStatus::Ok;
         for _ in 0..REFERENCE_ATTEMPTS {
             let law = make();
-            let (raw, status, traces) = self.rig_tracer()?.run_raw(&law, seed)?;
+            let RawRun {
+                raw,
+                status,
+                traces,
+            } = self.rig_tracer()?.run_raw(&law, seed)?;
             if raw.bad || !(raw.k.is_finite() && raw.w.is_finite()) {
                 last = status;
                 continue;

@@ -12,11 +12,11 @@ use crate::sim::mixing_layer::{MixingLayer, MlConstants, NP, SUBSTEPS};
 use crate::sim::openloop::{Forcing, open_loop_map, run_openloop};
 use crate::store::{OpenLoopPointRow, Store, TraceRole, TraceRow};
 
-use super::CampaignError;
 use super::config::{CampaignConfig, MapGrid, OpenLoopSource};
-use super::evaluate::{Outcome, Raw, Unforced, combine};
+use super::evaluate::{Outcome, Raw, UnforcedCosts, combine};
 use super::event::EventKind;
 use super::plants;
+use super::{CampaignError, PlantError};
 
 /// Seed tag of the open-loop map (see `run::TAG_REFERENCE`).
 const TAG_MAP: u64 = u64::MAX - 2;
@@ -30,8 +30,8 @@ fn spec(cfg: &CampaignConfig) -> CostSpec {
     }
 }
 
-fn sim_err(e: impl std::fmt::Display) -> CampaignError {
-    CampaignError::Plant(e.to_string())
+fn sim_err(e: impl Into<PlantError>) -> CampaignError {
+    CampaignError::Plant(e.into())
 }
 
 /// The forcing (f, dc) of the open-loop reference: given, or the best point of the campaign's
@@ -186,7 +186,7 @@ pub(super) fn measure_raw(
 }
 
 /// The open-loop measurement normalised by `unforced` (one entry per condition).
-pub(super) fn normalise(cfg: &CampaignConfig, raws: &[Raw], unforced: &[Unforced]) -> Outcome {
+pub(super) fn normalise(cfg: &CampaignConfig, raws: &[Raw], unforced: &[UnforcedCosts]) -> Outcome {
     combine(cfg.goal, raws, unforced)
 }
 
@@ -197,7 +197,7 @@ pub fn measure(
     f: f64,
     dc: f64,
     seed: u64,
-    unforced: &[Unforced],
+    unforced: &[UnforcedCosts],
 ) -> Result<Outcome, CampaignError> {
     let raws = measure_raw(&mut OpenLoopPlants::new(cfg)?, cfg, f, dc, seed)?;
     Ok(normalise(cfg, &raws, unforced))
