@@ -7,8 +7,8 @@ mod common;
 use common::{identical, same};
 use mlc::gp::expr::Expr;
 use mlc::gp::interp::Interpreter;
-use mlc::jit::Compiler;
 use mlc::jit::sample::EDGE_VALUES;
+use mlc::jit::{Compiler, CompilerOptions};
 use mlc::law::{InputLayout, Law};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -52,16 +52,26 @@ fn every_corpus_law_parses_prints_compiles_and_agrees() {
     // The corpus is single-sensor (see its README); a law needing more fails to compile here.
     let layout = InputLayout::sensors(1);
     let values = inputs();
-    let compiler = Compiler::new().unwrap();
+    // The kernels called (the default) and inline: both must agree with the interpreter.
+    for inline_kernels in [false, true] {
+        let compiler = Compiler::with_options(CompilerOptions {
+            inline_kernels,
+            ..CompilerOptions::default()
+        })
+        .unwrap();
+        check_corpus(&laws, &layout, &values, &compiler);
+    }
+}
+
+fn check_corpus(laws: &[Expr], layout: &InputLayout, values: &[f64], compiler: &Compiler) {
     let mut pairs = 0usize;
     let mut x = vec![0.0; layout.len()];
     for (chunk_no, chunk) in laws.chunks(BATCH).enumerate() {
-        let jits = compiler.compile_batch(chunk, &layout).unwrap();
+        let jits = compiler.compile_batch(chunk, layout).unwrap();
         for (k, (law, jit)) in chunk.iter().zip(&jits).enumerate() {
             let line = chunk_no * BATCH + k + 1;
-            let interp = Interpreter::new(law, &layout).unwrap();
-            let reparsed =
-                Interpreter::new(&Expr::parse(&law.to_lisp()).unwrap(), &layout).unwrap();
+            let interp = Interpreter::new(law, layout).unwrap();
+            let reparsed = Interpreter::new(&Expr::parse(&law.to_lisp()).unwrap(), layout).unwrap();
             let mut a = vec![0.0; law.n_outputs()];
             let mut b = vec![0.0; law.n_outputs()];
             let mut c = vec![0.0; law.n_outputs()];
@@ -95,7 +105,8 @@ fn every_corpus_law_parses_prints_compiles_and_agrees() {
     }
     assert_eq!(pairs, CORPUS_LAWS * values.len());
     eprintln!(
-        "{CORPUS_LAWS} corpus laws x {} inputs: 0 mismatches",
-        values.len()
+        "{CORPUS_LAWS} corpus laws x {} inputs: 0 mismatches (kernels inline: {})",
+        values.len(),
+        compiler.options().inline_kernels
     );
 }

@@ -79,6 +79,12 @@ fn jit_matches_interpreter_bit_for_bit() {
             ..CompilerOptions::default()
         })
         .unwrap(),
+        // The kernels' inline translation (branches, cold out-of-line paths) inside laws.
+        Compiler::with_options(CompilerOptions {
+            inline_kernels: true,
+            ..CompilerOptions::default()
+        })
+        .unwrap(),
     ];
 
     let pairs = Cell::new(0usize);

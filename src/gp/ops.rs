@@ -80,9 +80,10 @@ impl LibmFn {
     }
 
     /// Whether the JIT's inline translation keeps an out-of-line call for some inputs: sin and
-    /// cos call the crate for `|x| >= 2^20 * pi/2`, infinities and NaN (its `rem_pio2_large`).
+    /// cos call the crate for `|x| >= 2^20 * pi/2`, infinities and NaN (its `rem_pio2_large`),
+    /// exp for `|x| >= 708.39` and NaN, log for anything but a positive normal finite `x`.
     pub fn has_out_of_line_path(self) -> bool {
-        matches!(self, LibmFn::Sin | LibmFn::Cos)
+        !matches!(self, LibmFn::Tanh)
     }
 
     #[inline(always)]

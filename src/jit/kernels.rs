@@ -46,8 +46,8 @@ impl KernelEmitter<'_, '_> {
                 let fallback = fallback.expect("sin/cos need their out-of-line fallback");
                 self.sin_cos(f == LibmFn::Sin, x, fallback)
             }
-            LibmFn::Exp => self.exp(x),
-            LibmFn::Log => self.log(x),
+            LibmFn::Exp => self.exp(x, fallback.expect("exp needs its out-of-line fallback")),
+            LibmFn::Log => self.log(x, fallback.expect("log needs its out-of-line fallback")),
             LibmFn::Tanh => self.tanh(x),
         }
     }
@@ -163,8 +163,6 @@ impl KernelEmitter<'_, '_> {
         let le_pio4 = self.icmp(IntCC::UnsignedLessThanOrEqual, ix, 0x3fe9_21fb);
         let tiny = self.b.create_block();
         let rest = self.b.create_block();
-        let cold = self.b.create_block();
-        let hot = self.b.create_block();
         let join = self.b.create_block();
         let result = self.b.append_block_param(join, types::F64);
         self.b.ins().brif(le_pio4, tiny, &[], rest, &[]);
@@ -194,18 +192,9 @@ impl KernelEmitter<'_, '_> {
 
         self.b.switch_to_block(rest);
         let huge = self.icmp(IntCC::UnsignedGreaterThanOrEqual, ix, 0x4139_21fb);
-        self.b.ins().brif(huge, cold, &[], hot, &[]);
-        self.b.seal_block(cold);
-        self.b.seal_block(hot);
-        self.b.set_cold_block(cold);
-
-        self.b.switch_to_block(cold);
-        let call = self.b.ins().call(fallback, &[x]);
-        let r = self.b.inst_results(call)[0];
-        self.b.ins().jump(join, &[r.into()]);
-
-        self.b.switch_to_block(hot);
-        let r = self.sin_cos_reduced(is_sin, x, bits, ix);
+        let r = self.or_fallback(huge, x, fallback, |e| {
+            e.sin_cos_reduced(is_sin, x, bits, ix)
+        });
         self.b.ins().jump(join, &[r.into()]);
         self.b.seal_block(join);
         self.b.switch_to_block(join);
@@ -401,9 +390,53 @@ impl KernelEmitter<'_, '_> {
         self.mul(a, c)
     }
 
+    /// `rare ? fallback(x) : hot()`: the rare inputs go to a cold block that calls the crate's
+    /// own function out of line (so they are its bits by construction); `hot` emits the common
+    /// path straight, in a block of its own. Returns the joined result.
+    fn or_fallback(
+        &mut self,
+        rare: Value,
+        x: Value,
+        fallback: FuncRef,
+        hot: impl FnOnce(&mut Self) -> Value,
+    ) -> Value {
+        let cold = self.b.create_block();
+        let hot_block = self.b.create_block();
+        let join = self.b.create_block();
+        let result = self.b.append_block_param(join, types::F64);
+        self.b.ins().brif(rare, cold, &[], hot_block, &[]);
+        self.b.seal_block(cold);
+        self.b.seal_block(hot_block);
+        self.b.set_cold_block(cold);
+
+        self.b.switch_to_block(cold);
+        let call = self.b.ins().call(fallback, &[x]);
+        let r = self.b.inst_results(call)[0];
+        self.b.ins().jump(join, &[r.into()]);
+
+        self.b.switch_to_block(hot_block);
+        let r = hot(self);
+        self.b.ins().jump(join, &[r.into()]);
+        self.b.seal_block(join);
+        self.b.switch_to_block(join);
+        result
+    }
+
     // --- exp (libm/src/math/exp.rs, with generic scalbn) ------------------------------------
 
-    fn exp(&mut self, x: Value) -> Value {
+    fn exp(&mut self, x: Value, fallback: FuncRef) -> Value {
+        let bits = self.bits(x);
+        let hw = self.high_word(bits);
+        let hx = self.b.ins().band_imm_s(hw, 0x7fff_ffff);
+        // |x| >= 708.39 (overflow, results that scalbn pre-scales or flushes, inf, NaN) is the
+        // crate's special-case branch: out of line. Below it k is in -1022..=1022, so scalbn is
+        // the single product y * 2^k.
+        let rare = self.icmp(IntCC::UnsignedGreaterThanOrEqual, hx, 0x4086_232b);
+        self.or_fallback(rare, x, fallback, |e| e.exp_hot(x, bits, hx))
+    }
+
+    /// exp for |x| < 708.39.
+    fn exp_hot(&mut self, x: Value, bits: Value, hx: Value) -> Value {
         const LN2HI: f64 = 6.93147180369123816490e-01;
         const LN2LO: f64 = 1.90821492927058770002e-10;
         const INVLN2: f64 = 1.44269504088896338700e+00;
@@ -412,13 +445,8 @@ impl KernelEmitter<'_, '_> {
         const P3: f64 = 6.61375632143793436117e-05;
         const P4: f64 = -1.65339022054652515390e-06;
         const P5: f64 = 4.13813679705723846039e-08;
-        let x1p1023 = f64::from_bits(0x7fe0_0000_0000_0000);
 
-        let bits = self.bits(x);
-        let hw = self.high_word(bits);
-        let hx = self.b.ins().band_imm_s(hw, 0x7fff_ffff);
         let sign = self.icmp(IntCC::SignedLessThan, bits, 0);
-
         // k: |x| >= 1.5 ln2: (INVLN2*x + HALF[sign]) as i32; else 1 - 2*sign.
         let half = self.fsel(sign, -0.5, 0.5);
         let ix = self.kmul(INVLN2, x);
@@ -428,7 +456,7 @@ impl KernelEmitter<'_, '_> {
         let far = self.icmp(IntCC::UnsignedGreaterThanOrEqual, hx, 0x3ff0_a2b2);
         let k_red = self.sel(far, k_far, k_near);
         let kf = self.float_of_int(k_red);
-        // hi = x - k*LN2HI; lo = k*LN2LO; x = hi - lo
+        // hi = x - k*LN2HI; lo = k*LN2LO; x = hi - lo (for |x| > 0.5 ln2, else hi = x, lo = 0)
         let p = self.kmul_after(kf, LN2HI);
         let hi_red = self.sub(x, p);
         let lo_red = self.kmul_after(kf, LN2LO);
@@ -460,39 +488,33 @@ impl KernelEmitter<'_, '_> {
         let q = self.sub(q, lo);
         let q = self.add(q, hi);
         let y = self.kadd(1.0, q);
-
-        // scalbn(y, k) (k == 0 gives y * 1.0 == y): pre-scale by 2^1023 above 1023, by
-        // 2^-1022 * 2^53 below -1022 (one step suffices for the k exp can produce).
-        let over = self.icmp(IntCC::SignedGreaterThan, k, 1023);
-        let under = self.icmp(IntCC::SignedLessThan, k, -1022);
-        let y_over = self.kmul_after(y, x1p1023);
-        let y_under = self.kmul_after(y, f64::from_bits(0x0010_0000_0000_0000) * 2f64.powi(53));
-        let y_u = self.sel(under, y_under, y);
-        let ys = self.sel(over, y_over, y_u);
-        let n_over = self.b.ins().iadd_imm_s(k, -1023);
-        let n_under = self.b.ins().iadd_imm_s(k, 1022 - 53);
-        let n_u = self.sel(under, n_under, k);
-        let n = self.sel(over, n_over, n_u);
-        let scale = self.pow2(1023, n, false);
-        let main = self.mul(ys, scale);
-
+        // scalbn(y, k) for k in -1022..=1022 is y * 2^k; k == 0 gives y * 1.0 == y.
+        let scale = self.pow2(1023, k, false);
+        let main = self.mul(y, scale);
         // |x| <= 2^-28: 1 + x.
         let tiny = self.icmp(IntCC::UnsignedLessThanOrEqual, hx, 0x3e30_0000);
         let one_x = self.kadd(1.0, x);
-        let r = self.sel(tiny, one_x, main);
-        // Special cases (|x| >= 708.39): underflow to 0, overflow (x * 2^1023), NaN.
-        let under0 = self.fcmp(FloatCC::LessThan, x, -745.13321910194110842);
-        let r = self.sel(under0, zero, r);
-        let over_x = self.kmul_after(x, x1p1023);
-        let ovf = self.fcmp(FloatCC::GreaterThan, x, 709.782712893383973096);
-        let r = self.sel(ovf, over_x, r);
-        let nan = self.b.ins().fcmp(FloatCC::Unordered, x, x);
-        self.sel(nan, x, r)
+        self.sel(tiny, one_x, main)
     }
 
     // --- log (libm/src/math/log.rs) ---------------------------------------------------------
 
-    fn log(&mut self, x: Value) -> Value {
+    fn log(&mut self, x: Value, fallback: FuncRef) -> Value {
+        let ui = self.bits(x);
+        let hx = self.high_word(ui);
+        // Positive normal finite x (0x00100000 <= hx < 0x7ff00000) is the crate's main path;
+        // zero, negatives, subnormals, inf and NaN are out of line.
+        let off = self.b.ins().iadd_imm_s(hx, -0x0010_0000);
+        let rare = self.icmp(
+            IntCC::UnsignedGreaterThanOrEqual,
+            off,
+            0x7ff0_0000 - 0x0010_0000,
+        );
+        self.or_fallback(rare, x, fallback, |e| e.log_hot(ui, hx))
+    }
+
+    /// log for positive normal finite x.
+    fn log_hot(&mut self, ui: Value, hx: Value) -> Value {
         const LN2_HI: f64 = 6.93147180369123816490e-01;
         const LN2_LO: f64 = 1.90821492927058770002e-10;
         const LG1: f64 = 6.666666666666735130e-01;
@@ -502,28 +524,12 @@ impl KernelEmitter<'_, '_> {
         const LG5: f64 = 1.818357216161805012e-01;
         const LG6: f64 = 1.531383769920937332e-01;
         const LG7: f64 = 1.479819860511658591e-01;
-        let x1p54 = f64::from_bits(0x4350_0000_0000_0000);
 
-        let ui0 = self.bits(x);
-        let hx = self.high_word(ui0);
-        let neg = self.icmp(IntCC::UnsignedGreaterThanOrEqual, hx, 0x8000_0000);
-        let sub = self.icmp(IntCC::UnsignedLessThan, hx, 0x0010_0000);
-        let low_or_neg = self.or(sub, neg);
-        let dbl = self.b.ins().ishl_imm_s(ui0, 1);
-        let is_zero = self.icmp(IntCC::Equal, dbl, 0);
-        // Subnormal (or zero/negative, whose result is replaced below): scale up by 2^54.
-        let xs_scaled = self.kmul_after(x, x1p54);
-        let xs = self.sel(low_or_neg, xs_scaled, x);
-        let k0 = self.isel(low_or_neg, -54, 0);
-        let ui = self.bits(xs);
-        let hx_s = self.high_word(ui);
-        // hx += 0x3ff00000 - 0x3fe6a09e; k += (hx >> 20) - 0x3ff;
+        // hx += 0x3ff00000 - 0x3fe6a09e (no u32 wrap below 0x7ff00000); k = (hx >> 20) - 0x3ff;
         // hx = (hx & 0x000fffff) + 0x3fe6a09e; x = from_bits(hx << 32 | low word)
-        let hx2 = self.b.ins().iadd_imm_s(hx_s, 0x3ff0_0000 - 0x3fe6_a09e);
-        let hx2 = self.b.ins().band_imm_s(hx2, 0xffff_ffff); // u32 arithmetic
+        let hx2 = self.b.ins().iadd_imm_s(hx, 0x3ff0_0000 - 0x3fe6_a09e);
         let e = self.b.ins().ushr_imm_s(hx2, 20);
-        let e = self.b.ins().iadd_imm_s(e, -0x3ff);
-        let k = self.b.ins().iadd(k0, e);
+        let k = self.b.ins().iadd_imm_s(e, -0x3ff);
         let m = self.b.ins().band_imm_s(hx2, 0x000f_ffff);
         let m = self.b.ins().iadd_imm_s(m, 0x3fe6_a09e);
         let m = self.b.ins().ishl_imm_s(m, 32);
@@ -534,18 +540,8 @@ impl KernelEmitter<'_, '_> {
         let f = self.subk(xr, 1.0);
         let hf = self.kmul(0.5, f);
         let hfsq = self.mul(hf, f);
-        // One division for three exclusive paths: -1/(x*x) (zero), (x-x)/0 (negative),
-        // f/(2+f) (the rest).
-        let xx = self.mul(x, x);
-        let x_x = self.sub(x, x);
         let two_f = self.kadd(2.0, f);
-        let m1 = self.f(-1.0);
-        let zero = self.f(0.0);
-        let num = self.sel(neg, x_x, f);
-        let num = self.sel(is_zero, m1, num);
-        let den = self.sel(neg, zero, two_f);
-        let den = self.sel(is_zero, xx, den);
-        let s = self.div(num, den);
+        let s = self.div(f, two_f);
         let z = self.mul(s, s);
         let w = self.mul(z, z);
         // t1 = w*(LG2 + w*(LG4 + w*LG6)); t2 = z*(LG1 + w*(LG3 + w*(LG5 + w*LG7)))
@@ -572,19 +568,10 @@ impl KernelEmitter<'_, '_> {
         let a = self.add(a, f);
         let b = self.kmul_after(dk, LN2_HI);
         let main = self.add(a, b);
-
-        // x == 1 -> 0; +inf/NaN (positive sign) -> x; negative -> NaN; +-0 -> -inf.
-        let is_one_hi = self.icmp(IntCC::Equal, hx, 0x3ff0_0000);
-        let low_word = self.b.ins().ishl_imm_s(ui0, 32);
-        let is_one_lo = self.icmp(IntCC::Equal, low_word, 0);
-        let is_one = self.and(is_one_hi, is_one_lo);
-        let r = self.sel(is_one, zero, main);
-        let inf_nan = self.icmp(IntCC::UnsignedGreaterThanOrEqual, hx, 0x7ff0_0000);
-        let not_neg = self.icmp(IntCC::Equal, neg, 0);
-        let inf_nan = self.and(inf_nan, not_neg);
-        let r = self.sel(inf_nan, x, r);
-        let special = self.or(is_zero, neg);
-        self.sel(special, s, r)
+        // x == 1 returns +0 before the reduction.
+        let is_one = self.icmp(IntCC::Equal, ui, 0x3ff0_0000_0000_0000);
+        let zero = self.f(0.0);
+        self.sel(is_one, zero, main)
     }
 
     // --- tanh (libm/src/math/tanh.rs) and expm1 (libm/src/math/expm1.rs) -------------------
@@ -595,79 +582,41 @@ impl KernelEmitter<'_, '_> {
         let ax = self.b.ins().fabs(x); // clears the sign bit, as `ui &= !1 / 2`
         let ab = self.bits(ax);
         let w = self.high_word(ab);
-        let gt_big = self.icmp(IntCC::UnsignedGreaterThan, w, 0x4034_0000); // |x| > 20 or NaN
-        let gt_a = self.icmp(IntCC::UnsignedGreaterThan, w, 0x3fe1_93ea); // > log(3)/2
-        let gt_b = self.icmp(IntCC::UnsignedGreaterThan, w, 0x3fd0_58ae); // > log(5/3)/2
-        let normal = self.icmp(IntCC::UnsignedGreaterThanOrEqual, w, 0x0010_0000);
-        // expm1(2x) above log(5/3)/2, expm1(-2x) below: one expm1 with a selected argument.
-        let two = self.f(2.0);
-        let m_two = self.f(-2.0);
-        let factor = self.sel(gt_b, two, m_two);
-        let arg = self.mul(factor, ax);
-        let t = self.expm1(arg);
-        let t2 = self.addk(t, 2.0);
-        // Exclusive divisions share one fdiv: 0/x (|x| > 20), 2/(t+2), t/(t+2);
-        // -t/(t+2) is -(t/(t+2)) exactly (round-to-nearest is symmetric).
-        let zero = self.f(0.0);
-        let num = self.sel(gt_a, two, t);
-        let num = self.sel(gt_big, zero, num);
-        let den = self.sel(gt_big, ax, t2);
-        let q = self.div(num, den);
-        let one_minus = self.ksub(1.0, q);
-        let neg_q = self.b.ins().fneg(q);
-        let lo = self.sel(normal, neg_q, ax);
-        let mid = self.sel(gt_b, q, lo);
-        let r = self.sel(gt_a, one_minus, mid);
-        let neg_r = self.b.ins().fneg(r);
-        self.sel(sign, neg_r, r)
+        // Two real paths, as the crate's expm1 arguments split: |x| > log(5/3)/2 (expm1(2|x|),
+        // k >= 1; with |x| > 20 and NaN folded in by selects), and below (expm1(-2|x|), k in
+        // {0, -1}; subnormals selected). No call.
+        let gt_b = self.icmp(IntCC::UnsignedGreaterThan, w, 0x3fd0_58ae);
+        let high = self.b.create_block();
+        let low = self.b.create_block();
+        let join = self.b.create_block();
+        let result = self.b.append_block_param(join, types::F64);
+        self.b.ins().brif(gt_b, high, &[], low, &[]);
+        self.b.seal_block(high);
+        self.b.seal_block(low);
+
+        self.b.switch_to_block(high);
+        let r = self.tanh_high(ax, w);
+        self.b.ins().jump(join, &[r.into()]);
+
+        self.b.switch_to_block(low);
+        let r = self.tanh_low(ax, w);
+        self.b.ins().jump(join, &[r.into()]);
+
+        self.b.seal_block(join);
+        self.b.switch_to_block(join);
+        let neg = self.b.ins().fneg(result);
+        self.sel(sign, neg, result)
     }
 
-    fn expm1(&mut self, x: Value) -> Value {
-        const O_THRESHOLD: f64 = 7.09782712893383973096e+02;
-        const LN2_HI: f64 = 6.93147180369123816490e-01;
-        const LN2_LO: f64 = 1.90821492927058770002e-10;
-        const INVLN2: f64 = 1.44269504088896338700e+00;
+    /// expm1's primary range: `hfx = 0.5*x; hxs = x*hfx;
+    /// r1 = 1 + hxs*(Q1 + hxs*(Q2 + hxs*(Q3 + hxs*(Q4 + hxs*Q5)))); t = 3 - r1*hfx;
+    /// e = hxs*((r1 - t)/(6 - x*t))`. Returns `(hxs, e)`.
+    fn expm1_core(&mut self, xr: Value) -> (Value, Value) {
         const Q1: f64 = -3.33333333333331316428e-02;
         const Q2: f64 = 1.58730158725481460165e-03;
         const Q3: f64 = -7.93650757867487942473e-05;
         const Q4: f64 = 4.00821782732936239552e-06;
         const Q5: f64 = -2.01099218183624371326e-07;
-        let x1p1023 = f64::from_bits(0x7fe0_0000_0000_0000);
-
-        let bits = self.bits(x);
-        let hw = self.high_word(bits);
-        let hx = self.b.ins().band_imm_s(hw, 0x7fff_ffff);
-        let sign = self.icmp(IntCC::SignedLessThan, bits, 0);
-
-        // Reduction for |x| > 0.5 ln2: k = +-1 below 1.5 ln2 (x -+ LN2_HI, lo = +-LN2_LO;
-        // x + LN2_HI is x - (-LN2_HI)), else k = (INVLN2*x +- 0.5) as i32.
-        let near = self.icmp(IntCC::UnsignedLessThan, hx, 0x3ff0_a2b2);
-        let hi_n_c = self.fsel(sign, -LN2_HI, LN2_HI);
-        let hi_near = self.sub(x, hi_n_c);
-        let lo_near = self.fsel(sign, -LN2_LO, LN2_LO);
-        let k_near = self.isel(sign, -1, 1);
-        let half = self.fsel(sign, -0.5, 0.5);
-        let ix = self.kmul(INVLN2, x);
-        let kx = self.add(ix, half);
-        let k_far = self.trunc_i32(kx);
-        let t = self.float_of_int(k_far);
-        let p = self.kmul_after(t, LN2_HI);
-        let hi_far = self.sub(x, p);
-        let lo_far = self.kmul_after(t, LN2_LO);
-        let hi = self.sel(near, hi_near, hi_far);
-        let lo = self.sel(near, lo_near, lo_far);
-        let k_red = self.sel(near, k_near, k_far);
-        let x_red = self.sub(hi, lo);
-        let hx_ = self.sub(hi, x_red);
-        let c_red = self.sub(hx_, lo);
-        let reduce = self.icmp(IntCC::UnsignedGreaterThan, hx, 0x3fd6_2e42);
-        let xr = self.sel(reduce, x_red, x);
-        let zero = self.f(0.0);
-        let c = self.sel(reduce, c_red, zero);
-        let k0 = self.i(0);
-        let k = self.sel(reduce, k_red, k0);
-
-        // Primary range.
         let hfx = self.kmul(0.5, xr);
         let hxs = self.mul(xr, hfx);
         let r1 = self.kmul_after(hxs, Q5);
@@ -687,19 +636,45 @@ impl KernelEmitter<'_, '_> {
         let den = self.ksub(6.0, xt);
         let q = self.div(num, den);
         let e = self.mul(hxs, q);
-        // k == 0: x - (x*e - hxs)
-        let xe = self.mul(xr, e);
-        let xe = self.sub(xe, hxs);
-        let res_k0 = self.sub(xr, xe);
+        (hxs, e)
+    }
+
+    /// tanh(|x|) for |x| > log(5/3)/2 ~= 0.2554 (and NaN): `1 - 0/x` above 20, else
+    /// `t = expm1(2x)` and `1 - 2/(t + 2)` above log(3)/2, `t/(t + 2)` below. The three
+    /// exclusive divisions share one `fdiv` with selected operands.
+    fn tanh_high(&mut self, ax: Value, w: Value) -> Value {
+        const LN2_HI: f64 = 6.93147180369123816490e-01;
+        const LN2_LO: f64 = 1.90821492927058770002e-10;
+        const INVLN2: f64 = 1.44269504088896338700e+00;
+        let gt_big = self.icmp(IntCC::UnsignedGreaterThan, w, 0x4034_0000); // > 20 or NaN
+        let gt_a = self.icmp(IntCC::UnsignedGreaterThan, w, 0x3fe1_93ea); // > log(3)/2
+
+        // expm1(y), y = 2|x| in (0.51, 40] (values above only feed the unselected result):
+        // always reduced, k >= 1. Below 1.5 ln2 the crate takes k = 1 with hi = y - LN2_HI and
+        // lo = LN2_LO, which are its general formulas at t = 1.0 exactly.
+        let y = self.kmul(2.0, ax);
+        let yb = self.bits(y);
+        let hy = self.high_word(yb);
+        let near = self.icmp(IntCC::UnsignedLessThan, hy, 0x3ff0_a2b2);
+        let iy = self.kmul(INVLN2, y);
+        let kx = self.addk(iy, 0.5);
+        let k_far = self.trunc_i32(kx);
+        let one = self.i(1);
+        let k = self.sel(near, one, k_far);
+        let t = self.float_of_int(k);
+        let p = self.kmul_after(t, LN2_HI);
+        let hi = self.sub(y, p);
+        let lo = self.kmul_after(t, LN2_LO);
+        let xr = self.sub(hi, lo);
+        let hmx = self.sub(hi, xr);
+        let c = self.sub(hmx, lo);
+        let (hxs, e) = self.expm1_core(xr);
         // e = x*(e - c) - c; e -= hxs
         let ec = self.sub(e, c);
         let ec = self.mul(xr, ec);
         let ec = self.sub(ec, c);
         let e = self.sub(ec, hxs);
-        // k == -1: 0.5*(x - e) - 0.5
         let xme = self.sub(xr, e);
-        let res_km1 = self.kmul(0.5, xme);
-        let res_km1 = self.subk(res_km1, 0.5);
         // k == 1: x < -0.25 ? -2*(e - (x + 0.5)) : 1 + 2*(x - e)
         let xh = self.addk(xr, 0.5);
         let a = self.sub(e, xh);
@@ -708,16 +683,13 @@ impl KernelEmitter<'_, '_> {
         let b2 = self.kadd(1.0, b2);
         let lt = self.fcmp(FloatCC::LessThan, xr, -0.25);
         let res_k1 = self.sel(lt, a, b2);
-        // Other k: twopk = 2^k.
+        // k > 56 (k <= 58 here, never 1024): (x - e + 1) * 2^k - 1.
         let twopk = self.pow2(0x3ff, k, false);
-        let y = self.addk(xme, 1.0); // x - e + 1.0
-        let y2 = self.kmul_after(y, 2.0);
-        let y_1024 = self.kmul_after(y2, x1p1023);
-        let y_k = self.mul(y, twopk);
-        let is_1024 = self.icmp(IntCC::Equal, k, 1024);
-        let y_out = self.sel(is_1024, y_1024, y_k);
-        let res_out = self.subk(y_out, 1.0);
-        let uf = self.pow2(0x3ff, k, true); // 2^-k
+        let y1 = self.addk(xme, 1.0);
+        let y1 = self.mul(y1, twopk);
+        let res_out = self.subk(y1, 1.0);
+        // 2 <= k <= 56: k < 20 ? (x - e + (1 - 2^-k)) * 2^k : (x - (e + 2^-k) + 1) * 2^k
+        let uf = self.pow2(0x3ff, k, true);
         let one_uf = self.ksub(1.0, uf);
         let lt20 = self.add(xme, one_uf);
         let lt20 = self.mul(lt20, twopk);
@@ -727,28 +699,61 @@ impl KernelEmitter<'_, '_> {
         let ge20 = self.mul(ge20, twopk);
         let k_lt20 = self.icmp(IntCC::SignedLessThan, k, 20);
         let res_in = self.sel(k_lt20, lt20, ge20);
-        let k_neg = self.icmp(IntCC::SignedLessThan, k, 0);
         let k_big = self.icmp(IntCC::SignedGreaterThan, k, 56);
-        let out = self.or(k_neg, k_big);
-        let r = self.sel(out, res_out, res_in);
+        let r = self.sel(k_big, res_out, res_in);
         let is_k1 = self.icmp(IntCC::Equal, k, 1);
-        let r = self.sel(is_k1, res_k1, r);
-        let is_km1 = self.icmp(IntCC::Equal, k, -1);
-        let r = self.sel(is_km1, res_km1, r);
-        let is_k0 = self.icmp(IntCC::Equal, k, 0);
-        let r = self.sel(is_k0, res_k0, r);
-        // |x| < 2^-54 (not reduced): x.
-        let tiny = self.icmp(IntCC::UnsignedLessThan, hx, 0x3c90_0000);
-        let r = self.sel(tiny, x, r);
-        // |x| >= 56 ln2: NaN -> x; x < 0 -> -1; x > O_THRESHOLD -> x * 2^1023.
-        let big = self.icmp(IntCC::UnsignedGreaterThanOrEqual, hx, 0x4043_687a);
-        let ovf = self.fcmp(FloatCC::GreaterThan, x, O_THRESHOLD);
-        let x_ovf = self.kmul_after(x, x1p1023);
-        let r = self.sel(ovf, x_ovf, r);
-        let big_neg = self.and(big, sign);
-        let m1 = self.f(-1.0);
-        let r = self.sel(big_neg, m1, r);
-        let nan = self.b.ins().fcmp(FloatCC::Unordered, x, x);
-        self.sel(nan, x, r)
+        let tm = self.sel(is_k1, res_k1, r);
+
+        // 0/x (|x| > 20), 2/(t + 2) (> log(3)/2), t/(t + 2) (the rest).
+        let t2 = self.addk(tm, 2.0);
+        let two = self.f(2.0);
+        let zero = self.f(0.0);
+        let num = self.sel(gt_a, two, tm);
+        let num = self.sel(gt_big, zero, num);
+        let den = self.sel(gt_big, ax, t2);
+        let q = self.div(num, den);
+        let one_minus = self.ksub(1.0, q);
+        self.sel(gt_a, one_minus, q)
+    }
+
+    /// tanh(|x|) for |x| <= log(5/3)/2: `t = expm1(-2x); -t/(t + 2)` for normal x, x itself
+    /// for subnormals.
+    fn tanh_low(&mut self, ax: Value, w: Value) -> Value {
+        const LN2_HI: f64 = 6.93147180369123816490e-01;
+        const LN2_LO: f64 = 1.90821492927058770002e-10;
+        // expm1(y), y = -2|x| in [-0.511, 0]: reduced (k = -1, hi = y + LN2_HI, lo = -LN2_LO)
+        // above 0.5 ln2, y itself below 2^-54, else k = 0.
+        let y = self.kmul(-2.0, ax);
+        let yb = self.bits(y);
+        let hw = self.high_word(yb);
+        let hy = self.b.ins().band_imm_s(hw, 0x7fff_ffff);
+        let reduce = self.icmp(IntCC::UnsignedGreaterThan, hy, 0x3fd6_2e42);
+        let hi = self.addk(y, LN2_HI);
+        let lo = self.f(-LN2_LO);
+        let x_red = self.sub(hi, lo);
+        let hmx = self.sub(hi, x_red);
+        let c_red = self.sub(hmx, lo);
+        let xr = self.sel(reduce, x_red, y);
+        let (hxs, e) = self.expm1_core(xr);
+        // k == 0: x - (x*e - hxs)
+        let xe = self.mul(xr, e);
+        let xe = self.sub(xe, hxs);
+        let res_k0 = self.sub(xr, xe);
+        // k == -1: e = x*(e - c) - c; e -= hxs; 0.5*(x - e) - 0.5
+        let ec = self.sub(e, c_red);
+        let ec = self.mul(xr, ec);
+        let ec = self.sub(ec, c_red);
+        let e1 = self.sub(ec, hxs);
+        let xme = self.sub(xr, e1);
+        let res_km1 = self.kmul(0.5, xme);
+        let res_km1 = self.subk(res_km1, 0.5);
+        let t = self.sel(reduce, res_km1, res_k0);
+        let tiny = self.icmp(IntCC::UnsignedLessThan, hy, 0x3c90_0000);
+        let t = self.sel(tiny, y, t);
+        let neg_t = self.b.ins().fneg(t);
+        let t2 = self.addk(t, 2.0);
+        let q = self.div(neg_t, t2);
+        let normal = self.icmp(IntCC::UnsignedGreaterThanOrEqual, w, 0x0010_0000);
+        self.sel(normal, q, ax)
     }
 }
