@@ -55,10 +55,22 @@ pub struct BenchArgs {
     /// default) or their inline IR translation (same bits; compare the two).
     #[arg(long, value_enum, default_value_t = KernelsArg::Call)]
     pub kernels: KernelsArg,
+    /// Measure every row twice in this run, kernels called and inline, one row after the other
+    /// (`paper/call`, `paper/inline`): the two compared under the same load.
+    #[arg(long)]
+    pub both_kernels: bool,
     /// Cranelift's optimisation level for the laws: `speed` (the default: e-graph rewrites and
     /// value numbering) or `none` (faster compiles, slower calls; compare the two).
     #[arg(long, value_enum, default_value_t = OptLevelArg::Speed)]
     pub opt_level: OptLevelArg,
+    /// Write the paper-set laws of the `--nodes` row (`--per-row` of them, LISP, one a line)
+    /// to this file and measure nothing: the same laws for a peer's benchmark
+    /// (benches/deap_compare.py), measured back with `--laws`.
+    #[arg(long)]
+    pub write_laws: Option<PathBuf>,
+    /// The size class `--write-laws` samples (the rows use 10, 30 and 100).
+    #[arg(long, default_value_t = 30, value_parser = clap::value_parser!(u64).range(1..=10_000))]
+    pub nodes: u64,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
@@ -114,6 +126,9 @@ pub struct Row {
     pub compile_cpu_p50_us: f64,
     /// The same laws in one module ([`Compiler::compile_batch`]), per law.
     pub batch_compile_us: f64,
+    /// The same in this thread's CPU time (a batch is long enough to be preempted on a loaded
+    /// machine; its wall time then says more about the load than about the compiler).
+    pub batch_compile_cpu_us: f64,
     pub code_bytes: f64,
 }
 
@@ -192,9 +207,10 @@ fn measure(
     let code_bytes =
         jits.iter().map(|l| l.stats().code_bytes).sum::<usize>() as f64 / jits.len() as f64;
     drop(jits);
-    let t = Instant::now();
+    let (t, c) = (Instant::now(), thread_cpu());
     let jits = compiler.compile_batch(exprs, layout)?;
     let batch = t.elapsed();
+    let batch_cpu = thread_cpu().saturating_sub(c);
 
     let interps = exprs
         .iter()
@@ -262,6 +278,7 @@ fn measure(
         compile_p99_us: us(percentile(&times, 0.99)),
         compile_cpu_p50_us: us(percentile(&cpu_times, 0.50)),
         batch_compile_us: us(batch) / exprs.len() as f64,
+        batch_compile_cpu_us: us(batch_cpu) / exprs.len() as f64,
         code_bytes,
     })
 }
@@ -300,6 +317,16 @@ fn union_layout(exprs: &[Expr]) -> InputLayout {
     })
 }
 
+/// The seeded random laws of one row: `--per-row` laws of ~`nodes` nodes over `ops`.
+fn sampled_laws(ops: &[Op], nodes: usize, args: &BenchArgs) -> (Vec<Expr>, InputLayout) {
+    let sampler = LawSampler::new(ops, SENSORS);
+    let mut rng = ChaCha8Rng::seed_from_u64(args.seed.wrapping_add(nodes as u64));
+    let exprs = (0..args.per_row)
+        .map(|_| sampler.expr(&mut rng, nodes, 1))
+        .collect();
+    (exprs, sampler.layout)
+}
+
 pub fn run(args: BenchArgs) -> Result<()> {
     match args.mode {
         Some(BenchMode::Serve(a)) => return super::bench_serve::run(a),
@@ -307,42 +334,59 @@ pub fn run(args: BenchArgs) -> Result<()> {
         Some(BenchMode::Slurm(a)) => return super::bench_slurm::run(a),
         None => {}
     }
-    let compiler = Compiler::with_options(CompilerOptions {
-        regalloc: match args.regalloc {
-            RegAllocArg::SinglePass => RegAlloc::SinglePass,
-            RegAllocArg::Backtracking => RegAlloc::Backtracking,
-        },
-        inline_kernels: args.kernels == KernelsArg::Inline,
-        optimize: args.opt_level == OptLevelArg::Speed,
-        ..CompilerOptions::default()
-    })?;
+    if let Some(path) = &args.write_laws {
+        let text: String = sampled_laws(&PAPER_OPS, args.nodes as usize, &args)
+            .0
+            .iter()
+            .map(|e| format!("{e}\n"))
+            .collect();
+        std::fs::write(path, text).with_context(|| format!("writing {}", path.display()))?;
+        println!("{}", path.display());
+        return Ok(());
+    }
+    let compiler_for = |inline_kernels| {
+        Compiler::with_options(CompilerOptions {
+            regalloc: match args.regalloc {
+                RegAllocArg::SinglePass => RegAlloc::SinglePass,
+                RegAllocArg::Backtracking => RegAlloc::Backtracking,
+            },
+            inline_kernels,
+            optimize: args.opt_level == OptLevelArg::Speed,
+            ..CompilerOptions::default()
+        })
+    };
+    let compilers: Vec<(&str, Compiler)> = if args.both_kernels {
+        vec![
+            ("/call", compiler_for(false)?),
+            ("/inline", compiler_for(true)?),
+        ]
+    } else {
+        vec![("", compiler_for(args.kernels == KernelsArg::Inline)?)]
+    };
     let mut rows = Vec::new();
+    // One row per compiler for the same laws.
+    let mut measure_all = |name: &str, exprs: &[Expr], layout: &InputLayout| -> Result<()> {
+        for (suffix, compiler) in &compilers {
+            let set = format!("{name}{suffix}");
+            rows.push(measure(
+                &set, exprs, layout, compiler, args.seed, args.calls,
+            )?);
+        }
+        Ok(())
+    };
     if let Some(path) = &args.laws {
         let exprs = read_laws(path)?;
         let layout = union_layout(&exprs);
         let name = path
             .file_name()
             .map_or_else(|| "file".to_string(), |n| n.to_string_lossy().into_owned());
-        rows.push(measure(
-            &name, &exprs, &layout, &compiler, args.seed, args.calls,
-        )?);
+        measure_all(&name, &exprs, &layout)?;
     } else {
         let sets: [(&str, &[Op]); 2] = [("arith", &ARITH_OPS), ("paper", &PAPER_OPS)];
         for (set, ops) in sets {
             for nodes in [10usize, 30, 100] {
-                let sampler = LawSampler::new(ops, SENSORS);
-                let mut rng = ChaCha8Rng::seed_from_u64(args.seed.wrapping_add(nodes as u64));
-                let exprs: Vec<Expr> = (0..args.per_row)
-                    .map(|_| sampler.expr(&mut rng, nodes, 1))
-                    .collect();
-                rows.push(measure(
-                    set,
-                    &exprs,
-                    &sampler.layout,
-                    &compiler,
-                    args.seed,
-                    args.calls,
-                )?);
+                let (exprs, layout) = sampled_laws(ops, nodes, &args);
+                measure_all(set, &exprs, &layout)?;
             }
         }
     }
@@ -350,7 +394,7 @@ pub fn run(args: BenchArgs) -> Result<()> {
         println!("{}", serde_json::to_string_pretty(&rows)?);
     } else {
         println!(
-            "{:<8} {:>6} {:>8} {:>8} {:>10} {:>7} {:>12} {:>12} {:>12} {:>12} {:>7}",
+            "{:<14} {:>6} {:>8} {:>8} {:>10} {:>7} {:>12} {:>12} {:>12} {:>12} {:>12} {:>7}",
             "set",
             "nodes",
             "jit_ns",
@@ -361,11 +405,12 @@ pub fn run(args: BenchArgs) -> Result<()> {
             "compile_p99",
             "cpu_p50",
             "batch/law",
+            "batch_cpu",
             "code_B"
         );
         for r in &rows {
             println!(
-                "{:<8} {:>6.1} {:>8.2} {:>8.2} {:>10.2} {:>6.1}x {:>10.1}us {:>10.1}us {:>10.1}us {:>10.1}us {:>7.0}",
+                "{:<14} {:>6.1} {:>8.2} {:>8.2} {:>10.2} {:>6.1}x {:>10.1}us {:>10.1}us {:>10.1}us {:>10.1}us {:>10.1}us {:>7.0}",
                 r.set,
                 r.nodes,
                 r.jit_ns,
@@ -376,15 +421,20 @@ pub fn run(args: BenchArgs) -> Result<()> {
                 r.compile_p99_us,
                 r.compile_cpu_p50_us,
                 r.batch_compile_us,
+                r.batch_compile_cpu_us,
                 r.code_bytes
             );
         }
         println!(
-            "({} laws per row, {} calls per side: per law the best of {PASSES} interleaved windows, regalloc {:?}, kernels {:?}, opt level {:?}, inputs uniform in [-1, 1]; load average {})",
+            "({} laws per row, {} calls per side: per law the best of {PASSES} interleaved windows, regalloc {:?}, kernels {}, opt level {:?}, inputs uniform in [-1, 1]; load average {})",
             rows.first().map_or(0, |r| r.laws),
             args.calls,
             args.regalloc,
-            args.kernels,
+            if args.both_kernels {
+                "both".to_string()
+            } else {
+                format!("{:?}", args.kernels)
+            },
             args.opt_level,
             load_average()
         );
