@@ -16,8 +16,8 @@ pub const LOG_EPS: f64 = 1e-3;
 /// `exp(x) = exp(min(x, EXP_MAX))`, written as compare+select so NaN stays NaN.
 pub const EXP_MAX: f64 = 700.0;
 
-// The out-of-line entry points the JIT may call (sin/cos huge-argument reduction): the crate's
-// functions behind the C calling convention.
+// The out-of-line entry points the JIT calls (every kernel call by default; with inline kernels
+// only their rare inputs): the crate's functions behind the C calling convention.
 extern "C" fn libm_sin(x: f64) -> f64 {
     libm::sin(x)
 }

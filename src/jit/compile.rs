@@ -56,9 +56,10 @@ pub struct CompilerOptions {
     /// the interpreter's own computation). Off only to test the lowering of every operator.
     pub fold_constants: bool,
     /// Emit the `libm` kernels inline as IR (`jit::kernels`) instead of calling the crate's
-    /// functions. Both give the interpreter's bits. Off by default: measured on this code, the
-    /// inline translation (branches as selects) compiles ~40x slower and runs slower than the
-    /// calls (docs/kernels.md).
+    /// functions. Both give the interpreter's bits. Off by default: measured, the inline
+    /// translation (the crate's branches real on the common paths) compiles 10-80x slower and
+    /// runs no faster than the calls; with the single-pass allocator every block boundary
+    /// spills like a call (docs/kernels.md).
     pub inline_kernels: bool,
     /// Cranelift's mid-end optimiser (`opt_level = speed`: e-graph rewrites, value numbering)
     /// instead of `opt_level = none`. On by default: measured, `none` halves a 30-node law's

@@ -3,13 +3,15 @@
 //! interpreter calls through [`crate::gp::ops::LibmFn`]. Same constants, same float operations in
 //! the same order, same integer tricks on the bit patterns, so every result is the same double.
 //!
-//! Branches of the original become selects: every path is computed and the one the original
-//! takes is chosen, which is exact because each path's operations are unchanged. Two identities
-//! of IEEE round-to-nearest arithmetic are used to share work and are stated where used
-//! (`a + b == a - (-b)`, `(-a) / b == -(a / b)`); divisions of paths that exclude each other
-//! share one `fdiv` with selected operands. The only call left is the huge-argument reduction of
-//! `sin`/`cos` (`|x| >= 2^20 * pi/2`, infinities, NaN: the crate's `rem_pio2_large`), kept out of
-//! line in a cold block that calls the crate's function itself.
+//! The crate's branches are real where it pays: the common path of each kernel runs straight,
+//! and the rare inputs of sin/cos (`|x| >= 2^20 * pi/2`, inf, NaN: its `rem_pio2_large`), exp
+//! (`|x| >= 708.39`, NaN) and log (anything but a positive normal finite `x`) go to a cold block
+//! that calls the crate's own function out of line. Smaller branches inside a path become
+//! selects: every variant is computed and the one the original takes is chosen, which is exact
+//! because each variant's operations are unchanged. Two identities of IEEE round-to-nearest
+//! arithmetic are used to share work and are stated where used (`a + b == a - (-b)`,
+//! `(-a) / b == -(a / b)`); divisions of paths that exclude each other share one `fdiv` with
+//! selected operands.
 //!
 //! This module must never emit `fma`, `fmin`/`fmax`, or any float operation that the crate's
 //! code (built for x86_64 without FMA) does not perform.

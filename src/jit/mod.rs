@@ -5,7 +5,7 @@
 //! and the transcendental kernels ([`crate::gp::ops::LibmFn`], the `libm` crate's functions the
 //! interpreter calls) are calls to those very functions, or, with
 //! [`CompilerOptions::inline_kernels`], an inline operation-for-operation translation of that
-//! crate's code (module `kernels`) with no call except sin/cos's huge-argument path. Code memory
+//! crate's code (module `kernels`) whose only calls are the crate's functions for rare inputs. Code memory
 //! is owned by a shared handle and unmapped (`free_memory`) when the last [`CompiledLaw`] of its
 //! module is dropped, so a campaign compiling 100 000 laws keeps memory flat. It must never use
 //! Cranelift `fmin`/`fmax` (NaN rules differ from the interpreter's compare+select), never
