@@ -1,9 +1,9 @@
 //! The law as a compiled object (`jit::emit_object`, `command.shared_object`): `law.o` linked
 //! into `law.so` with the system's C compiler, loaded with `dlopen`, must give the reference
 //! interpreter's bits on random laws of the paper's operator set (and of every operator) and on
-//! inputs at the protected operators' thresholds. The one allowed difference is documented:
-//! sin/cos of a finite argument beyond 2^20 pi/2 go to the C library's sin/cos, which may differ
-//! in the last bit; every mismatch must be one of those. Also compiles and runs the C example of
+//! inputs at the protected operators' thresholds. The allowed differences are documented: the
+//! kernels' rare paths call the C library (sin/cos beyond 2^20 pi/2, exp below -708.39), which
+//! may differ in the last bit; every mismatch seen must be a huge sin/cos argument. Also compiles and runs the C example of
 //! docs/external-plant.md against an object.
 
 use std::path::Path;
@@ -145,8 +145,12 @@ fn law_so_matches_the_interpreter_bit_for_bit() {
 #[test]
 fn objects_are_self_contained_but_for_the_c_library() {
     let layout = InputLayout::sensors(2);
-    let e = Expr::parse("(+ (exp (log S0)) (tanh (/ S1 S0)))").unwrap();
+    let e = Expr::parse("(+ (* S0 S1) (tanh (/ S1 S0)))").unwrap();
     assert!(emit_object(&e, &layout).unwrap().imports.is_empty());
+    // exp's and log's cold paths (results below the normal range, NaN, inf) are the C
+    // library's too.
+    let e = Expr::parse("(+ (exp (log S0)) (tanh (/ S1 S0)))").unwrap();
+    assert_eq!(emit_object(&e, &layout).unwrap().imports, ["exp", "log"]);
     let e = Expr::parse("(* (cos S0) (sin S1))").unwrap();
     assert_eq!(emit_object(&e, &layout).unwrap().imports, ["cos", "sin"]);
 }

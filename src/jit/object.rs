@@ -2,9 +2,13 @@
 //! C++ or Fortran that link the exact law: one exported function
 //! `void law(const double *in, double *out)`, lowered by the very code the JIT uses
 //! ([`super::lower::build_function`]) with the kernels inline ([`CompilerOptions::inline_kernels`]),
-//! so the object needs no `mlc` symbol. The only calls left are sin's and cos's out-of-line
-//! path (|x| >= 2^20 pi/2, infinities, NaN), which here go to local wrappers around the C
-//! library's `sin`/`cos`; [`LawObject::imports`] lists every symbol the object leaves
+//! so the object needs no `mlc` symbol. The only calls left are the kernels' cold, out-of-line
+//! paths: sin's and cos's (|x| >= 2^20 pi/2, infinities, NaN), exp's (|x| >= 708.39, NaN; the
+//! protected exp clamps at 700, so only results below the normal range and NaN reach it) and
+//! log's (anything but a positive normal number; after the protection only inf and NaN). Here
+//! they go to local wrappers around the C library's function of the same name: the same value
+//! for the special inputs, possibly a last bit off the interpreter for huge sin/cos arguments
+//! and subnormal exp results. [`LawObject::imports`] lists every symbol the object leaves
 //! undefined. It must never lower an operator itself.
 
 use cranelift_codegen::Context;
@@ -38,7 +42,9 @@ fn c_library_name(f: LibmFn) -> Option<&'static str> {
     match f {
         LibmFn::Sin => Some("sin"),
         LibmFn::Cos => Some("cos"),
-        _ => None,
+        LibmFn::Exp => Some("exp"),
+        LibmFn::Log => Some("log"),
+        LibmFn::Tanh => None,
     }
 }
 
@@ -95,7 +101,7 @@ pub fn emit_object(expr: &Expr, layout: &InputLayout) -> Result<LawObject, JitEr
             continue;
         };
         let Some(c_name) = c_library_name(f) else {
-            // Only sin/cos have an out-of-line path in the inline lowering.
+            // Only sin, cos, exp and log have an out-of-line path in the inline lowering.
             return Err(JitError::Host(format!(
                 "the inline lowering called {} out of line",
                 f.symbol()
@@ -155,7 +161,7 @@ mod tests {
         let e = Expr::parse("(+ (sin S0) (exp (log S1)))").unwrap();
         let o = emit_object(&e, &InputLayout::sensors(2)).unwrap();
         assert_eq!(&o.bytes[..4], b"\x7fELF");
-        assert_eq!(o.imports, vec!["sin".to_string()]);
+        assert_eq!(o.imports, ["exp", "log", "sin"].map(String::from));
         let plain = emit_object(&Expr::parse("(* S0 2)").unwrap(), &InputLayout::sensors(1));
         assert!(plain.unwrap().imports.is_empty());
         assert!(emit_object(&Expr::parse("S3").unwrap(), &InputLayout::sensors(1)).is_err());
