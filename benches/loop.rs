@@ -13,7 +13,7 @@ use mlc::jit::Compiler;
 use mlc::jit::sample::LawSampler;
 use mlc::law::Law;
 use mlc::plant::{ActuatorKind, Plant};
-use mlc::rt::test_plant::Oscillator;
+use mlc::rt::oscillator::Oscillator;
 use mlc::rt::{InputBuilder, InputConfig, Loop, TimingStats};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;

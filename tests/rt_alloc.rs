@@ -15,7 +15,7 @@ use mlc::gp::{Expr, Interpreter};
 use mlc::jit::Compiler;
 use mlc::law::Law;
 use mlc::plant::ActuatorKind;
-use mlc::rt::test_plant::Oscillator;
+use mlc::rt::oscillator::Oscillator;
 use mlc::rt::{EpisodeConfig, EpisodeRunner, InputConfig, LiveConfig, LiveLoop, Loop, TimingStats};
 use mlc::sim::mixing_layer::{MixingLayer, MlConfig};
 

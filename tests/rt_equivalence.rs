@@ -9,7 +9,7 @@ use mlc::jit::Compiler;
 use mlc::jit::sample::LawSampler;
 use mlc::law::Law;
 use mlc::plant::{ActuatorKind, Plant};
-use mlc::rt::test_plant::Oscillator;
+use mlc::rt::oscillator::Oscillator;
 use mlc::rt::{EpisodeConfig, EpisodeRunner, InputConfig, UnforcedLaw, run_episode};
 use mlc::sim::Gmfm;
 use mlc::sim::mixing_layer::{MixingLayer, MlConfig};

@@ -11,9 +11,9 @@ use std::time::Duration;
 
 use mlc::gp::{Expr, Interpreter};
 use mlc::plant::{ActuatorKind, Plant, PlantFault};
+use mlc::rt::oscillator::Oscillator;
 use mlc::rt::protocol::{self, Description, Header, Kind, MAX_FRAME, flags};
 use mlc::rt::rig::RigServerConfig;
-use mlc::rt::test_plant::Oscillator;
 use mlc::rt::{EpisodeConfig, RigConfig, RigPlant, RigServer, RigServerStats, run_episode};
 
 fn localhost() -> SocketAddr {

@@ -8,7 +8,7 @@ use mlc::gp::{Expr, Interpreter};
 use mlc::jit::Compiler;
 use mlc::law::Law;
 use mlc::plant::ActuatorKind;
-use mlc::rt::test_plant::Oscillator;
+use mlc::rt::oscillator::Oscillator;
 use mlc::rt::{LiveConfig, LiveLoop, Pacing, SwapError};
 
 /// A law that counts its calls and its drops, and notes a drop inside the loop thread.

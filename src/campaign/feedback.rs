@@ -702,7 +702,7 @@ fn burst_plenum(plenum: &[f64], burst_hz: f64, dt: f64, n: usize, settle: usize)
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::rt::test_plant::DelayLine;
+    use crate::rt::oscillator::DelayLine;
     use crate::rt::{EpisodeConfig, InputConfig};
 
     /// Phase coherence and relays on a pure delay (see [`DelayLine`]): coherence 1, the lag of

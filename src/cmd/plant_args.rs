@@ -10,7 +10,7 @@ use mlc::jit::Compiler;
 use mlc::law::{InputLayout, Law};
 use mlc::plant::{ActuatorKind, Plant};
 use mlc::rt::InputConfig;
-use mlc::rt::test_plant::Oscillator;
+use mlc::rt::oscillator::Oscillator;
 use mlc::sim::mixing_layer::{Flow, MixingLayer, MlConfig};
 use mlc::sim::{Gmfm, Lorenz};
 

@@ -767,7 +767,7 @@ where
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::rt::test_plant::Oscillator;
+    use crate::rt::oscillator::Oscillator;
 
     struct Const(Vec<f64>);
     impl Law for Const {

@@ -11,9 +11,9 @@
 pub mod control;
 pub mod inputs;
 pub mod live;
+pub mod oscillator;
 pub mod protocol;
 pub mod rig;
-pub mod test_plant;
 pub mod timing;
 
 use thiserror::Error;
