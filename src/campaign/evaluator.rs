@@ -27,7 +27,7 @@ use super::command::CommandPlant;
 use super::config::{CampaignConfig, EvaluatorConfig, PlantKind, RetryPolicy};
 use super::evaluate::{Raw, Worker};
 use super::event::EvaluationState;
-use super::{CampaignError, PlantError};
+use super::{CampaignError, PlantError, WorkerError};
 
 pub mod slurm;
 
@@ -163,7 +163,7 @@ struct Workers {
 
 struct Lease<'w> {
     pool: &'w Workers,
-    worker: Option<Result<Worker, CampaignError>>,
+    worker: Option<Result<Worker, Arc<CampaignError>>>,
 }
 
 impl Workers {
@@ -171,7 +171,7 @@ impl Workers {
         let idle = self.idle.lock().ok().and_then(|mut v| v.pop());
         Lease {
             pool: self,
-            worker: Some(idle.map_or_else(|| Worker::new(&self.cfg, false), Ok)),
+            worker: Some(idle.map_or_else(|| Worker::new(&self.cfg, false).map_err(Arc::new), Ok)),
         }
     }
 }
@@ -319,7 +319,7 @@ impl Evaluator for InProcess {
                             let out = match (command, lease.worker.as_mut()) {
                                 (Some(c), _) => Ok(c.run(&batch[i])),
                                 (None, Some(Ok(w))) => w.measure(&laws[i], batch[i].seed).map(Ok),
-                                (None, Some(Err(e))) => Err(CampaignError::Worker(e.to_string())),
+                                (None, Some(Err(e))) => Err(WorkerError::Setup(e.clone()).into()),
                                 (None, None) => Err(CampaignError::Internal("empty lease")),
                             };
                             let wall = start.elapsed().as_nanos().min(u128::from(u64::MAX)) as u64;

@@ -74,10 +74,9 @@ pub enum CampaignError {
     Rig { addr: String, what: String },
     #[error("thread pool: {0}")]
     Pool(#[from] rayon::ThreadPoolBuildError),
-    /// An evaluator's own message: a worker that could not be set up (its error is shared by
-    /// every task of the thread that met it, so it travels as text) or a Slurm batch that failed.
+    /// An evaluator could not evaluate (a law that fails is an outcome, never this).
     #[error("evaluation worker: {0}")]
-    Worker(String),
+    Worker(#[from] WorkerError),
     #[error("no campaign with id {0}")]
     NoCampaign(i64),
     #[error("campaign {0} has no complete generation yet")]
@@ -106,6 +105,21 @@ pub enum CampaignError {
     /// A stored row that was asked for does not exist.
     #[error("{0}")]
     NotFound(String),
+}
+
+/// Why an evaluator could not evaluate a batch (not a law's failure: that is an outcome).
+#[derive(Debug, Error)]
+pub enum WorkerError {
+    /// A thread's worker could not be set up; every task of that thread reports this one
+    /// error, so it is shared.
+    #[error("{0}")]
+    Setup(std::sync::Arc<CampaignError>),
+    /// The Slurm cluster: a command that failed, a file it should have written, in its words.
+    #[error("slurm: {0}")]
+    Slurm(String),
+    /// A worker task could not write its result file (`mlc worker`).
+    #[error("{0}")]
+    ResultFile(Box<evaluator::slurm::manifest::ManifestError>),
 }
 
 /// Why a plant could not be built, driven or measured for a campaign or one of its runs.

@@ -9,6 +9,7 @@
 //! forcing see the same noise realisations and a report is reproducible. A caller may watch the
 //! runs and stop a study early ([`Observer`]). Nothing here writes the store.
 
+use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 
 use rayon::prelude::*;
@@ -19,11 +20,11 @@ use crate::gp::{Expr, Interpreter};
 use crate::law::Law;
 use crate::store::Store;
 
-use super::CampaignError;
 use super::config::{CampaignConfig, FlowCondition, OpenLoopSource, PlantKind};
 use super::evaluate::{ConstantLaw, Outcome, UnforcedCosts, Worker};
 use super::open_loop_reference;
 use super::summary::{mean_rms, summary};
+use super::{CampaignError, WorkerError};
 
 /// Seed tags of the robustness runs (disjoint from the campaign's own tags).
 const TAG_ROBUST_LAW: u64 = u64::MAX - 10;
@@ -199,12 +200,10 @@ pub fn robustness_observed(
         let unforced: Vec<UnforcedCosts> = seeds
             .par_iter()
             .map_init(
-                || Worker::new(&one, false),
+                || Worker::new(&one, false).map_err(Arc::new),
                 |w, &(s, _)| -> Result<UnforcedCosts, CampaignError> {
                     step()?;
-                    let w = w
-                        .as_mut()
-                        .map_err(|e| CampaignError::Worker(e.to_string()))?;
+                    let w = w.as_mut().map_err(|e| WorkerError::Setup(e.clone()))?;
                     let u = w
                         .unforced(&zero, s)?
                         .into_iter()
@@ -225,18 +224,16 @@ pub fn robustness_observed(
             (Subject::Law { .. }, Some(expr)) => seeds
                 .par_iter()
                 .map_init(
-                    || {
+                    || -> Result<_, Arc<CampaignError>> {
                         let w = Worker::new(&one, false)?;
                         // Each thread its own law: the reference interpreter is the JIT's
                         // bit-identical twin and needs no code memory per thread.
-                        let law = Interpreter::new(expr, &layout)?;
-                        Ok::<_, CampaignError>((w, law))
+                        let law = Interpreter::new(expr, &layout).map_err(CampaignError::from)?;
+                        Ok((w, law))
                     },
                     |state, &(_, s)| -> Result<Outcome, CampaignError> {
                         step()?;
-                        let (w, law) = state
-                            .as_mut()
-                            .map_err(|e| CampaignError::Worker(e.to_string()))?;
+                        let (w, law) = state.as_mut().map_err(|e| WorkerError::Setup(e.clone()))?;
                         let o = w.evaluate(law as &dyn Law, s, &pooled)?;
                         ran();
                         Ok(o)

@@ -54,7 +54,7 @@ pub enum SysidRunError {
         allowed: &'static str,
     },
     #[error("plant: {0}")]
-    Plant(String),
+    Plant(crate::campaign::PlantError),
     #[error("identification: {0}")]
     Numerics(#[from] NumericsError),
     #[error("stopped")]
@@ -178,7 +178,7 @@ impl SysidRequest {
     pub fn validate(&self) -> Result<(), SysidRunError> {
         self.plant
             .validate()
-            .map_err(|e| SysidRunError::Plant(e.to_string()))?;
+            .map_err(|e| SysidRunError::Plant(e.into()))?;
         range(
             "order",
             self.order as f64,
@@ -616,7 +616,7 @@ pub fn run_sysid_until(
     let holdout_repeats = req.holdout_repeats.unwrap_or(req.repeats);
     let total = req.repeats + holdout_repeats + req.map_seeds as usize;
     let done = AtomicUsize::new(0);
-    let template = MixingLayer::new(req.plant).map_err(|e| SysidRunError::Plant(e.to_string()))?;
+    let template = MixingLayer::new(req.plant).map_err(|e| SysidRunError::Plant(e.into()))?;
     let factor = req.factor();
     let settle_ticks = (req.settle / PLANT_DT).round() as usize;
     let n = ((req.t_run / req.dt).round() as usize).max(1);
@@ -776,7 +776,7 @@ pub fn run_sysid_until(
             &MAP_DUTY,
             CostSpec::default(),
         )
-        .map_err(|e| SysidRunError::Plant(e.to_string()))?;
+        .map_err(|e| SysidRunError::Plant(e.into()))?;
         maps.push(map);
         progress(done.fetch_add(1, Ordering::Relaxed) + 1, total);
     }

@@ -14,10 +14,10 @@ use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
-use crate::campaign::CampaignError;
 use crate::campaign::config::{CampaignConfig, Violation, Violations};
 use crate::campaign::evaluator::{EvalOutcome, Evaluator, Failure, Request, Sink};
 use crate::campaign::event::EvaluationState;
+use crate::campaign::{CampaignError, WorkerError};
 
 use super::client::{Client, Submission, TaskState};
 use super::manifest::{self, LOGS, MANIFEST, Manifest, RESULTS, ResultFile, SCRIPT};
@@ -52,7 +52,7 @@ impl std::fmt::Debug for Slurm {
 }
 
 fn worker_error(what: impl std::fmt::Display) -> CampaignError {
-    CampaignError::Worker(format!("slurm: {what}"))
+    WorkerError::Slurm(what.to_string()).into()
 }
 
 impl Slurm {

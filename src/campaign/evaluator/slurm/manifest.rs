@@ -16,12 +16,12 @@ use std::time::Duration;
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
-use crate::campaign::CampaignError;
 use crate::campaign::Raw;
 use crate::campaign::config::{CampaignConfig, EvaluatorConfig};
 use crate::campaign::evaluator::{
     EvalOutcome, Evaluator, Failure, InProcess, Request, RequestKey, Sink,
 };
+use crate::campaign::{CampaignError, WorkerError};
 use crate::gp::Expr;
 
 /// Version of the manifest and result formats; a worker refuses another.
@@ -258,7 +258,6 @@ pub fn run_task(
         positions: Vec::new(),
         written: 0,
         failed: 0,
-        error: None,
     };
     let mut batch = Vec::new();
     for p in m.positions(index) {
@@ -299,9 +298,6 @@ pub fn run_task(
     let mut ev = InProcess::new(&m.config, pool)?;
     let stop = AtomicBool::new(false);
     ev.evaluate(&batch, &stop, &mut sink)?;
-    if let Some(e) = sink.error.take() {
-        return Err(e);
-    }
     Ok(TaskReport {
         evaluated: sink.written,
         failed: sink.failed,
@@ -316,7 +312,6 @@ struct FileSink {
     positions: Vec<(RequestKey, usize)>,
     written: usize,
     failed: usize,
-    error: Option<ManifestError>,
 }
 
 impl Sink for FileSink {
@@ -343,9 +338,7 @@ impl Sink for FileSink {
         };
         let text = serde_json::to_vec(&file).map_err(CampaignError::Json)?;
         if let Err(e) = write_atomically(&result_path(&self.dir, p), &text) {
-            let msg = e.to_string();
-            self.error = Some(e);
-            return Err(CampaignError::Worker(msg));
+            return Err(WorkerError::ResultFile(Box::new(e)).into());
         }
         self.written += 1;
         Ok(())
