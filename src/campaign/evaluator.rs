@@ -186,6 +186,23 @@ impl Drop for Lease<'_> {
     }
 }
 
+/// A sink that keeps every outcome in arrival order, for a caller that needs them all before it
+/// acts on any (a generation's reference runs); `.1` is its poll interval.
+pub(crate) struct Collect(pub Vec<EvalOutcome>, pub Duration);
+
+impl Sink for Collect {
+    fn outcome(&mut self, o: EvalOutcome) -> Result<(), CampaignError> {
+        self.0.push(o);
+        Ok(())
+    }
+    fn idle(&mut self) -> Result<(), CampaignError> {
+        Ok(())
+    }
+    fn poll_interval(&self) -> Duration {
+        self.1
+    }
+}
+
 /// One request's measurement, a failure, or what stops the campaign.
 type Measured = Result<Result<Vec<Raw>, Failure>, CampaignError>;
 
@@ -416,22 +433,6 @@ mod tests {
         }
     }
 
-    #[derive(Default)]
-    struct Collect(Vec<EvalOutcome>);
-
-    impl Sink for Collect {
-        fn outcome(&mut self, o: EvalOutcome) -> Result<(), CampaignError> {
-            self.0.push(o);
-            Ok(())
-        }
-        fn idle(&mut self) -> Result<(), CampaignError> {
-            Ok(())
-        }
-        fn poll_interval(&self) -> Duration {
-            Duration::from_millis(10)
-        }
-    }
-
     fn batch(seeds: &[u64]) -> Vec<Request> {
         let expr = Expr::parse("(+ S0 1)").unwrap();
         seeds
@@ -458,7 +459,7 @@ mod tests {
             fail_first: 1,
             calls: Vec::new(),
         };
-        let mut sink = Collect::default();
+        let mut sink = Collect(Vec::new(), Duration::from_millis(10));
         let policy = RetryPolicy { max_attempts: 2 };
         evaluate_with_retry(&mut ev, policy, &b, &stop, &mut sink).unwrap();
         assert_eq!(ev.calls, vec![3, 2]);
@@ -479,7 +480,7 @@ mod tests {
             fail_first: 5,
             calls: Vec::new(),
         };
-        let mut sink = Collect::default();
+        let mut sink = Collect(Vec::new(), Duration::from_millis(10));
         let policy = RetryPolicy { max_attempts: 3 };
         evaluate_with_retry(&mut ev, policy, &b[..1], &stop, &mut sink).unwrap();
         assert_eq!(ev.calls, vec![1, 1, 1]);

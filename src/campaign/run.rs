@@ -36,7 +36,7 @@ use super::config::{CampaignConfig, Objective, PlantKind, ReferencePolicy, StopR
 use super::evaluate::{
     ConstantLaw, FINAL_SLOT, Outcome, UnforcedCosts, Worker, combine, j_of_cost,
 };
-use super::evaluator::{self, EvalOutcome, Evaluator, Request, RequestKey, Sink};
+use super::evaluator::{self, Collect, EvalOutcome, Evaluator, Request, RequestKey, Sink};
 use super::event::{EndReason, EvaluationState, Event, EventKind, GenerationStatistics};
 use super::open_loop_reference;
 use super::summary::{Summary, summary};
@@ -626,19 +626,6 @@ impl<'s> Runner<'s> {
         g: u32,
         seeds: &[u64],
     ) -> Result<Vec<UnforcedRun>, CampaignError> {
-        struct Collect(Vec<EvalOutcome>, Duration);
-        impl Sink for Collect {
-            fn outcome(&mut self, o: EvalOutcome) -> Result<(), CampaignError> {
-                self.0.push(o);
-                Ok(())
-            }
-            fn idle(&mut self) -> Result<(), CampaignError> {
-                Ok(())
-            }
-            fn poll_interval(&self) -> Duration {
-                self.1
-            }
-        }
         let zero = Expr::parse_with_layout("0", &self.layout)?;
         let batch: Vec<Request> = seeds
             .iter()
