@@ -62,9 +62,10 @@ fn case_strategy() -> impl Strategy<Value = Case> {
 fn jit_matches_interpreter_bit_for_bit() {
     let compilers = [
         Compiler::new().unwrap(),
-        // opt_level none: no e-graph rewrite may be what made the two agree.
+        // opt_level speed: Cranelift's e-graph rewrites on top of the lowering's own must not
+        // change a bit either.
         Compiler::with_options(CompilerOptions {
-            optimize: false,
+            optimize: true,
             ..CompilerOptions::default()
         })
         .unwrap(),

@@ -329,13 +329,20 @@ fn lower1(l: Lowering, x: f64) -> f64 {
     }
 }
 
+/// The divisor a protected division uses: `|b| < eps ? copysign(eps, b) : b`. A function of `b`
+/// alone, so the JIT computes it at compile time when `b` is a constant.
+#[inline(always)]
+pub fn protected_divisor(eps: f64, b: f64) -> f64 {
+    if b.abs() < eps { eps.copysign(b) } else { b }
+}
+
 #[inline(always)]
 fn lower2(l: Lowering, a: f64, b: f64) -> f64 {
     match l {
         Lowering::Add => a + b,
         Lowering::Sub => a - b,
         Lowering::Mul => a * b,
-        Lowering::ProtectedDiv { eps } => a / if b.abs() < eps { eps.copysign(b) } else { b },
+        Lowering::ProtectedDiv { eps } => a / protected_divisor(eps, b),
         _ => {
             debug_assert!(false, "unary lowering {l:?} applied to two operands");
             f64::NAN

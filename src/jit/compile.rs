@@ -2,7 +2,9 @@
 //! A module's code is unmapped with `free_memory` exactly once, when the last handle into it is
 //! dropped; nothing here may hand out a pointer that outlives that handle without saying so.
 
+use std::any::Any;
 use std::borrow::Borrow;
+use std::cell::Cell;
 use std::fmt;
 use std::sync::{Arc, Mutex, PoisonError};
 use std::time::{Duration, Instant};
@@ -11,6 +13,7 @@ use cranelift_codegen::Context;
 use cranelift_codegen::ir;
 use cranelift_codegen::isa::OwnedTargetIsa;
 use cranelift_codegen::settings::{self, Configurable};
+use cranelift_codegen::timing;
 use cranelift_frontend::FunctionBuilderContext;
 use cranelift_jit::{JITBuilder, JITModule};
 use cranelift_module::{FuncId, Module, default_libcall_names};
@@ -20,7 +23,8 @@ use crate::gp::ops::{LIBM, LibmFn};
 use crate::law::{InputLayout, Law};
 
 use super::error::JitError;
-use super::lower::{LawSource, LibmImports, build_function, build_kernel_function};
+use super::lower::{Calls, LawSource, LibmImports, build_function, build_kernel_function};
+use super::memory::{CodePool, PooledMemory};
 
 /// The native signature of a compiled law: reads `n_inputs` doubles from `inputs`, writes
 /// `n_outputs` doubles to `outputs`. Calling it is `unsafe`: the pointers must be valid for those
@@ -61,10 +65,17 @@ pub struct CompilerOptions {
     /// spills like a call (docs/kernels.md).
     pub inline_kernels: bool,
     /// Cranelift's mid-end optimiser (`opt_level = speed`: e-graph rewrites, value numbering)
-    /// instead of `opt_level = none`. On by default: measured, `none` halves a 30-node law's
-    /// compile time but its calls are up to 1.5x slower (arithmetic laws of 100 nodes), and a
-    /// law is called ~12 000 times per evaluation (docs/performance.md).
+    /// instead of `opt_level = none`. Off by default: the lowering does the exact part of what
+    /// the e-graph did for laws (constant folding, value numbering, constant divisors, call-free
+    /// subtrees after the calls), so calls are as fast and compiles ~25 % faster
+    /// (docs/performance.md, 22 Dec).
     pub optimize: bool,
+    /// Keep Cranelift's per-pass timing (`cranelift_codegen::timing::take_current`) on the
+    /// compiling threads. Off by default: each pass then costs no clock reads and no allocation.
+    pub pass_timing: bool,
+    /// Write each module's code into pages freed modules left (x86_64), instead of a fresh
+    /// mapping per module. On by default: ~12 us less per compile here (`jit::memory`).
+    pub reuse_code_memory: bool,
 }
 
 impl Default for CompilerOptions {
@@ -74,7 +85,9 @@ impl Default for CompilerOptions {
             verifier: cfg!(debug_assertions),
             fold_constants: true,
             inline_kernels: false,
-            optimize: true,
+            optimize: false,
+            pass_timing: false,
+            reuse_code_memory: true,
         }
     }
 }
@@ -240,14 +253,48 @@ pub(crate) fn host_isa(options: &CompilerOptions, pic: bool) -> Result<OwnedTarg
         .map_err(|e| JitError::Host(e.to_string()))
 }
 
+/// A pass profiler that measures nothing: Cranelift's default one reads the clock twice and
+/// allocates a token per pass.
+struct NoPassTiming;
+
+impl timing::Profiler for NoPassTiming {
+    fn start_pass(&self, _pass: timing::Pass) -> Box<dyn Any> {
+        // A zero-sized box does not allocate.
+        Box::new(())
+    }
+}
+
+thread_local! {
+    /// Whether this thread's Cranelift profiler is [`NoPassTiming`].
+    static NO_PASS_TIMING: Cell<bool> = const { Cell::new(false) };
+}
+
+/// Install the pass profiler `timing` asks for on this thread, if it is not already there.
+fn set_pass_timing(timing: bool) {
+    NO_PASS_TIMING.with(|quiet| {
+        if quiet.get() == timing {
+            quiet.set(!timing);
+            let profiler: Box<dyn timing::Profiler> = if timing {
+                Box::new(timing::DefaultProfiler)
+            } else {
+                Box::new(NoPassTiming)
+            };
+            drop(timing::set_thread_profiler(profiler));
+        }
+    });
+}
+
 /// Compiles expressions to native code. Build it once (ISA detection and flag parsing happen
 /// here) and share it: it is `Send + Sync`, and compiles on several threads at once.
 pub struct Compiler {
     isa: OwnedTargetIsa,
     options: CompilerOptions,
     /// Cranelift contexts kept warm between compiles (their buffers stay allocated); one per
-    /// concurrently compiling thread at most.
-    scratch: Mutex<Vec<Scratch>>,
+    /// concurrently compiling thread at most. Boxed: a `Context` is ~7 kB, moved in and out of
+    /// this list at every compile.
+    scratch: Mutex<Vec<Box<Scratch>>>,
+    /// Pages of freed modules, for the next ones (`reuse_code_memory`).
+    code_pool: Arc<CodePool>,
 }
 
 struct Scratch {
@@ -265,7 +312,7 @@ impl fmt::Debug for Compiler {
 }
 
 impl Compiler {
-    /// A compiler with the default options (opt_level speed, single-pass register allocation).
+    /// A compiler with the default options (opt_level none, single-pass register allocation).
     pub fn new() -> Result<Compiler, JitError> {
         Compiler::with_options(CompilerOptions::default())
     }
@@ -277,6 +324,7 @@ impl Compiler {
             isa,
             options,
             scratch: Mutex::new(Vec::new()),
+            code_pool: Arc::new(CodePool::default()),
         })
     }
 
@@ -284,10 +332,17 @@ impl Compiler {
         &self.options
     }
 
-    fn new_module(&self) -> CodeMemory {
+    /// A module; `imports` when its code calls the kernels by name (the inline kernels' rare
+    /// paths, `compile_kernel`) rather than by address.
+    fn new_module(&self, imports: bool) -> CodeMemory {
         let mut builder = JITBuilder::with_isa(self.isa.clone(), default_libcall_names());
-        for f in LIBM {
-            builder.symbol(f.symbol(), f.function() as *const u8);
+        if imports {
+            for f in LIBM {
+                builder.symbol(f.symbol(), f.function() as *const u8);
+            }
+        }
+        if self.options.reuse_code_memory && cfg!(target_arch = "x86_64") {
+            builder.memory_provider(Box::new(PooledMemory::new(Arc::clone(&self.code_pool))));
         }
         CodeMemory(Mutex::new(Some(JITModule::new(builder))))
     }
@@ -296,7 +351,7 @@ impl Compiler {
     /// own.
     pub fn compile_kernel(&self, f: LibmFn) -> Result<CompiledKernel, JitError> {
         // An error drops `code`, which frees whatever was already emitted.
-        let mut code = self.new_module();
+        let mut code = self.new_module(true);
         let module = code.module_mut();
         let mut signature = module.make_signature();
         signature.params.push(ir::AbiParam::new(ir::types::F64));
@@ -355,8 +410,9 @@ impl Compiler {
                 .map_err(|(kind, i)| JitError::layout(law, kind, i, layout))?;
         }
 
+        set_pass_timing(self.options.pass_timing);
         // From here on an error drops `code`, which frees whatever was already emitted.
-        let mut code = self.new_module();
+        let mut code = self.new_module(self.options.inline_kernels);
         let module = code.module_mut();
 
         let ptr_type = module.target_config().pointer_type();
@@ -370,12 +426,14 @@ impl Compiler {
             .lock()
             .unwrap_or_else(PoisonError::into_inner)
             .pop()
-            .unwrap_or_else(|| Scratch {
-                ctx: module.make_context(),
-                fctx: FunctionBuilderContext::new(),
+            .unwrap_or_else(|| {
+                Box::new(Scratch {
+                    ctx: module.make_context(),
+                    fctx: FunctionBuilderContext::new(),
+                })
             });
         module.clear_context(&mut scratch.ctx);
-        let Scratch { ctx, fctx } = &mut scratch;
+        let Scratch { ctx, fctx } = &mut *scratch;
         let mut defined: Vec<(FuncId, Duration, usize)> = Vec::with_capacity(exprs.len());
         for (law, expr) in exprs.iter().enumerate() {
             let expr = expr.borrow();
@@ -395,6 +453,7 @@ impl Compiler {
                     layout,
                     fold_constants: self.options.fold_constants,
                     inline_kernels: self.options.inline_kernels,
+                    calls: Calls::Direct,
                     index: law,
                 },
             )?;
@@ -521,6 +580,98 @@ mod tests {
     }
 
     #[test]
+    fn the_lowerings_rewrites_keep_the_bits() {
+        // Repeated subtrees and divisors (value numbering), constant divisors at and around the
+        // guard's threshold (decided at compile time), call-free subtrees beside calls (emitted
+        // after them), at both opt levels and with folding off.
+        let laws = [
+            "(+ (sin S0) (sin S0))",
+            "(* (/ S0 S1) (/ S2 S1))",
+            "(root (/ S0 1e-3) (/ S0 -1e-3) (/ S0 9.999e-4) (/ S0 -9.999e-4) (/ S0 0) (/ S0 -0))",
+            "(- (* (+ S0 S1) (- S2 0.5)) (tanh (exp (cos S1))))",
+            "(/ (log (* S0 S2)) (+ (sin (* S0 S2)) (* S0 S2)))",
+            "(root (sin S0) (* (sin S0) S1) (/ S1 (sin S0)))",
+        ];
+        let inputs = [
+            [0.5, -0.25, 1e-4],
+            [-0.0, 0.0, 9.999e-4],
+            [710.0, -1e300, f64::NAN],
+            [1e-310, f64::INFINITY, -1.0],
+        ];
+        for options in [
+            CompilerOptions::default(),
+            CompilerOptions {
+                optimize: true,
+                ..CompilerOptions::default()
+            },
+            CompilerOptions {
+                fold_constants: false,
+                ..CompilerOptions::default()
+            },
+        ] {
+            let c = Compiler::with_options(options).unwrap();
+            for s in laws {
+                let e = Expr::parse(s).unwrap();
+                let layout = InputLayout::sensors(3);
+                let law = c.compile(&e, &layout).unwrap();
+                let interp = Interpreter::new(&e, &layout).unwrap();
+                for x in &inputs {
+                    let mut a = vec![0.0; e.n_outputs()];
+                    let mut b = vec![0.0; e.n_outputs()];
+                    law.eval(x, &mut a);
+                    interp.eval(x, &mut b);
+                    for (p, q) in a.iter().zip(&b) {
+                        assert!(
+                            p.to_bits() == q.to_bits() || (p.is_nan() && q.is_nan()),
+                            "{s} at {x:?} ({options:?}): {p} vs {q}"
+                        );
+                    }
+                }
+            }
+        }
+        // Value numbering did happen: the repeated call is emitted once.
+        let c = Compiler::new().unwrap();
+        let bytes = |s: &str| {
+            c.compile(&Expr::parse(s).unwrap(), &InputLayout::sensors(2))
+                .unwrap()
+                .stats()
+                .code_bytes
+        };
+        assert!(bytes("(+ (sin S0) (sin S0))") < bytes("(+ (sin S0) (sin S1))"));
+    }
+
+    #[test]
+    fn freed_code_memory_is_reused_and_stays_correct() {
+        let c = Compiler::new().unwrap();
+        let layout = InputLayout::sensors(2);
+        let a = Expr::parse("(+ S0 S1)").unwrap();
+        let b = Expr::parse("(* (sin S0) S1)").unwrap();
+        let first = c.compile(&a, &layout).unwrap();
+        let address = first.raw() as usize;
+        drop(first);
+        // The next module writes into the pages the freed one left (x86_64), and runs.
+        let second = c.compile(&b, &layout).unwrap();
+        if cfg!(target_arch = "x86_64") {
+            assert_eq!(second.raw() as usize, address);
+        }
+        let mut out = [0.0];
+        second.eval(&[0.5, 2.0], &mut out);
+        assert_eq!(out[0], libm::sin(0.5) * 2.0);
+        // A batch larger than one region, and laws kept while others are freed.
+        let exprs: Vec<Expr> = (0..400)
+            .map(|i| Expr::parse(&format!("(+ (* S0 {}) (sin S1))", i as f64 * 0.01)).unwrap())
+            .collect();
+        let batch = c.compile_batch(&exprs, &layout).unwrap();
+        let keep = batch[399].clone();
+        drop(batch);
+        let again = c.compile_batch(&exprs[..10], &layout).unwrap();
+        for (i, law) in again.iter().enumerate().chain([(399, &keep)]) {
+            law.eval(&[1.5, -0.5], &mut out);
+            assert_eq!(out[0], 1.5 * (i as f64 * 0.01) + libm::sin(-0.5), "law {i}");
+        }
+    }
+
+    #[test]
     fn very_deep_and_wide_laws_compile() {
         use crate::gp::expr::{NodeKind, Tree};
         use crate::gp::ops::Op;
@@ -555,21 +706,18 @@ mod tests {
         let f = c.isa.flags();
         assert!(!f.is_pic());
         assert!(!f.use_colocated_libcalls());
-        assert_eq!(f.opt_level(), settings::OptLevel::Speed);
+        assert_eq!(f.opt_level(), settings::OptLevel::None);
         assert_eq!(f.enable_verifier(), cfg!(debug_assertions));
         assert_eq!(
             f.regalloc_algorithm(),
             settings::RegallocAlgorithm::SinglePass
         );
-        let unoptimised = Compiler::with_options(CompilerOptions {
-            optimize: false,
+        let optimised = Compiler::with_options(CompilerOptions {
+            optimize: true,
             ..CompilerOptions::default()
         })
         .unwrap();
-        assert_eq!(
-            unoptimised.isa.flags().opt_level(),
-            settings::OptLevel::None
-        );
+        assert_eq!(optimised.isa.flags().opt_level(), settings::OptLevel::Speed);
     }
 
     #[test]

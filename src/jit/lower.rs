@@ -7,13 +7,13 @@
 //! interpreter performs at run time, so the result is the same double.
 
 use cranelift_codegen::ir::condcodes::FloatCC;
-use cranelift_codegen::ir::{self, FuncRef, InstBuilder, MemFlagsData, Value, types::F64};
+use cranelift_codegen::ir::{self, FuncRef, InstBuilder, MemFlagsData, SigRef, Value, types::F64};
 use cranelift_frontend::{FunctionBuilder, FunctionBuilderContext};
 use cranelift_module::{FuncId, Linkage, Module};
 
-use crate::gp::expr::{Expr, NodeKind};
-use crate::gp::ops::{LIBM, LibmFn, Lowering, Op};
-use crate::law::InputLayout;
+use crate::gp::expr::{Expr, Node, NodeKind};
+use crate::gp::ops::{LIBM, LibmFn, Lowering, Op, protected_divisor};
+use crate::law::{InputKind, InputLayout};
 
 use super::error::JitError;
 use super::kernels::KernelEmitter;
@@ -54,6 +54,33 @@ enum Operand {
     Val(Value),
 }
 
+impl Operand {
+    /// Identity for value numbering: a constant by its bits, a value by its number.
+    fn key(self) -> Key {
+        match self {
+            Operand::Const(c) => Key::Const(c.to_bits()),
+            Operand::Val(v) => Key::Val(v),
+        }
+    }
+}
+
+#[derive(Clone, Copy, PartialEq, Eq)]
+enum Key {
+    Const(u64),
+    Val(Value),
+    None,
+}
+
+/// How called kernels are reached.
+#[derive(Clone, Copy, PartialEq, Eq, Debug)]
+pub(crate) enum Calls {
+    /// Through module imports, resolved by symbol at finalisation (object files).
+    Imported,
+    /// Through the function's address as a constant (`call_indirect`): no import, no
+    /// relocation, no symbol lookup. Only for code that runs in this process (the JIT).
+    Direct,
+}
+
 struct Emitter<'a, 'b> {
     b: FunctionBuilder<'b>,
     module: &'a mut dyn Module,
@@ -62,6 +89,31 @@ struct Emitter<'a, 'b> {
     refs: Vec<(LibmFn, FuncRef)>,
     /// Emit the kernels inline (else call the crate's functions).
     inline: bool,
+    calls: Calls,
+    /// The kernels' signature in this function, for direct calls.
+    kernel_sig: Option<SigRef>,
+    /// Value numbering: every operator applied to the same operands (constants by bits) is
+    /// emitted once. Exact: each operator, kernels included, is a pure function of its operands,
+    /// so a second occurrence computes the very same double. A short list searched linearly
+    /// (cheaper than hashing at GP sizes), bounded so huge laws stay linear.
+    memo: Vec<(MemoKey, Value)>,
+}
+
+type MemoKey = (Op, Key, Key);
+
+/// Operations value numbering remembers per function.
+const MEMO_LEN: usize = 256;
+
+impl Emitter<'_, '_> {
+    fn recall(&self, key: &MemoKey) -> Option<Value> {
+        self.memo.iter().find(|(k, _)| k == key).map(|&(_, v)| v)
+    }
+
+    fn remember(&mut self, key: MemoKey, v: Value) {
+        if self.memo.len() < MEMO_LEN {
+            self.memo.push((key, v));
+        }
+    }
 }
 
 impl Emitter<'_, '_> {
@@ -94,8 +146,26 @@ impl Emitter<'_, '_> {
             };
             return Ok(KernelEmitter { b: &mut self.b }.emit(f, x, fallback));
         }
-        let fref = self.func_ref(f)?;
-        let call = self.b.ins().call(fref, &[x]);
+        let call = match self.calls {
+            Calls::Imported => {
+                let fref = self.func_ref(f)?;
+                self.b.ins().call(fref, &[x])
+            }
+            Calls::Direct => {
+                let sig = match self.kernel_sig {
+                    Some(s) => s,
+                    None => {
+                        let s = self.b.import_signature(self.imports.signature.clone());
+                        self.kernel_sig = Some(s);
+                        s
+                    }
+                };
+                let ptr = self.module.target_config().pointer_type();
+                // The address of a function of this binary: valid as long as the process.
+                let callee = self.b.ins().iconst(ptr, f.function() as usize as i64);
+                self.b.ins().call_indirect(sig, callee, &[x])
+            }
+        };
         Ok(self.b.inst_results(call)[0])
     }
 
@@ -138,18 +208,29 @@ impl Emitter<'_, '_> {
         })
     }
 
+    /// `|b| < eps ? copysign(eps, b) : b`, once per divisor value (laws divide by the same
+    /// input or subtree often).
+    fn divisor(&mut self, eps: f64, b: Value) -> Value {
+        let key = (Op::Div, Key::None, Key::Val(b));
+        if let Some(d) = self.recall(&key) {
+            return d;
+        }
+        let abs = self.b.ins().fabs(b);
+        let epsv = self.b.ins().f64const(eps);
+        let cond = self.b.ins().fcmp(FloatCC::LessThan, abs, epsv);
+        let signed = self.b.ins().fcopysign(epsv, b);
+        let d = self.b.ins().select(cond, signed, b);
+        self.remember(key, d);
+        d
+    }
+
     fn binary(&mut self, l: Lowering, a: Value, b: Value) -> Result<Value, JitError> {
         Ok(match l {
             Lowering::Add => self.b.ins().fadd(a, b),
             Lowering::Sub => self.b.ins().fsub(a, b),
             Lowering::Mul => self.b.ins().fmul(a, b),
             Lowering::ProtectedDiv { eps } => {
-                // a / (|b| < eps ? copysign(eps, b) : b)
-                let abs = self.b.ins().fabs(b);
-                let epsv = self.b.ins().f64const(eps);
-                let cond = self.b.ins().fcmp(FloatCC::LessThan, abs, epsv);
-                let signed = self.b.ins().fcopysign(epsv, b);
-                let d = self.b.ins().select(cond, signed, b);
+                let d = self.divisor(eps, b);
                 self.b.ins().fdiv(a, d)
             }
             _ => return Err(JitError::ArityMismatch { lowering: l }),
@@ -163,6 +244,7 @@ pub(crate) struct LawSource<'a> {
     pub layout: &'a InputLayout,
     pub fold_constants: bool,
     pub inline_kernels: bool,
+    pub calls: Calls,
     /// Position in the batch, for error messages.
     pub index: usize,
 }
@@ -181,6 +263,7 @@ pub(crate) fn build_function(
         layout,
         fold_constants,
         inline_kernels,
+        calls,
         index: law,
     } = law;
     let frontend_config = module.target_config();
@@ -198,35 +281,56 @@ pub(crate) fn build_function(
         imports,
         refs: Vec::with_capacity(LIBM.len()),
         inline: inline_kernels,
+        calls,
+        kernel_sig: None,
+        memo: Vec::new(),
     };
-    let mut loaded: Vec<Option<Value>> = vec![None; layout.len()];
+    let mut leaves = Leaves {
+        inputs,
+        flags: load_flags,
+        loaded: vec![None; layout.len()],
+        layout,
+        law,
+    };
     let mut stack: Vec<Operand> = Vec::with_capacity(16);
+    let mut pending: Vec<Pending> = Vec::with_capacity(16);
     for (k, tree) in expr.outputs().iter().enumerate() {
-        for node in tree.nodes() {
-            match node.kind {
-                NodeKind::Const(c) => stack.push(Operand::Const(c)),
-                NodeKind::Input(kind, i) => {
-                    let pos = layout
-                        .position(kind, i as usize)
-                        .ok_or_else(|| JitError::layout(law, kind, i, layout))?;
-                    let v = match loaded[pos] {
-                        Some(v) => v,
-                        None => {
-                            let v = e.b.ins().load(F64, load_flags, inputs, offset(pos)?);
-                            loaded[pos] = Some(v);
-                            v
-                        }
-                    };
-                    stack.push(Operand::Val(v));
-                }
-                NodeKind::Op(op) => {
-                    let r = apply(&mut e, &mut stack, op, fold_constants)?;
-                    stack.push(r);
-                }
+        let nodes = tree.nodes();
+        // Subtrees without a kernel call are emitted where their value is used, after the
+        // calls of their sibling: so their values are not live across those calls (which
+        // clobber every float register: a spill and a reload each). Independent subtrees
+        // compute the same doubles in any order, so this changes no bit.
+        let pure = call_free(nodes, fold_constants);
+        for (i, node) in nodes.iter().enumerate() {
+            if pure[i] {
+                let arity = node.kind.arity();
+                pending.truncate(pending.len().saturating_sub(arity));
+                pending.push(Pending::Lazy(i));
+                continue;
             }
+            let NodeKind::Op(op) = node.kind else {
+                return Err(JitError::Malformed { law });
+            };
+            let arity = op.arity();
+            if pending.len() < arity {
+                return Err(JitError::Malformed { law });
+            }
+            for p in pending.split_off(pending.len() - arity) {
+                let o = match p {
+                    Pending::Ready(o) => o,
+                    Pending::Lazy(j) => eager(&mut e, &mut leaves, nodes, j, fold_constants)?,
+                };
+                stack.push(o);
+            }
+            let r = apply(&mut e, &mut stack, op, fold_constants)?;
+            pending.push(Pending::Ready(r));
         }
-        let r = stack.pop().ok_or(JitError::Malformed { law })?;
-        if !stack.is_empty() {
+        let r = match pending.pop() {
+            Some(Pending::Ready(o)) => o,
+            Some(Pending::Lazy(j)) => eager(&mut e, &mut leaves, nodes, j, fold_constants)?,
+            None => return Err(JitError::Malformed { law }),
+        };
+        if !pending.is_empty() || !stack.is_empty() {
             return Err(JitError::Malformed { law });
         }
         let v = e.value(r);
@@ -235,6 +339,94 @@ pub(crate) fn build_function(
     e.b.ins().return_(&[]);
     e.b.finalize(frontend_config);
     Ok(())
+}
+
+/// An operand of an operator whose subtree calls a kernel: emitted, or a call-free subtree (by
+/// its root's index) not emitted yet.
+#[derive(Clone, Copy)]
+enum Pending {
+    Ready(Operand),
+    Lazy(usize),
+}
+
+/// Whether each node's subtree calls no kernel (constant subtrees fold to no call).
+fn call_free(nodes: &[Node], fold: bool) -> Vec<bool> {
+    // (call-free, constants only) of the subtrees waiting for their parent.
+    let mut stack: Vec<(bool, bool)> = Vec::with_capacity(16);
+    let mut out = Vec::with_capacity(nodes.len());
+    for node in nodes {
+        let (free, constant) = match node.kind {
+            NodeKind::Const(_) => (true, true),
+            NodeKind::Input(..) => (true, false),
+            NodeKind::Op(op) => {
+                let children = stack.split_off(stack.len().saturating_sub(op.arity()));
+                let constant = children.iter().all(|c| c.1);
+                let free =
+                    (fold && constant) || (op.libm().is_none() && children.iter().all(|c| c.0));
+                (free, constant)
+            }
+        };
+        stack.push((free, constant));
+        out.push(free);
+    }
+    out
+}
+
+/// Input loads of one function: each input loaded at most once.
+struct Leaves<'l> {
+    inputs: Value,
+    flags: MemFlagsData,
+    loaded: Vec<Option<Value>>,
+    layout: &'l InputLayout,
+    law: usize,
+}
+
+impl Leaves<'_> {
+    fn input(
+        &mut self,
+        e: &mut Emitter<'_, '_>,
+        kind: InputKind,
+        i: u16,
+    ) -> Result<Value, JitError> {
+        let pos = self
+            .layout
+            .position(kind, i as usize)
+            .ok_or_else(|| JitError::layout(self.law, kind, i, self.layout))?;
+        Ok(match self.loaded[pos] {
+            Some(v) => v,
+            None => {
+                let v = e.b.ins().load(F64, self.flags, self.inputs, offset(pos)?);
+                self.loaded[pos] = Some(v);
+                v
+            }
+        })
+    }
+}
+
+/// Emit the subtree rooted at `root` now, in postfix order.
+fn eager(
+    e: &mut Emitter<'_, '_>,
+    leaves: &mut Leaves<'_>,
+    nodes: &[Node],
+    root: usize,
+    fold: bool,
+) -> Result<Operand, JitError> {
+    let mut stack: Vec<Operand> = Vec::with_capacity(8);
+    let start = root + 1 - nodes[root].size as usize;
+    for node in &nodes[start..=root] {
+        match node.kind {
+            NodeKind::Const(c) => stack.push(Operand::Const(c)),
+            NodeKind::Input(kind, i) => stack.push(Operand::Val(leaves.input(e, kind, i)?)),
+            NodeKind::Op(op) => {
+                let r = apply(e, &mut stack, op, fold)?;
+                stack.push(r);
+            }
+        }
+    }
+    match (stack.pop(), stack.is_empty()) {
+        (Some(o), true) => Ok(o),
+        _ => Err(JitError::Malformed { law: leaves.law }),
+    }
 }
 
 /// A builder positioned in `func`'s sealed entry block, and that block's parameters (the
@@ -273,6 +465,9 @@ pub(crate) fn build_kernel_function(
         imports,
         refs: Vec::with_capacity(1),
         inline: inline_kernels,
+        calls: Calls::Imported,
+        kernel_sig: None,
+        memo: Vec::new(),
     };
     let y = e.call(f, x)?;
     e.b.ins().return_(&[y]);
@@ -293,17 +488,40 @@ fn apply(
         if let (true, Operand::Const(c)) = (fold, x) {
             return Ok(Operand::Const(op.apply1(c)));
         }
+        let key = (op, x.key(), Key::None);
+        if let Some(v) = e.recall(&key) {
+            return Ok(Operand::Val(v));
+        }
         let xv = e.value(x);
-        Ok(Operand::Val(e.unary(l, xv)?))
+        let v = e.unary(l, xv)?;
+        e.remember(key, v);
+        Ok(Operand::Val(v))
     } else {
         let bo = stack.pop().ok_or_else(underflow)?;
         let ao = stack.pop().ok_or_else(underflow)?;
         if let (true, Operand::Const(a), Operand::Const(b)) = (fold, ao, bo) {
             return Ok(Operand::Const(op.apply2(a, b)));
         }
-        let av = e.value(ao);
-        let bv = e.value(bo);
-        Ok(Operand::Val(e.binary(l, av, bv)?))
+        let key = (op, ao.key(), bo.key());
+        if let Some(v) = e.recall(&key) {
+            return Ok(Operand::Val(v));
+        }
+        let v = match (fold, l, bo) {
+            // The guard depends on the divisor alone: with a constant divisor it is decided
+            // here, by the interpreter's own function, and one division remains.
+            (true, Lowering::ProtectedDiv { eps }, Operand::Const(b)) => {
+                let av = e.value(ao);
+                let d = e.b.ins().f64const(protected_divisor(eps, b));
+                e.b.ins().fdiv(av, d)
+            }
+            _ => {
+                let av = e.value(ao);
+                let bv = e.value(bo);
+                e.binary(l, av, bv)?
+            }
+        };
+        e.remember(key, v);
+        Ok(Operand::Val(v))
     }
 }
 

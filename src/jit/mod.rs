@@ -15,6 +15,7 @@ mod compile;
 mod error;
 mod kernels;
 mod lower;
+mod memory;
 mod object;
 pub mod sample;
 

@@ -23,7 +23,7 @@ use crate::law::InputLayout;
 
 use super::compile::{CompilerOptions, host_isa};
 use super::error::JitError;
-use super::lower::{LawSource, LibmImports, build_function};
+use super::lower::{Calls, LawSource, LibmImports, build_function};
 
 /// The symbol of the law in the object.
 pub const LAW_SYMBOL: &str = "law";
@@ -84,6 +84,7 @@ pub fn emit_object(expr: &Expr, layout: &InputLayout) -> Result<LawObject, JitEr
             layout,
             fold_constants: options.fold_constants,
             inline_kernels: options.inline_kernels,
+            calls: Calls::Imported,
             index: 0,
         },
     )?;
