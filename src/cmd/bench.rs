@@ -59,10 +59,14 @@ pub struct BenchArgs {
     /// (`paper/call`, `paper/inline`): the two compared under the same load.
     #[arg(long)]
     pub both_kernels: bool,
-    /// Cranelift's optimisation level for the laws: `speed` (the default: e-graph rewrites and
-    /// value numbering) or `none` (faster compiles, slower calls; compare the two).
-    #[arg(long, value_enum, default_value_t = OptLevelArg::Speed)]
+    /// Cranelift's optimisation level for the laws: `none` (the default, as campaigns compile)
+    /// or `speed` (Cranelift's e-graph rewrites on top of the lowering's own; compare the two).
+    #[arg(long, value_enum, default_value_t = OptLevelArg::None)]
     pub opt_level: OptLevelArg,
+    /// Measure every row twice in this run, at opt level speed and none, one row after the
+    /// other (`paper/speed`, `paper/none`): compile and call times compared under the same load.
+    #[arg(long, conflicts_with_all = ["both_kernels", "opt_level"])]
+    pub both_opt_levels: bool,
     /// Write the paper-set laws of the `--nodes` row (`--per-row` of them, LISP, one a line)
     /// to this file and measure nothing: the same laws for a peer's benchmark
     /// (benches/deap_compare.py), measured back with `--laws`.
@@ -336,24 +340,30 @@ pub fn run(args: BenchArgs) -> Result<()> {
         println!("{}", path.display());
         return Ok(());
     }
-    let compiler_for = |inline_kernels| {
+    let compiler_for = |inline_kernels, opt_level: OptLevelArg| {
         Compiler::with_options(CompilerOptions {
             regalloc: match args.regalloc {
                 RegAllocArg::SinglePass => RegAlloc::SinglePass,
                 RegAllocArg::Backtracking => RegAlloc::Backtracking,
             },
             inline_kernels,
-            optimize: args.opt_level == OptLevelArg::Speed,
+            optimize: opt_level == OptLevelArg::Speed,
             ..CompilerOptions::default()
         })
     };
+    let inline = args.kernels == KernelsArg::Inline;
     let compilers: Vec<(&str, Compiler)> = if args.both_kernels {
         vec![
-            ("/call", compiler_for(false)?),
-            ("/inline", compiler_for(true)?),
+            ("/call", compiler_for(false, args.opt_level)?),
+            ("/inline", compiler_for(true, args.opt_level)?),
+        ]
+    } else if args.both_opt_levels {
+        vec![
+            ("/speed", compiler_for(inline, OptLevelArg::Speed)?),
+            ("/none", compiler_for(inline, OptLevelArg::None)?),
         ]
     } else {
-        vec![("", compiler_for(args.kernels == KernelsArg::Inline)?)]
+        vec![("", compiler_for(inline, args.opt_level)?)]
     };
     let mut rows = Vec::new();
     // One row per compiler for the same laws.
@@ -418,7 +428,7 @@ pub fn run(args: BenchArgs) -> Result<()> {
             );
         }
         println!(
-            "({} laws per row, {} calls per side: per law the best of {PASSES} interleaved windows, regalloc {:?}, kernels {}, opt level {:?}, inputs uniform in [-1, 1]; load average {})",
+            "({} laws per row, {} calls per side: per law the best of {PASSES} interleaved windows, regalloc {:?}, kernels {}, opt level {}, inputs uniform in [-1, 1]; load average {})",
             rows.first().map_or(0, |r| r.laws),
             args.calls,
             args.regalloc,
@@ -427,7 +437,11 @@ pub fn run(args: BenchArgs) -> Result<()> {
             } else {
                 format!("{:?}", args.kernels)
             },
-            args.opt_level,
+            if args.both_opt_levels {
+                "both".to_string()
+            } else {
+                format!("{:?}", args.opt_level)
+            },
             super::load_average()
         );
     }
