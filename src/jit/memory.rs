@@ -4,7 +4,10 @@
 //! first-touch page faults and the `munmap` (measured here: ~5 us against ~17 us a module).
 //! Memory is never writable and executable at once, and a region is handed out again only after
 //! the module that used it was freed (`free_memory`, i.e. when no law of it can run any more).
-//! x86_64 only: its instruction cache is coherent with stores, so rewritten code needs no flush.
+//! Each region is followed by an inaccessible guard page, so it is a mapping (VMA) of its own
+//! and flipping it whole splits and merges nothing (~5 us for the two flips here, against ~10 us
+//! for a page of a region that borders others). x86_64 only: its instruction cache is coherent
+//! with stores, so rewritten code needs no flush.
 
 use std::io;
 use std::ptr;
@@ -20,7 +23,7 @@ const REGION: usize = 16 * 1024;
 /// more are unmapped when freed.
 const KEEP: usize = 256;
 
-/// A region's start address (page aligned), mapped `REGION` bytes long.
+/// A region's start address (page aligned), mapped `REGION` bytes long plus a guard page.
 struct Region(*mut u8);
 
 // SAFETY: a `Region` is an exclusively owned mapping; whoever holds it may use it from any
@@ -47,7 +50,7 @@ impl CodePool {
         let p = unsafe {
             libc::mmap(
                 ptr::null_mut(),
-                REGION,
+                REGION + page_size(),
                 libc::PROT_READ | libc::PROT_WRITE,
                 libc::MAP_PRIVATE | libc::MAP_ANONYMOUS,
                 -1,
@@ -57,7 +60,17 @@ impl CodePool {
         if p == libc::MAP_FAILED {
             return Err(io::Error::last_os_error());
         }
-        Ok(Region(p.cast()))
+        let region = Region(p.cast());
+        // SAFETY: the page after REGION bytes is inside the mapping just made.
+        if let Err(e) = protect(
+            unsafe { region.0.add(REGION) },
+            page_size(),
+            libc::PROT_NONE,
+        ) {
+            unmap(region);
+            return Err(e);
+        }
+        Ok(region)
     }
 
     fn give_back(&self, r: Region) {
@@ -66,32 +79,32 @@ impl CodePool {
             free.push(r);
         } else {
             drop(free);
-            // SAFETY: the region is ours alone (its module was freed) and mapped REGION bytes.
-            unsafe { libc::munmap(r.0.cast(), REGION) };
+            unmap(r);
         }
     }
 }
 
 impl Drop for CodePool {
     fn drop(&mut self) {
-        for r in self
-            .free
-            .get_mut()
-            .unwrap_or_else(PoisonError::into_inner)
-            .drain(..)
-        {
-            // SAFETY: pooled regions belong to no module any more.
-            unsafe { libc::munmap(r.0.cast(), REGION) };
+        let free = self.free.get_mut().unwrap_or_else(PoisonError::into_inner);
+        for r in free.drain(..) {
+            unmap(r);
         }
     }
 }
 
-/// A region in use by one module: `used` bytes written so far, the first `sealed` bytes of
-/// them (whole pages) read+execute.
+/// Unmap a region no module uses any more (pooled, or its module freed).
+fn unmap(r: Region) {
+    // SAFETY: the region and its guard page were mapped together and nothing refers to them.
+    unsafe { libc::munmap(r.0.cast(), REGION + page_size()) };
+}
+
+/// A region in use by one module: `used` bytes written so far; `sealed` once it is
+/// read+execute (whole).
 struct InUse {
     region: Region,
     used: usize,
-    sealed: usize,
+    sealed: bool,
 }
 
 /// One module's memory: code in pooled regions; data objects and code larger than a region
@@ -110,12 +123,8 @@ fn page_size() -> usize {
     usize::try_from(p).unwrap_or(4096)
 }
 
-fn round_up(x: usize, to: usize) -> usize {
-    x.div_ceil(to) * to
-}
-
 fn protect(p: *mut u8, len: usize, prot: libc::c_int) -> io::Result<()> {
-    // SAFETY: callers pass a page-aligned prefix of a region they own.
+    // SAFETY: callers pass a page-aligned part of a region they own.
     if unsafe { libc::mprotect(p.cast(), len, prot) } == 0 {
         Ok(())
     } else {
@@ -141,7 +150,7 @@ impl JITMemoryProvider for PooledMemory {
             return self.other.allocate(size, align as u64, kind);
         }
         if let Some(last) = self.regions.last_mut().filter(|_| self.open) {
-            let start = round_up(last.used, align);
+            let start = last.used.div_ceil(align) * align;
             if start + size <= REGION {
                 last.used = start + size;
                 // SAFETY: start + size <= REGION, inside the mapping.
@@ -153,26 +162,20 @@ impl JITMemoryProvider for PooledMemory {
         self.regions.push(InUse {
             region,
             used: size,
-            sealed: 0,
+            sealed: false,
         });
         self.open = true;
         Ok(p)
     }
 
     fn finalize(&mut self, branch_protection: BranchProtection) -> ModuleResult<()> {
-        let page = page_size();
-        for r in &mut self.regions {
-            let end = round_up(r.used, page);
-            if end > r.sealed {
-                // SAFETY: [sealed, end) lies in the region and is page aligned.
-                let p = unsafe { r.region.0.add(r.sealed) };
-                protect(p, end - r.sealed, libc::PROT_READ | libc::PROT_EXEC).map_err(|e| {
-                    ModuleError::Backend(
-                        anyhow::Error::new(e).context("unable to make memory readable+executable"),
-                    )
-                })?;
-                r.sealed = end;
-            }
+        for r in self.regions.iter_mut().filter(|r| !r.sealed) {
+            protect(r.region.0, REGION, libc::PROT_READ | libc::PROT_EXEC).map_err(|e| {
+                ModuleError::Backend(
+                    anyhow::Error::new(e).context("unable to make memory readable+executable"),
+                )
+            })?;
+            r.sealed = true;
         }
         // Code written after this goes to a fresh region, never into sealed pages.
         self.open = false;
@@ -182,13 +185,12 @@ impl JITMemoryProvider for PooledMemory {
     unsafe fn free_memory(&mut self) {
         for r in self.regions.drain(..) {
             // Writable again for the next module; if that fails the region is not reused.
-            if r.sealed == 0
-                || protect(r.region.0, r.sealed, libc::PROT_READ | libc::PROT_WRITE).is_ok()
+            if !r.sealed || protect(r.region.0, REGION, libc::PROT_READ | libc::PROT_WRITE).is_ok()
             {
                 self.pool.give_back(r.region);
             } else {
-                // SAFETY: the module is being freed: no code of this region runs any more.
-                unsafe { libc::munmap(r.region.0.cast(), REGION) };
+                // The module is being freed: no code of this region runs any more.
+                unmap(r.region);
             }
         }
         // SAFETY: the caller guarantees no pointer into this module is used any more.
