@@ -101,6 +101,8 @@ pub struct MovingMean {
     mean: Vec<f64>,
     pos: usize,
     filled: usize,
+    /// `1 / filled`, recomputed only while the window fills (then constant).
+    inv: f64,
 }
 
 impl MovingMean {
@@ -115,6 +117,7 @@ impl MovingMean {
             mean: vec![0.0; n],
             pos: 0,
             filled: 0,
+            inv: 0.0,
         }
     }
     pub fn n_channels(&self) -> usize {
@@ -127,6 +130,7 @@ impl MovingMean {
         self.mean.iter_mut().for_each(|v| *v = 0.0);
         self.pos = 0;
         self.filled = 0;
+        self.inv = 0.0;
     }
     /// Push one sample of every channel (`x.len() == n_channels()`; extra values are ignored)
     /// and return the means including it.
@@ -143,6 +147,7 @@ impl MovingMean {
                 *old = v;
             }
             self.filled += 1;
+            self.inv = 1.0 / self.filled as f64;
         } else {
             for ((s, old), &v) in self.sum.iter_mut().zip(slot.iter_mut()).zip(x) {
                 *s += v - *old;
@@ -154,7 +159,7 @@ impl MovingMean {
             self.pos = 0;
             self.resum();
         }
-        let inv = 1.0 / self.filled as f64;
+        let inv = self.inv;
         for (m, s) in self.mean.iter_mut().zip(&self.sum) {
             *m = s * inv;
         }
@@ -170,10 +175,18 @@ impl MovingMean {
         if n == 0 {
             return;
         }
-        self.sum.iter_mut().for_each(|s| *s = -0.0);
-        for row in self.ring.chunks_exact(n) {
-            for (s, &v) in self.sum.iter_mut().zip(row) {
-                *s += v;
+        // The plants' probe counts get a copy with the sums in registers (the generic loop
+        // loads and stores every sum once per sample); the same additions in the same order.
+        match n {
+            21 => resum_fixed::<21>(&self.ring, &mut self.sum),
+            7 => resum_fixed::<7>(&self.ring, &mut self.sum),
+            _ => {
+                self.sum.iter_mut().for_each(|s| *s = -0.0);
+                for row in self.ring.chunks_exact(n) {
+                    for (s, &v) in self.sum.iter_mut().zip(row) {
+                        *s += v;
+                    }
+                }
             }
         }
     }
@@ -181,6 +194,18 @@ impl MovingMean {
     pub fn means(&self) -> &[f64] {
         &self.mean
     }
+}
+
+/// [`MovingMean::resum`] for `N` channels: each sum starts at -0.0 and adds its channel's
+/// samples in ring order, in a local array the compiler keeps in registers.
+fn resum_fixed<const N: usize>(ring: &[f64], sum: &mut [f64]) {
+    let mut acc = [-0.0; N];
+    for row in ring.chunks_exact(N) {
+        for (a, &v) in acc.iter_mut().zip(row) {
+            *a += v;
+        }
+    }
+    sum[..N].copy_from_slice(&acc);
 }
 
 /// The costs of one finished (or partial) accumulation.
