@@ -90,8 +90,12 @@ pub struct Actuator {
     pow_close: [f64; SUBSTEPS + 1],
     /// Valve opening in [0, 1].
     pub v: f64,
-    /// Plenum pressure (Pa).
+    /// Plenum pressure (Pa); set only through `set_p`, which keeps `pr` and `uj` with it.
     pub p: f64,
+    /// `max(P, 0) / P_nom` and the jet velocity of the present pressure: computed once when `p`
+    /// changes, read by the next period and by every `read_aux` of the loop.
+    pr: f64,
+    uj: f64,
     integ: f64,
     supply: f64,
     tube: Vec<f64>,
@@ -118,7 +122,7 @@ impl Actuator {
             PiSetting::HighGain => 10.0,
         };
         let n_tube = ((rig.tau_tube / dt).round() as usize).max(1);
-        Actuator {
+        let mut a = Actuator {
             rig,
             p_nom: 1500.0,
             p_set,
@@ -134,6 +138,8 @@ impl Actuator {
             pow_close: std::array::from_fn(|k| a_close.powi(k as i32)),
             v: 0.0,
             p: p_set,
+            pr: 0.0,
+            uj: 0.0,
             integ: 0.0,
             supply: 0.0,
             tube: vec![0.0; n_tube],
@@ -141,7 +147,9 @@ impl Actuator {
             tick: 0,
             mdot: 0.0,
             v_mean: 0.0,
-        }
+        };
+        a.set_p(p_set);
+        a
     }
     pub fn rig(&self) -> &RigConstants {
         &self.rig
@@ -160,7 +168,7 @@ impl Actuator {
         let uj = self.jet_velocity_at(self.p_set / self.p_nom);
         let m = self.rig.rho * self.rig.jet_area() * v_mean * uj;
         let s = (m / self.rig.mdot_max).clamp(0.0, 1.0);
-        self.p = self.p_set;
+        self.set_p(self.p_set);
         self.integ = s;
         self.supply = s;
         self.tube
@@ -169,8 +177,16 @@ impl Actuator {
         self.v = 0.0;
     }
     /// Jet exit velocity at the present plenum pressure (m/s).
+    #[inline(always)]
     pub fn jet_velocity(&self) -> f64 {
-        self.jet_velocity_at(self.p.max(0.0) / self.p_nom)
+        self.uj
+    }
+    /// Set the plenum pressure and what follows from it.
+    #[inline(always)]
+    fn set_p(&mut self, p: f64) {
+        self.p = p;
+        self.pr = p.max(0.0) / self.p_nom;
+        self.uj = self.jet_velocity_at(self.pr);
     }
     /// Jet exit velocity (m/s) at the pressure ratio `pr = P / P_nom` (>= 0).
     #[inline(always)]
@@ -182,7 +198,7 @@ impl Actuator {
     /// jets' momentum flux relative to nominal for each sub-step into `q`.
     #[inline(always)]
     pub fn step(&mut self, frac: &[f64; SUBSTEPS], q: &mut [f64; SUBSTEPS]) {
-        let pr = self.p.max(0.0) / self.p_nom;
+        let pr = self.pr;
         let mut vsum = 0.0;
         let c0 = frac[0];
         if frac.iter().all(|&c| c == c0) && (self.v - c0).abs() < 1e-6 {
@@ -236,12 +252,12 @@ impl Actuator {
         }
     }
 
-    /// `pr = max(P, 0) / P_nom` of the period (P is unchanged since `step` computed it).
+    /// `pr = max(P, 0) / P_nom` of the period (P is unchanged since `step` read it).
     #[inline(always)]
     fn finish_period(&mut self, vsum: f64, pr: f64) {
+        debug_assert_eq!(pr.to_bits(), self.pr.to_bits());
         self.v_mean = vsum / SUBSTEPS as f64;
-        let uj = self.jet_velocity_at(pr);
-        self.mdot = self.rho_area * self.v_mean * uj;
+        self.mdot = self.rho_area * self.v_mean * self.uj;
         // Plenum: inflow that entered the tubing tau_tube ago.
         let m_in = self.tube[self.tube_pos];
         self.tube[self.tube_pos] = self.supply * self.rig.mdot_max;
@@ -249,10 +265,8 @@ impl Actuator {
         if self.tube_pos == self.tube.len() {
             self.tube_pos = 0;
         }
-        self.p += self.dt * (m_in - self.mdot) / self.rig.capacity;
-        if self.p < 0.0 {
-            self.p = 0.0;
-        }
+        let p = self.p + self.dt * (m_in - self.mdot) / self.rig.capacity;
+        self.set_p(if p < 0.0 { 0.0 } else { p });
         // PI at 100 Hz (every 10 ms of plant time).
         self.tick += 1;
         if self.tick.is_multiple_of(10) {
@@ -308,6 +322,41 @@ mod tests {
         }
         assert!(over[0] < 30.0, "{over:?}");
         assert!(over[1] > 50.0, "{over:?}");
+    }
+
+    /// The pressure ratio and jet velocity kept with `p` are, at every period, the bits the
+    /// formula gives from the present pressure (through steps, a settled valve, the plenum
+    /// emptied to zero by a long close, and `precondition`).
+    #[test]
+    fn cached_jet_velocity_follows_the_pressure() {
+        // A supply too weak for continuous blowing: the jets empty the plenum.
+        let rig = RigConstants {
+            mdot_max: 1e-6,
+            ..RigConstants::default()
+        };
+        let mut a = Actuator::new(rig, PiSetting::HighGain, 1500.0, 1e-3);
+        let check = |a: &Actuator| {
+            let pr = a.p.max(0.0) / a.p_nom;
+            assert_eq!(a.pr.to_bits(), pr.to_bits(), "p {}", a.p);
+            assert_eq!(
+                a.jet_velocity().to_bits(),
+                (a.rig.uj_nom * pr.sqrt()).to_bits()
+            );
+        };
+        check(&a);
+        let mut q = [0.0; SUBSTEPS];
+        let mut zero = false;
+        for t in 0..6000 {
+            let c = if t < 3000 { (t / 7 % 2) as f64 } else { 1.0 };
+            a.step(&[c; SUBSTEPS], &mut q);
+            check(&a);
+            zero |= a.p == 0.0;
+            if t == 4000 {
+                a.precondition(0.3);
+                check(&a);
+            }
+        }
+        assert!(zero, "the jets never emptied the plenum");
     }
 
     #[test]
