@@ -53,6 +53,8 @@ struct State {
     /// Per-tick band output gains (G * eps, complex).
     gr: [f64; NB],
     gi: [f64; NB],
+    /// `|gain|^2` of each band (per march; the per-period saturation test reads it).
+    g2: [f64; NB],
     /// Mean velocity and turbulence amplitude per probe at the rake (from the last march);
     /// the amplitude is stored times 1/sqrt(2), the scale of the sum of two unit uniforms it
     /// multiplies (once per march instead of every period).
@@ -83,6 +85,7 @@ impl State {
         self.zpi = o.zpi;
         self.gr = o.gr;
         self.gi = o.gi;
+        self.g2 = o.g2;
         self.ubar = o.ubar;
         self.turb = o.turb;
         self.shape = o.shape;
@@ -151,6 +154,7 @@ impl MixingLayer {
             zpi: [0.0; NB],
             gr: [0.0; NB],
             gi: [0.0; NB],
+            g2: [0.0; NB],
             ubar: [0.0; NP],
             turb: [0.0; NP],
             shape: geo.phi,
@@ -285,31 +289,39 @@ impl MixingLayer {
         let r0 = self.rng.next_u64();
         let nat = self.geo.c.eta * (1.0 + st.env).max(0.0) * unit_sum4(r0);
         // Trailing-edge band bank, fed with the fluctuating part of the momentum flux and the
-        // natural disturbances.
-        for m in 0..NB {
-            let (pr, pi) = self.geo.pole[m];
-            let b = self.geo.bgain[m];
-            let bn = self.geo.nat_gain[m] * nat;
+        // natural disturbances. The march (every MARCH_EVERY periods) reads the bands one period
+        // back: kept only on the periods it runs.
+        let marching = st.tick.is_multiple_of(MARCH_EVERY);
+        if marching {
+            st.zpr = st.zr;
+            st.zpi = st.zi;
+        }
+        let g = &self.geo;
+        // The two top bands at 4 sub-steps a period, side by side (two independent chains).
+        let per = SUBSTEPS / TOP_SUB;
+        let qj: [f64; TOP_SUB] =
+            std::array::from_fn(|j| (qd[per * j] + qd[per * j + 1]) * 0.5 - st.q_mean);
+        for m in 0..NTOP {
+            let (pr, pi, b) = (g.pole_re[m], g.pole_im[m], g.bgain[m]);
+            let bn = g.nat_gain[m] * nat;
             let (mut zr, mut zi) = (st.zr[m], st.zi[m]);
-            st.zpr[m] = zr;
-            st.zpi[m] = zi;
-            if m < NTOP {
-                let per = SUBSTEPS / TOP_SUB;
-                for j in 0..TOP_SUB {
-                    let qj = (qd[per * j] + qd[per * j + 1]) * 0.5 - st.q_mean;
-                    let t = pr * zr - pi * zi + (b * qj + bn);
-                    zi = pr * zi + pi * zr;
-                    zr = t;
-                }
-            } else {
-                let t = pr * zr - pi * zi + (b * (qm - st.q_mean) + bn);
+            for &q in &qj {
+                let t = pr * zr - pi * zi + (b * q + bn);
                 zi = pr * zi + pi * zr;
                 zr = t;
             }
             st.zr[m] = zr;
             st.zi[m] = zi;
         }
-        if st.tick.is_multiple_of(MARCH_EVERY) {
+        // The others, one step a period: elementwise over the bands (vectorises).
+        let qc = qm - st.q_mean;
+        for m in NTOP..NB {
+            let (pr, pi) = (g.pole_re[m], g.pole_im[m]);
+            let (zr, zi) = (st.zr[m], st.zi[m]);
+            st.zr[m] = pr * zr - pi * zi + (g.bgain[m] * qc + g.nat_gain[m] * nat);
+            st.zi[m] = pr * zi + pi * zr;
+        }
+        if marching {
             self.march();
         }
         self.st.tick += 1;
@@ -351,6 +363,7 @@ impl MixingLayer {
             let gi = (im[m] * r0[m] - re[m] * i0[m]) / d;
             st.gr[m] = gr * g.eps[m] * g.du;
             st.gi[m] = gi * g.eps[m] * g.du;
+            st.g2[m] = st.gr[m] * st.gr[m] + st.gi[m] * st.gi[m];
         }
         st.theta = theta;
         // The mean profile breathes about its slow mean with the layer's excursions (the
@@ -404,7 +417,7 @@ impl MixingLayer {
         for m in 0..NB {
             let (gr, gi, zr, zi) = (st.gr[m], st.gi[m], st.zr[m], st.zi[m]);
             ar[m] = gr * zr - gi * zi;
-            m2[m] = (gr * gr + gi * gi) * (zr * zr + zi * zi);
+            m2[m] = st.g2[m] * (zr * zr + zi * zi);
         }
         // Rare (well under 1 % of the bands): test all bands at once, so the common period
         // pays neither the square roots nor the divisions.

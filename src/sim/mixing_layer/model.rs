@@ -342,8 +342,10 @@ pub struct Geometry {
     pub fs: [f64; NB],
     /// Receptivity per band.
     pub eps: [f64; NB],
-    /// Filter pole (re, im) and input gain per band (per control period, or per top sub-step).
-    pub pole: [(f64, f64); NB],
+    /// Filter pole (re, im) and input gain per band (per control period, or per top sub-step);
+    /// the poles as two arrays, which the per-period band bank reads lane by lane.
+    pub pole_re: [f64; NB],
+    pub pole_im: [f64; NB],
     pub bgain: [f64; NB],
     /// Input gain of the natural disturbances per band (`bgain` times the near wake's
     /// selectivity, see [`MlConstants::n_nw`]).
@@ -385,7 +387,8 @@ impl Geometry {
         let mut f = [0.0; NB];
         let mut fs = [0.0; NB];
         let mut eps = [0.0; NB];
-        let mut pole = [(0.0, 0.0); NB];
+        let mut pole_re = [0.0; NB];
+        let mut pole_im = [0.0; NB];
         let mut bgain = [0.0; NB];
         let mut nat_gain = [0.0; NB];
         for m in 0..NB {
@@ -396,7 +399,8 @@ impl Geometry {
             let h = if m < NTOP { dt / TOP_SUB as f64 } else { dt };
             let r = (-std::f64::consts::PI * f[m] / c.q_band * h).exp();
             let w = 2.0 * std::f64::consts::PI * f[m] * h;
-            pole[m] = (r * w.cos(), r * w.sin());
+            pole_re[m] = r * w.cos();
+            pole_im[m] = r * w.sin();
             bgain[m] = 1.0 - r;
             let g_kh = growth_shape(s0, c.s_neutral);
             nat_gain[m] = bgain[m] * (1.0 + c.a_nw * (c.n_nw * (g_kh - 1.0)).exp());
@@ -433,7 +437,8 @@ impl Geometry {
             f,
             fs,
             eps,
-            pole,
+            pole_re,
+            pole_im,
             bgain,
             nat_gain,
             dx,
