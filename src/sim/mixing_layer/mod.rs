@@ -430,13 +430,16 @@ impl MixingLayer {
         }
         // 22 uniforms (unit variance) from 6 draws: neighbours share one, so the turbulence is
         // spatially correlated; the differences give uncorrelated measurement noise.
-        let mut w = [0.0; 24];
+        let mut bits = [0u64; 24];
         for k in 0..6 {
             let r = self.rng.next_u64();
             for j in 0..4 {
-                w[4 * k + j] = ((r >> (16 * j)) & 0xffff) as f64 * (3.4641016151377544 / 65536.0)
-                    - 1.7320508075688772;
+                bits[4 * k + j] = (r >> (16 * j)) & 0xffff;
             }
+        }
+        let mut w = [0.0; 24];
+        for (x, &b) in w.iter_mut().zip(&bits) {
+            *x = u16_to_f64(b) * (3.4641016151377544 / 65536.0) - 1.7320508075688772;
         }
         let sm = self.geo.c.sigma_meas * std::f64::consts::FRAC_1_SQRT_2;
         // The two spare uniforms drive the slow environmental modulation.
@@ -516,6 +519,14 @@ fn delay_line(
 fn quantise(u: f64) -> f64 {
     const BIG: f64 = 6755399441055744.0;
     ((u * (1.0 / RESOLUTION) + BIG) - BIG) * RESOLUTION
+}
+
+/// The low 16 bits of `r` as f64, exactly `(r & 0xffff) as f64`: the integer in the mantissa of
+/// 2^52, less 2^52 (exact), which vectorises where AVX2 has no 64-bit integer conversion.
+#[inline(always)]
+fn u16_to_f64(r: u64) -> f64 {
+    const TWO52: f64 = 4503599627370496.0;
+    f64::from_bits(TWO52.to_bits() | (r & 0xffff)) - TWO52
 }
 
 /// Sum of the four 16-bit uniforms of `r`, centred and scaled to unit variance.
