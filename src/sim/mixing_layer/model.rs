@@ -314,9 +314,7 @@ pub fn fast_tanh(x: f64) -> f64 {
 pub fn abs_atan2(y: f64, x: f64) -> f64 {
     let (ay, ax) = (y.abs(), x.abs());
     let (lo, hi) = if ay < ax { (ay, ax) } else { (ax, ay) };
-    if hi == 0.0 {
-        return 0.0;
-    }
+    // Branch-free (the march's band loop vectorises): at the origin t = 0/0, selected away below.
     let t = lo / hi;
     let t2 = t * t;
     let a = t * (0.99986 + t2 * (-0.3302995 + t2 * (0.180141 + t2 * (-0.085133 + t2 * 0.0208351))));
@@ -325,7 +323,8 @@ pub fn abs_atan2(y: f64, x: f64) -> f64 {
     } else {
         a
     };
-    if x < 0.0 { std::f64::consts::PI - a } else { a }
+    let a = if x < 0.0 { std::f64::consts::PI - a } else { a };
+    if hi == 0.0 { 0.0 } else { a }
 }
 
 /// Fixed geometry of one (flow, station): band frequencies, filters, march grid, probe shapes.
@@ -376,6 +375,15 @@ pub struct Geometry {
     pub gs_w: f64,
     /// `c_nut dU / Uc`: the eddy-viscosity spreading per unit `sqrt(k_t / dU^2)`.
     pub nut_spread: f64,
+    /// Per-geometry factors of the march, computed once (the same operations the march did
+    /// per call): the pairing detuning's half width `0.5 F_m / Q` per band, `1 / (0.032 Uc)`,
+    /// `kappa_g lambda`, the dissipation `c_eps dU / Uc` and the shear production at
+    /// equilibrium `diss sqrt(kt_eq)`.
+    pub tune_bw: [f64; NB],
+    pub per_hz: f64,
+    pub kgl: f64,
+    pub diss: f64,
+    pub prod_eq: f64,
 }
 
 impl Geometry {
@@ -427,6 +435,7 @@ impl Geometry {
         } else {
             c.kt_lam
         };
+        let diss = c.c_eps * flow.du() / uc;
         let delay_sub = ((x / uc) / (dt / super::actuator::SUBSTEPS as f64)).round() as usize;
         Geometry {
             c,
@@ -453,6 +462,11 @@ impl Geometry {
             a_max2: c.kappa_g * lambda / c.mu * flow.du() * flow.du(),
             gs_w: 1.0 / ((c.s_neutral - 1.0) * (c.s_neutral - 1.0)),
             nut_spread: c.c_nut * flow.du() / uc,
+            tune_bw: std::array::from_fn(|m| 0.5 * f[m] / c.q_band),
+            per_hz: 1.0 / (super::flow::ST_MAX * uc),
+            kgl: c.kappa_g * lambda,
+            diss,
+            prod_eq: diss * c.kt_eq.sqrt(),
         }
     }
 
@@ -477,24 +491,21 @@ impl Geometry {
         // does not pair with itself).
         let mut tune = [0.0; NB];
         for m in 1..NB {
-            let bw = 0.5 * self.f[m] / c.q_band;
-            let d = (freq[m] - 0.5 * freq[m - 1]) / bw;
+            let d = (freq[m] - 0.5 * freq[m - 1]) / self.tune_bw[m];
             tune[m] = 1.0 / (1.0 + d * d);
         }
         // Growth follows the frequency a band actually carries (a forcing between two band
         // centres, or leaking into a neighbour, grows at its own Strouhal number).
-        let per_hz = 1.0 / (super::flow::ST_MAX * self.uc);
-        let fs: [f64; NB] = std::array::from_fn(|m| freq[m] * per_hz);
+        let fs: [f64; NB] = std::array::from_fn(|m| freq[m] * self.per_hz);
         // Growth scales with the velocity-ratio parameter (Monkewitz & Huerre 1982).
-        let kgl = c.kappa_g * self.lambda;
-        let diss = c.c_eps * self.du / self.uc;
+        let (kgl, diss) = (self.kgl, self.diss);
         // Shear production of the fine scales, proportional to the fine-scale energy itself
         // (in the spirit of an eddy viscosity that grows with the turbulence it produces):
         // P = diss sqrt(kt_eq) k, which balances the dissipation diss k^1.5 at kt_eq. Small-scale turbulence therefore grows from a seed (the boundary layer's, the
         // cascade from saturating structures, the jets'): behind a laminar boundary layer the
         // layer stays nearly laminar until its coherent structures break down (the mixing
         // transition), behind a turbulent one it is turbulent at once.
-        let prod_t = diss * c.kt_eq.sqrt() * (1.0 + env).max(0.0);
+        let prod_t = self.prod_eq * (1.0 + env).max(0.0);
         let mut theta = self.theta0 * (1.0 + c.kappa_q * q_mean);
         let mut kt = kt_in;
         // Pairing couplings per band (index 0 unused: the lowest band has no subharmonic).
