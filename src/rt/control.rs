@@ -640,6 +640,13 @@ impl EpisodeRunner {
             if let (Some(f), None) = (out.fault, first_fault) {
                 first_fault = Some((k, f));
             }
+            let scored = k >= self.settle_ticks;
+            // Read the aux signals first and sum them after the cost's work: the plant writes
+            // them one by one and the sum loads them in pairs, which stalls (~10 % of this loop)
+            // while the stores are still in flight. The plant does not change in between.
+            if scored && n_aux > 0 {
+                plant.read_aux(&mut self.aux_buf);
+            }
             if let Some(acc) = &mut self.acc {
                 match &self.probe_span {
                     Some(r) => acc.feed(&self.lp.sensors()[r.clone()]),
@@ -651,10 +658,9 @@ impl EpisodeRunner {
                     }
                 };
             }
-            if k >= self.settle_ticks {
+            if scored {
                 actuation.extend_from_slice(self.lp.command());
                 if n_aux > 0 {
-                    plant.read_aux(&mut self.aux_buf);
                     for (s, &v) in self.aux_sum.iter_mut().zip(&self.aux_buf) {
                         *s += v;
                     }

@@ -561,15 +561,8 @@ impl Plant for MixingLayer {
     fn read_aux(&self, out: &mut [f64]) {
         let a = &self.st.act;
         let v = [a.p / 100.0, a.v, a.mdot, a.jet_velocity()];
-        // One block copy when the buffer holds all four: the caller's vector loads of them
-        // then forward from these stores (scalar stores stall a 16-byte load).
-        match out.get_mut(..AUX_NAMES.len()) {
-            Some(o) => o.copy_from_slice(&v),
-            None => {
-                for (o, x) in out.iter_mut().zip(v) {
-                    *o = x;
-                }
-            }
+        for (o, x) in out.iter_mut().zip(v) {
+            *o = x;
         }
     }
     /// Restore the warm unforced state and seed the noise; writes the first probe values
