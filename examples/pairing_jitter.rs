@@ -5,10 +5,9 @@
 //!
 //! `cargo run --release --example pairing_jitter [-- F]` (F defaults to 19 Hz).
 
-use mlc::analysis::{CostAccumulator, CostSpec};
-use mlc::plant::Plant;
-use mlc::sim::mixing_layer::{MixingLayer, MlConfig, MlConstants, NP, RigConstants, SUBSTEPS};
-use mlc::sim::openloop::jittered_square;
+use mlc::analysis::CostSpec;
+use mlc::sim::mixing_layer::{MixingLayer, MlConfig, MlConstants, RigConstants};
+use mlc::sim::openloop::{jittered_square, run_schedule};
 
 const SEEDS: u64 = 6;
 const SIGMAS: [f64; 4] = [0.0, 0.1, 0.2, 0.3];
@@ -16,19 +15,10 @@ const SIGMAS: [f64; 4] = [0.0, 0.1, 0.2, 0.3];
 const JITTER_STREAM: u64 = 0x55;
 
 fn costs(c: MlConstants, schedule: &[f64], seed: u64) -> (f64, f64) {
-    let spec = CostSpec::default();
     let mut plant =
         MixingLayer::with_constants(MlConfig::ls200(), c, RigConstants::default()).unwrap();
-    let mut s = [0.0; NP];
-    plant.reset(seed, &mut s).unwrap();
-    let mut acc = CostAccumulator::new(NP, spec).unwrap();
-    for t in 0..spec.total_ticks() {
-        let b = schedule.get(t).copied().unwrap_or(0.0);
-        plant.step_fractions(&[b; SUBSTEPS], &mut s);
-        acc.feed(&s);
-    }
-    let c = acc.costs();
-    (c.k, c.w)
+    let r = run_schedule(&mut plant, schedule, seed, CostSpec::default()).unwrap();
+    (r.k, r.w)
 }
 
 fn main() {

@@ -169,8 +169,33 @@ pub fn run_openloop(
     seed: u64,
     spec: CostSpec,
 ) -> Result<OpenLoopRun, OpenLoopError> {
-    use crate::plant::Plant;
     forcing.validate()?;
+    run_commands(plant, seed, spec, |tick, frac| {
+        forcing.fractions(tick, spec.dt, frac)
+    })
+}
+
+/// [`run_openloop`] with a precomputed command: one on-fraction per control period from the
+/// first (held over the period's sub-steps; 0 past the schedule's end), e.g. a
+/// [`jittered_square`] or a [`flicker`]ed wave.
+pub fn run_schedule(
+    plant: &mut MixingLayer,
+    schedule: &[f64],
+    seed: u64,
+    spec: CostSpec,
+) -> Result<OpenLoopRun, OpenLoopError> {
+    run_commands(plant, seed, spec, |tick, frac| {
+        *frac = [schedule.get(tick).copied().unwrap_or(0.0); SUBSTEPS]
+    })
+}
+
+fn run_commands(
+    plant: &mut MixingLayer,
+    seed: u64,
+    spec: CostSpec,
+    mut command: impl FnMut(usize, &mut [f64; SUBSTEPS]),
+) -> Result<OpenLoopRun, OpenLoopError> {
+    use crate::plant::Plant;
     let mut acc = CostAccumulator::new(super::mixing_layer::NP, spec)?;
     let mut s = [0.0; super::mixing_layer::NP];
     plant.reset(seed, &mut s).ok();
@@ -178,7 +203,7 @@ pub fn run_openloop(
     let (mut mdot, mut duty) = (0.0, 0.0);
     let settle = spec.settle_ticks();
     for tick in 0..spec.total_ticks() {
-        forcing.fractions(tick, spec.dt, &mut frac);
+        command(tick, &mut frac);
         plant.step_fractions(&frac, &mut s);
         acc.feed(&s);
         if tick >= settle {
@@ -425,6 +450,34 @@ pub fn mean_open_loop_map(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A schedule that holds the periodic forcing's on/off per period (20 Hz, dc 50 %: whole
+    /// control periods on and off) runs exactly as the forcing does; past its end the jets are
+    /// off.
+    #[test]
+    fn a_schedule_runs_as_the_forcing_it_spells_out() {
+        let spec = CostSpec {
+            settle: 0.5,
+            t_eval: 1.0,
+            ..CostSpec::default()
+        };
+        let mut plant = MixingLayer::new(super::super::mixing_layer::MlConfig::ls200()).unwrap();
+        let forcing = Forcing::Periodic { f: 20.0, dc: 0.5 };
+        let clock = run_openloop(&mut plant, forcing, 3, spec).unwrap();
+        let wave = jittered_square(20.0, 0.5, 0.0, spec.total_ticks(), spec.dt, 0).unwrap();
+        let schedule = run_schedule(&mut plant, &wave, 3, spec).unwrap();
+        assert_eq!(
+            (schedule.k, schedule.w, schedule.c_mu),
+            (clock.k, clock.w, clock.c_mu)
+        );
+        assert_eq!(schedule.profile, clock.profile);
+        // The duty is a sum of the sub-steps' fractions, so its last bit may differ.
+        for r in [&clock, &schedule] {
+            assert!((r.duty - 0.5).abs() < 1e-12, "{}", r.duty);
+        }
+        let short = run_schedule(&mut plant, &wave[..spec.settle_ticks()], 3, spec).unwrap();
+        assert_eq!(short.duty, 0.0);
+    }
 
     /// Flicker only turns on periods off, at its rate, reproducibly; 0 changes nothing.
     #[test]
