@@ -68,7 +68,7 @@ pub struct CompilerOptions {
     /// instead of `opt_level = none`. Off by default: the lowering does the exact part of what
     /// the e-graph did for laws (constant folding, value numbering, constant divisors, call-free
     /// subtrees after the calls), so calls are as fast and compiles ~25 % faster
-    /// (docs/performance.md, 22 Dec).
+    /// (docs/performance.md, "compile time").
     pub optimize: bool,
     /// Keep Cranelift's per-pass timing (`cranelift_codegen::timing::take_current`) on the
     /// compiling threads. Off by default: each pass then costs no clock reads and no allocation.
