@@ -461,7 +461,7 @@ mod tests {
             t_eval: 1.0,
             ..CostSpec::default()
         };
-        let mut plant = MixingLayer::new(super::super::mixing_layer::MlConfig::ls200()).unwrap();
+        let mut plant = MixingLayer::new(crate::sim::mixing_layer::MlConfig::ls200()).unwrap();
         let forcing = Forcing::Periodic { f: 20.0, dc: 0.5 };
         let clock = run_openloop(&mut plant, forcing, 3, spec).unwrap();
         let wave = jittered_square(20.0, 0.5, 0.0, spec.total_ticks(), spec.dt, 0).unwrap();
