@@ -90,8 +90,9 @@ pub struct Actuator {
     pow_close: [f64; SUBSTEPS + 1],
     /// Valve opening in [0, 1].
     pub v: f64,
-    /// Plenum pressure (Pa); set only through `set_p`, which keeps `pr` and `uj` with it.
-    pub p: f64,
+    /// Plenum pressure (Pa); private and set only through `set_p`, which keeps `pr` and `uj`
+    /// with it (read it with `pressure`).
+    p: f64,
     /// `max(P, 0) / P_nom` and the jet velocity of the present pressure: computed once when `p`
     /// changes, read by the next period and by every `read_aux` of the loop.
     pr: f64,
@@ -175,6 +176,10 @@ impl Actuator {
             .iter_mut()
             .for_each(|v| *v = s * self.rig.mdot_max);
         self.v = 0.0;
+    }
+    /// Plenum pressure (Pa).
+    pub fn pressure(&self) -> f64 {
+        self.p
     }
     /// Jet exit velocity at the present plenum pressure (m/s).
     #[inline(always)]

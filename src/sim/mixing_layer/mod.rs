@@ -230,7 +230,7 @@ impl MixingLayer {
     }
     /// Plenum pressure (Pa).
     pub fn plenum_pressure(&self) -> f64 {
-        self.st.act.p
+        self.st.act.pressure()
     }
     /// Jets' mass flow over the last period (kg/s).
     pub fn mass_flow(&self) -> f64 {
@@ -560,7 +560,7 @@ impl Plant for MixingLayer {
     }
     fn read_aux(&self, out: &mut [f64]) {
         let a = &self.st.act;
-        let v = [a.p / 100.0, a.v, a.mdot, a.jet_velocity()];
+        let v = [a.pressure() / 100.0, a.v, a.mdot, a.jet_velocity()];
         for (o, x) in out.iter_mut().zip(v) {
             *o = x;
         }
