@@ -247,3 +247,41 @@ fn calibration_targets_hold_at_ls_200() {
         "[> 1] {msg}"
     );
 }
+
+/// Outside the layer the flow is irrotational: the passing structures induce fluctuations
+/// there but no mean deficit, so forcing may lower the outer probes' time-mean velocity only
+/// by what the layer's own spreading brings (at the high-speed edge), not below the free
+/// stream at the low-speed one. The subharmonic pairing of the band model rectifies into a
+/// mean at both edges (docs/plant.md, section 3.6): with the shipped constants the low-speed
+/// probe reads 3.4 % below its unforced mean under forcing at 12.5 Hz (seeds 1-4), with the
+/// slaved subharmonic of that section 11 %, and with pairing off 0.4 % above.
+#[test]
+fn forcing_leaves_the_low_speed_free_stream_alone() {
+    let mean_s0 = |half_period: usize| {
+        let mut sum = 0.0;
+        for seed in 1..=4u64 {
+            let mut p = MixingLayer::new(MlConfig::ls200()).unwrap();
+            let mut s = [0.0; 21];
+            p.reset(seed, &mut s).unwrap();
+            for t in 0..12_000 {
+                let on = half_period > 0 && (t / half_period).is_multiple_of(2);
+                p.step(&[if on { 1.0 } else { -1.0 }], &mut s).unwrap();
+                // After the first 2 s (the warm start's transient), 10 s as an evaluation.
+                if t >= 2000 {
+                    sum += s[0] / 40_000.0;
+                }
+            }
+        }
+        sum
+    };
+    let unforced = mean_s0(0);
+    // 12.5 Hz and 6.25 Hz, dc 50 %: the J_K optimum's band and its subharmonic.
+    for half_period in [40, 80] {
+        let forced = mean_s0(half_period);
+        assert!(
+            forced > 0.95 * unforced,
+            "low-speed probe {forced:.3} m/s forced (half period {half_period} ms) against \
+             {unforced:.3} unforced"
+        );
+    }
+}
