@@ -8,7 +8,7 @@
 
 use mlc::analysis::{CostAccumulator, CostSpec};
 use mlc::plant::Plant;
-use mlc::sim::mixing_layer::{MixingLayer, MlConfig, NB, NP, SUBSTEPS};
+use mlc::sim::mixing_layer::{Flow, MixingLayer, MlConfig, NB, NP, SUBSTEPS};
 use mlc::sim::openloop::{flicker, jittered_square};
 
 const SEEDS: u64 = 3;
@@ -20,7 +20,7 @@ fn run(cfg: MlConfig, schedule: &[f64], seed: u64) -> (f64, f64, [f64; NB]) {
     let mut s = [0.0; NP];
     plant.reset(seed, &mut s).unwrap();
     let mut acc = CostAccumulator::new(NP, spec).unwrap();
-    let settle = spec.total_ticks() - (spec.t_eval / spec.dt).round() as usize;
+    let settle = spec.settle_ticks();
     let mut e = [0.0; NB];
     let mut n = 0.0;
     for t in 0..spec.total_ticks() {
@@ -43,7 +43,7 @@ fn main() {
     let mut args = std::env::args().skip(1);
     let f: f64 = args.next().map_or(19.0, |a| a.parse().expect("F (Hz)"));
     let x: f64 = args.next().map_or(200.0, |a| a.parse().expect("X (mm)")) / 1000.0;
-    let cfg = MlConfig::new(MlConfig::ls200().flow, x);
+    let cfg = MlConfig::new(Flow::ls(), x);
     let ticks = CostSpec::default().total_ticks();
     let bands = MixingLayer::new(cfg).unwrap().band_frequencies();
     let unforced: Vec<_> = (1..=SEEDS).map(|s| run(cfg, &[], s)).collect();
